@@ -1,0 +1,136 @@
+"""Error functions ``Psi_G``: value, left-trivialised gradient, and its derivative along a velocity.
+
+``grad(g)`` is defined by ``d/ds Psi(g exp(s xi)) = grad(g) . xi`` and
+``hessvec(g, w) = d/ds grad(g exp(s w))`` (SPEC section 1). Along a pair error
+``g_ij = g_j^{-1} g_i`` this gives ``d/dt grad(g_ij) = hessvec(g_ij, w_ij)``, which the
+objective II/III controllers need.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .groups.base import Array, MatrixLieGroup
+from .groups.rn import RnGroup
+from .groups.so3 import SO3
+
+
+def _positive_weights(P: ArrayLike, size: int, what: str) -> Array:
+    P = np.array(P, dtype=float).reshape(-1)
+    if P.size == 1:
+        P = np.full(size, float(P[0]))
+    if P.shape != (size,) or not np.all(np.isfinite(P)) or np.any(P <= 0):
+        raise ValueError(f"{what} needs {size} positive weights, got {P.tolist()}")
+    return P
+
+
+class ErrorFunction(abc.ABC):
+    """A proper, non-negative ``Psi_G`` with ``Psi(e) = 0`` and a positive-definite Hessian at ``e``."""
+
+    group: MatrixLieGroup
+
+    @abc.abstractmethod
+    def value(self, g: ArrayLike) -> Array:
+        """``Psi(g)``, shape ``(...)``."""
+
+    @abc.abstractmethod
+    def grad(self, g: ArrayLike) -> Array:
+        """Left-trivialised gradient ``(..., m)``."""
+
+    @abc.abstractmethod
+    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
+        """``d/ds grad(g exp(s w))`` at ``s = 0``, shape ``(..., m)``."""
+
+    @property
+    @abc.abstractmethod
+    def tau_L(self) -> float:
+        """Smallest value of ``Psi`` at a critical point other than ``e`` (``inf`` if none).
+
+        The paper's certified sets ``S^1``-``S^3`` are sublevel sets below it.
+        """
+
+
+class TraceErrorSO3(ErrorFunction):
+    """``Psi(R) = 1/2 tr(P (I - R))`` with ``P = diag(p1, p2, p3) > 0`` (paper, Section IV).
+
+    ``grad(R) = vee(skew(P R))``; ``hessvec(R, w) = 1/2 (tr(R^T P) I - R^T P) w``.
+    Its critical points are ``I`` and the rotations by pi about the axes ``e_k``, where
+    ``Psi`` equals the sum of the weights other than ``p_k``.
+    """
+
+    group = SO3
+
+    def __init__(self, P: ArrayLike = (1.0, 1.0, 1.0)):
+        self.P = _positive_weights(P, 3, "the SO(3) trace error function")
+
+    def value(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        diag = np.diagonal(g, axis1=-2, axis2=-1)
+        return 0.5 * np.sum(self.P * (1.0 - diag), axis=-1)
+
+    def grad(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        return SO3.vee(self.P[:, None] * g)
+
+    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        w = np.asarray(w, dtype=float)
+        A = self.P[:, None] * g  # P R
+        trace = np.trace(A, axis1=-2, axis2=-1)[..., None]
+        # vee(skew(A hat(w))) = 1/2 (tr(A) I - A^T) w, with A = P R
+        return 0.5 * (trace * w - np.einsum("...ji,...j->...i", A, w))
+
+    @property
+    def tau_L(self) -> float:
+        return float(np.sum(self.P) - np.max(self.P))
+
+    def critical_points(self) -> Array:
+        """The four critical points ``I, exp(pi e_1), exp(pi e_2), exp(pi e_3)``, ``(4, 3, 3)``."""
+        return np.stack([np.eye(3)] + [SO3.exp(np.pi * e) for e in np.eye(3)])
+
+    def __repr__(self) -> str:
+        return f"TraceErrorSO3(P={self.P.tolist()})"
+
+
+class QuadraticErrorRn(ErrorFunction):
+    """``Psi(x) = 1/2 x^T P x`` on ``R^n``, ``P = diag(p) > 0``: ``grad = P x``, ``hessvec = P w``.
+
+    Its only critical point is 0, so ``tau_L = inf`` (every initial condition is certified).
+    """
+
+    def __init__(self, group: RnGroup, P: ArrayLike = 1.0):
+        if not isinstance(group, RnGroup):
+            raise TypeError(f"QuadraticErrorRn needs an RnGroup, got {group!r}")
+        self.group = group
+        self.P = _positive_weights(P, group.dim, "the R^n quadratic error function")
+
+    def value(self, g: ArrayLike) -> Array:
+        x = self.group.log(g)
+        return 0.5 * np.sum(self.P * x * x, axis=-1)
+
+    def grad(self, g: ArrayLike) -> Array:
+        return self.P * self.group.log(g)
+
+    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        return np.broadcast_to(self.P * np.asarray(w, dtype=float), g.shape[:-2] + (self.group.dim,)).copy()
+
+    @property
+    def tau_L(self) -> float:
+        return math.inf
+
+    def __repr__(self) -> str:
+        return f"QuadraticErrorRn({self.group!r}, P={self.P.tolist()})"
+
+
+def default_error_function(group: MatrixLieGroup, P: ArrayLike | None = None) -> ErrorFunction:
+    """The error function lcons uses on ``group``: trace on SO(3), quadratic on R^n."""
+    if isinstance(group, RnGroup):
+        return QuadraticErrorRn(group, 1.0 if P is None else P)
+    if group == SO3:
+        return TraceErrorSO3((1.0, 1.0, 1.0) if P is None else P)
+    raise ValueError(f"no error function is known for {group!r}")

@@ -1,0 +1,18 @@
+"""Matrix Lie groups: one abstract base, batched over leading axes, and its instances."""
+
+from .base import MatrixLieGroup
+from .euler import euler_deg_from_matrix, euler_from_matrix, matrix_from_euler, matrix_from_euler_deg
+from .rn import Rn, RnGroup
+from .so3 import SO3, SO3Group
+
+__all__ = [
+    "MatrixLieGroup",
+    "SO3",
+    "SO3Group",
+    "Rn",
+    "RnGroup",
+    "matrix_from_euler",
+    "matrix_from_euler_deg",
+    "euler_from_matrix",
+    "euler_deg_from_matrix",
+]

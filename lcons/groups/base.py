@@ -1,0 +1,115 @@
+"""The abstract matrix Lie group every group in lcons implements.
+
+A group object is stateless: it fixes the dimensions and the formulas, and its methods act on
+plain numpy arrays with any leading batch axes, ``(..., d, d)`` for elements and ``(..., m)``
+for algebra coordinates. Subclasses override the generic fallbacks with closed forms.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+class MatrixLieGroup(abc.ABC):
+    """A matrix Lie group ``G`` of ``d x d`` matrices with an ``m``-dimensional algebra.
+
+    Conventions (SPEC section 1):
+
+    * velocities are left-trivialised (body) velocities: ``g' = g hat(xi)``;
+    * ``Ad(g)`` is the ``m x m`` matrix with ``Ad(g) xi = vee(g hat(xi) g^{-1})``;
+    * ``ad(xi)`` is the ``m x m`` matrix with ``ad(xi) eta = vee([hat xi, hat eta])``;
+    * ``dexpinv(u, w)`` is the ``u'`` for which ``t -> g0 exp(u(t))`` has body velocity ``w``,
+      i.e. the inverse of ``dexp_{-u}``; this is what an RKMK stage needs.
+    """
+
+    #: matrix size ``d`` of an element
+    matrix_dim: int
+    #: dimension ``m`` of the Lie algebra
+    dim: int
+    #: short name used in scenario files and traces
+    name: str
+    #: radius of the ball in algebra coordinates on which ``exp`` is injective (``log`` inverts it)
+    injectivity_radius: float = np.inf
+
+    # -- algebra ------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def hat(self, xi: ArrayLike) -> Array:
+        """Algebra coordinates ``(..., m)`` to algebra matrices ``(..., d, d)``."""
+
+    @abc.abstractmethod
+    def vee(self, X: ArrayLike) -> Array:
+        """Algebra matrices ``(..., d, d)`` to coordinates ``(..., m)`` (inverse of ``hat``)."""
+
+    def ad(self, xi: ArrayLike) -> Array:
+        """Matrix ``(..., m, m)`` of ``eta -> [xi, eta]`` (generic: one bracket per basis vector)."""
+        xi = np.asarray(xi, dtype=float)
+        X = self.hat(xi)[..., None, :, :]
+        E = self.hat(np.eye(self.dim))  # (m, d, d), basis of the algebra
+        cols = self.vee(X @ E - E @ X)  # (..., m[column], m[row])
+        return np.swapaxes(cols, -1, -2)
+
+    # -- group --------------------------------------------------------------------------------
+    def identity(self, batch_shape: tuple[int, ...] = ()) -> Array:
+        """The identity element, broadcast to ``batch_shape + (d, d)``."""
+        eye = np.eye(self.matrix_dim)
+        return np.broadcast_to(eye, tuple(batch_shape) + eye.shape).copy()
+
+    def compose(self, g: ArrayLike, h: ArrayLike) -> Array:
+        """The product ``g h``."""
+        return np.matmul(g, h)
+
+    def inverse(self, g: ArrayLike) -> Array:
+        """The inverse ``g^{-1}`` (generic: a matrix inverse; subclasses use their structure)."""
+        return np.linalg.inv(g)
+
+    def between(self, g: ArrayLike, h: ArrayLike) -> Array:
+        """The relative element ``h^{-1} g`` (the pair error ``g_ij = g_j^{-1} g_i`` of SPEC 1)."""
+        return self.compose(self.inverse(h), g)
+
+    @abc.abstractmethod
+    def exp(self, xi: ArrayLike) -> Array:
+        """Exponential map, coordinates ``(..., m)`` to elements ``(..., d, d)``."""
+
+    @abc.abstractmethod
+    def log(self, g: ArrayLike) -> Array:
+        """Principal logarithm, elements to coordinates with ``|xi| <= injectivity_radius``."""
+
+    def Ad(self, g: ArrayLike) -> Array:
+        """Adjoint matrix ``(..., m, m)`` (generic: conjugate each basis vector)."""
+        g = np.asarray(g, dtype=float)
+        gi = self.inverse(g)[..., None, :, :]
+        E = self.hat(np.eye(self.dim))
+        cols = self.vee(g[..., None, :, :] @ E @ gi)
+        return np.swapaxes(cols, -1, -2)
+
+    @abc.abstractmethod
+    def dexpinv(self, u: ArrayLike, w: ArrayLike) -> Array:
+        """``u'`` such that ``g0 exp(u)`` moves with body velocity ``w`` (inverse of ``dexp_{-u}``)."""
+
+    # -- metrics ------------------------------------------------------------------------------
+    def distance(self, g: ArrayLike, h: ArrayLike) -> Array:
+        """Geodesic distance ``|log(h^{-1} g)|`` (radians on SO(3))."""
+        return np.linalg.norm(self.log(self.between(g, h)), axis=-1)
+
+    @abc.abstractmethod
+    def constraint_error(self, g: ArrayLike) -> Array:
+        """How far ``g`` is from the group, ``(...)``; round-off level for a faithful integrator."""
+
+    # -- helpers ------------------------------------------------------------------------------
+    def act(self, g: ArrayLike, xi: ArrayLike) -> Array:
+        """``Ad(g) xi`` without forming the matrix where a subclass can do better."""
+        return np.einsum("...ij,...j->...i", self.Ad(g), xi)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+    def __eq__(self, other: object) -> bool:
+        return type(self) is type(other) and self.matrix_dim == other.matrix_dim  # type: ignore[attr-defined]
+
+    def __hash__(self) -> int:
+        return hash((type(self).__name__, self.matrix_dim))

@@ -1,0 +1,75 @@
+"""R^n as the matrix group of translations, so that the generic code runs unchanged on it.
+
+An element is the homogeneous matrix ``[[I, x], [0, 1]]`` of size ``n + 1``; the group is
+abelian, so ``Ad = I``, ``ad = 0`` and ``dexpinv(u, w) = w``. Every closed loop of lcons is
+linear on it, which is what makes it the closed-form check of the nonlinear code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .base import Array, MatrixLieGroup
+
+
+class RnGroup(MatrixLieGroup):
+    """The additive group ``R^n`` embedded as translations of ``R^n`` (``(n+1) x (n+1)``)."""
+
+    injectivity_radius = np.inf
+
+    def __init__(self, n: int):
+        if int(n) != n or n < 1:
+            raise ValueError(f"R^n needs a positive integer n, got {n!r}")
+        self.dim = int(n)
+        self.matrix_dim = int(n) + 1
+        self.name = f"R{self.dim}"
+
+    def __repr__(self) -> str:
+        return f"RnGroup({self.dim})"
+
+    def hat(self, xi: ArrayLike) -> Array:
+        xi = np.asarray(xi, dtype=float)
+        X = np.zeros(xi.shape[:-1] + (self.matrix_dim, self.matrix_dim))
+        X[..., :-1, -1] = xi
+        return X
+
+    def vee(self, X: ArrayLike) -> Array:
+        return np.array(np.asarray(X, dtype=float)[..., :-1, -1], copy=True)
+
+    def ad(self, xi: ArrayLike) -> Array:
+        xi = np.asarray(xi, dtype=float)
+        return np.zeros(xi.shape[:-1] + (self.dim, self.dim))
+
+    def exp(self, xi: ArrayLike) -> Array:
+        # hat(xi)^2 = 0, so the series stops after the linear term.
+        return np.eye(self.matrix_dim) + self.hat(xi)
+
+    def log(self, g: ArrayLike) -> Array:
+        return self.vee(g)
+
+    def inverse(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        return self.exp(-self.vee(g))
+
+    def Ad(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        return np.broadcast_to(np.eye(self.dim), g.shape[:-2] + (self.dim, self.dim)).copy()
+
+    def act(self, g: ArrayLike, xi: ArrayLike) -> Array:
+        return np.array(np.broadcast_to(xi, np.shape(g)[:-2] + (self.dim,)), dtype=float)
+
+    def dexpinv(self, u: ArrayLike, w: ArrayLike) -> Array:
+        return np.array(np.broadcast_to(w, np.broadcast_shapes(np.shape(u), np.shape(w))), dtype=float)
+
+    def constraint_error(self, g: ArrayLike) -> Array:
+        """Largest deviation from the ``[[I, x], [0, 1]]`` pattern."""
+        g = np.asarray(g, dtype=float)
+        dev = g - np.eye(self.matrix_dim)
+        dev[..., :-1, -1] = 0.0
+        return np.max(np.abs(dev), axis=(-2, -1))
+
+
+def Rn(n: int) -> RnGroup:
+    """The translation group of ``R^n``."""
+    return RnGroup(n)

@@ -1,0 +1,21 @@
+"""Time stepping on ``G^n x R^{nm}``: a generic RKMK stepper driven by Butcher tableaux."""
+
+from .rkmk import RKMK, State, Trajectory, integrate, iterate, step_times
+from .tableau import DOPRI5, HEUN, KUTTA3, LIE_EULER, RK4, TABLEAUX, ButcherTableau, get_tableau
+
+__all__ = [
+    "RKMK",
+    "State",
+    "Trajectory",
+    "integrate",
+    "iterate",
+    "step_times",
+    "ButcherTableau",
+    "get_tableau",
+    "TABLEAUX",
+    "LIE_EULER",
+    "HEUN",
+    "KUTTA3",
+    "RK4",
+    "DOPRI5",
+]

@@ -1,0 +1,197 @@
+"""Runge–Kutta–Munthe-Kaas on ``G^n x R^{nm}``: one stepper, any explicit Butcher tableau.
+
+The group part is advanced in the algebra (``g exp(u)``) and the velocity part as an ordinary
+RK method, in the same stages (SPEC section 5). An optional *driven* element, whose body
+velocity is a known function of time (the reference of objective III), is advanced in the
+same stages, so that every stage sees a consistent reference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+
+import math
+
+import numpy as np
+
+from ..groups.base import Array, MatrixLieGroup
+from .tableau import ButcherTableau
+
+
+@dataclass(frozen=True)
+class State:
+    """Positions ``g (..., n, d, d)``, body velocities ``v (..., n, m)``, optional driven element.
+
+    ``g_driven`` has shape ``(..., d, d)``, one per leading batch index.
+    """
+
+    g: Array
+    v: Array
+    g_driven: Array | None = None
+
+
+#: ``rhs(t, state) -> (xi, vdot)``: body velocity of every ``g`` (``(..., n, m)``) and the
+#: acceleration of ``v``. For a mechanical system ``xi`` is ``state.v``.
+VectorField = Callable[[float, State], tuple[Array, Array]]
+#: ``velocity(t) -> xi`` of the driven element, ``(..., m)``.
+DrivenVelocity = Callable[[float], Array]
+
+
+class RKMK:
+    """Fixed-step RKMK method built from ``tableau`` on ``group``.
+
+    Each stage ``i`` forms ``u_i = h sum_j a_ij k_j``, evaluates the field at
+    ``(t + c_i h, g exp(u_i), v + h sum_j a_ij l_j)`` and stores
+    ``k_i = dexpinv(u_i, xi_i)``, ``l_i = vdot_i``; the step is ``g exp(h sum_i b_i k_i)``.
+    With the exact ``dexpinv`` the method keeps the classical order of its tableau.
+    """
+
+    def __init__(self, group: MatrixLieGroup, tableau: ButcherTableau):
+        self.group = group
+        self.tableau = tableau
+        # Nonzero entries only: the zero pattern of A is structural (e.g. RK4's 0 in row 3).
+        self._rows = [
+            [(j, float(a)) for j, a in enumerate(tableau.A[i, :i]) if a != 0.0]
+            for i in range(tableau.stages)
+        ]
+
+    @property
+    def order(self) -> int:
+        return self.tableau.order
+
+    def stages(
+        self,
+        rhs: VectorField,
+        t: float,
+        h: float,
+        state: State,
+        driven_velocity: DrivenVelocity | None = None,
+    ) -> tuple[list[Array], list[Array], list[Array]]:
+        """The stage slopes ``(k, l, k_driven)`` of one step (``k_driven`` empty without driving)."""
+        G = self.group
+        k: list[Array] = []
+        l: list[Array] = []
+        kd: list[Array] = []
+        driven = state.g_driven is not None and driven_velocity is not None
+        for i, row in enumerate(self._rows):
+            ti = t + float(self.tableau.c[i]) * h
+            if row:
+                u = h * sum(a * k[j] for j, a in row)
+                Yi = State(
+                    g=G.compose(state.g, G.exp(u)),
+                    v=state.v + h * sum(a * l[j] for j, a in row),
+                    g_driven=None,
+                )
+                if driven:
+                    ud = h * sum(a * kd[j] for j, a in row)
+                    Yi = replace(Yi, g_driven=G.compose(state.g_driven, G.exp(ud)))
+                else:
+                    Yi = replace(Yi, g_driven=state.g_driven)
+                xi, vdot = rhs(ti, Yi)
+                k.append(G.dexpinv(u, xi))
+                if driven:
+                    kd.append(G.dexpinv(ud, driven_velocity(ti)))
+            else:
+                # u_i = 0, where dexpinv is the identity.
+                xi, vdot = rhs(ti, state)
+                k.append(np.asarray(xi, dtype=float))
+                if driven:
+                    kd.append(np.asarray(driven_velocity(ti), dtype=float))
+            l.append(np.asarray(vdot, dtype=float))
+        return k, l, kd
+
+    def combine(self, state: State, h: float, weights: np.ndarray, k, l, kd) -> State:
+        """The state ``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` for stage weights ``w``."""
+        G = self.group
+        nz = [(i, float(w)) for i, w in enumerate(weights) if w != 0.0]
+        g = G.compose(state.g, G.exp(h * sum(w * k[i] for i, w in nz)))
+        v = state.v + h * sum(w * l[i] for i, w in nz)
+        g_driven = state.g_driven
+        if kd:
+            g_driven = G.compose(state.g_driven, G.exp(h * sum(w * kd[i] for i, w in nz)))
+        return State(g=g, v=v, g_driven=g_driven)
+
+    def step(
+        self,
+        rhs: VectorField,
+        t: float,
+        h: float,
+        state: State,
+        driven_velocity: DrivenVelocity | None = None,
+    ) -> State:
+        """Advance ``state`` from ``t`` to ``t + h``."""
+        k, l, kd = self.stages(rhs, t, h, state, driven_velocity)
+        return self.combine(state, h, self.tableau.b, k, l, kd)
+
+
+def step_times(t0: float, t_final: float, dt: float) -> np.ndarray:
+    """Grid ``t0, t0 + dt, ...`` ending exactly at ``t_final`` (the last step may be shorter).
+
+    A remainder below ``1e-9 dt`` is absorbed into the previous step rather than taken as a
+    step of its own, so that ``t_final = N dt`` in floating point gives exactly ``N`` steps.
+    """
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt must be positive and finite, got {dt}")
+    if not t_final > t0:
+        raise ValueError(f"t_final ({t_final}) must be after t0 ({t0})")
+    n = max(1, math.ceil((t_final - t0) / dt - 1e-9))
+    times = t0 + dt * np.arange(n + 1, dtype=float)
+    times[-1] = t_final
+    return times
+
+
+def iterate(
+    stepper: RKMK,
+    rhs: VectorField,
+    state: State,
+    times: np.ndarray,
+    record_every: int = 1,
+    driven_velocity: DrivenVelocity | None = None,
+) -> Iterator[tuple[int, float, State]]:
+    """Step along ``times``, yielding ``(index, t, state)`` at ``t[0]``, every
+    ``record_every``-th step and at ``t[-1]``; nothing but the current state is kept."""
+    if record_every < 1:
+        raise ValueError(f"record_every must be >= 1, got {record_every}")
+    last = len(times) - 1
+    yield 0, float(times[0]), state
+    for n in range(last):
+        state = stepper.step(rhs, float(times[n]), float(times[n + 1] - times[n]), state, driven_velocity)
+        if (n + 1) % record_every == 0 or n + 1 == last:
+            yield n + 1, float(times[n + 1]), state
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Recorded states stacked along a leading time axis."""
+
+    time: Array
+    g: Array
+    v: Array
+    g_driven: Array | None = None
+
+
+def integrate(
+    stepper: RKMK,
+    rhs: VectorField,
+    state: State,
+    t0: float,
+    t_final: float,
+    dt: float,
+    record_every: int = 1,
+    driven_velocity: DrivenVelocity | None = None,
+) -> Trajectory:
+    """Integrate with fixed step ``dt`` from ``t0`` to ``t_final`` and stack the records."""
+    times, gs, vs, gds = [], [], [], []
+    for _, t, s in iterate(stepper, rhs, state, step_times(t0, t_final, dt), record_every, driven_velocity):
+        times.append(t)
+        gs.append(s.g)
+        vs.append(s.v)
+        if s.g_driven is not None:
+            gds.append(s.g_driven)
+    return Trajectory(
+        time=np.array(times),
+        g=np.stack(gs),
+        v=np.stack(vs),
+        g_driven=np.stack(gds) if gds else None,
+    )
