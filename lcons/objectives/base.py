@@ -1,0 +1,137 @@
+"""What every consensus law shares: gains, the evaluation record, and the RKMK vector field.
+
+A law maps a (batched) state to body accelerations ``v'`` (the closed loop of SPEC section 2);
+torques follow from the mechanics, never from the paper's printed input formulas.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..error_functions import ErrorFunction
+from ..graphs import CommunicationGraph
+from ..groups.base import Array
+from ..integrators.rkmk import State
+from ..mechanics import Agents
+from ..reference import Reference
+from .pairs import EdgeKernel, PairErrors
+
+
+@dataclass(frozen=True)
+class Gains:
+    """``Kp``, ``KD`` and the dissipation ``R_diss`` (``m x m``, symmetric PSD; default ``KD I``)."""
+
+    Kp: float
+    KD: float
+    R_diss: Array
+
+    @classmethod
+    def build(cls, m: int, Kp: float, KD: float, R_diss: ArrayLike | None = None) -> "Gains":
+        if not (np.isfinite(Kp) and Kp > 0):
+            raise ValueError(f"Kp must be positive, got {Kp}")
+        if not (np.isfinite(KD) and KD >= 0):
+            raise ValueError(f"KD must be non-negative, got {KD}")
+        R = KD * np.eye(m) if R_diss is None else np.asarray(R_diss, dtype=float)
+        if R.shape != (m, m) or not np.allclose(R, R.T) or np.linalg.eigvalsh(R)[0] < -1e-12:
+            raise ValueError(f"R_diss must be a symmetric positive semi-definite {m}x{m} matrix")
+        return cls(float(Kp), float(KD), R)
+
+    def dissipate(self, x: Array) -> Array:
+        """``R_diss x`` for ``x (..., m)``."""
+        return x @ self.R_diss.T
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The closed loop at a batch of states, with its diagnostics (names as in the trace)."""
+
+    acceleration: Array  #: (..., n, m) v'
+    torque: Array  #: (..., n, m) u = I v' - ad*_v (I v)
+    lyapunov: Array  #: (...) V1 (objective I) or sum of per-agent V2
+    lyapunov_agent: Array | None  #: (..., n) per-agent V2 (objectives II, III)
+    disagreement: Array  #: (...) max over edges of |log(g_j^{-1} g_i)|
+    coupling_residual: Array | None  #: (...) ||M v' - b|| (objective II)
+    #: dV/dt where the theory gives it in closed form: (...) for V1, (..., n) per agent for V2
+    lyapunov_rate: Array | None = None
+
+
+class ConsensusLaw(abc.ABC):
+    """A closed loop on ``G^n x g^n`` for one objective, written once for every group."""
+
+    objective: int
+
+    def __init__(
+        self,
+        agents: Agents,
+        graph: CommunicationGraph,
+        psi: ErrorFunction,
+        gains: Gains,
+        reference: Reference | None = None,
+    ):
+        if psi.group != agents.group:
+            raise ValueError(f"error function is on {psi.group!r}, agents on {agents.group!r}")
+        if graph.n_agents != agents.n:
+            raise ValueError(f"graph has {graph.n_agents} agents, {agents.n} agents given")
+        check = graph.check(self.objective)
+        if not check.runnable:
+            raise ValueError("; ".join(check.problems))
+        self.agents = agents
+        self.graph = graph
+        self.psi = psi
+        self.group = psi.group
+        self.gains = gains
+        self.reference = reference
+        self.graph_check = check
+        self.kernel = EdgeKernel(graph, psi)
+
+    # -- the two ways to use a law -----------------------------------------------------------
+    def rhs(self, t: float, state: State) -> tuple[Array, Array]:
+        """RKMK vector field ``(v, v')``."""
+        return state.v, self.acceleration(t, state)
+
+    def acceleration(self, t: float, state: State) -> Array:
+        """Body accelerations ``(..., n, m)``."""
+        return self._solve(t, state)[0]
+
+    @abc.abstractmethod
+    def evaluate(self, t: float, state: State) -> Evaluation:
+        """Accelerations, torques, Lyapunov terms and diagnostics at ``state``."""
+
+    @abc.abstractmethod
+    def _solve(self, t: float, state: State) -> tuple[Array, PairErrors, dict]:
+        """``(v', pair errors, intermediate terms)``; the intermediates feed ``evaluate``."""
+
+    # -- shared pieces -------------------------------------------------------------------------
+    def nodes(self, t: float, state: State) -> tuple[Array, Array]:
+        """Positions and velocities of the graph's nodes (agents, then the reference if any)."""
+        return state.g, state.v
+
+    def sigma(self, pairs: PairErrors) -> tuple[Array, Array]:
+        """``(sum_j a_ij grad_ij, sigma_i)`` with ``sigma_i = sum_j a_ij w_ij + Kp I^{-1} sum_j a_ij grad_ij``."""
+        grad_sum = self.kernel.to_receivers(pairs.grad)
+        sigma = self.kernel.to_receivers(pairs.w) + self.gains.Kp * self.agents.apply_inverse(grad_sum)
+        return grad_sum, sigma
+
+    def sigma_target(self, grad_sum: Array, sigma: Array) -> Array:
+        """The prescribed ``sigma_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss sigma_i)``."""
+        return -self.agents.apply_inverse(self.gains.Kp * grad_sum + self.gains.dissipate(sigma)) / self.agents.alpha[:, None]
+
+    def sigma_rhs(self, state: State, pairs: PairErrors, target: Array) -> Array:
+        """``b_i`` of ``delta_i v_i' - sum_j a_ij Ad(g_i^{-1} g_j) v_j' = b_i`` (SPEC section 2).
+
+        ``b_i = target_i - ad(v_i) sum_j a_ij Ad(g_i^{-1} g_j) v_j - Kp I^{-1} sum_j a_ij hessvec(g_ij, w_ij)``;
+        ``v_i`` is common to the edges of ``i``, so ``ad(v_i)`` is applied once to the sum.
+        """
+        transported_sum = self.kernel.to_receivers(pairs.transported)
+        gyro = np.einsum("...ij,...j->...i", self.group.ad(state.v), transported_sum)
+        hess_sum = self.kernel.to_receivers(self.psi.hessvec(pairs.g_rel, pairs.w))
+        return target - gyro - self.gains.Kp * self.agents.apply_inverse(hess_sum)
+
+    def v2_per_agent(self, pairs: PairErrors, sigma: Array) -> Array:
+        """``V2_i = Kp sum_j a_ij Psi(g_j^{-1} g_i) + 1/2 alpha_i sigma_i . I_i sigma_i``, ``(..., n)``."""
+        potential = self.kernel.to_receivers(self.kernel.potential(pairs)[..., None])[..., 0]
+        return self.gains.Kp * potential + self.agents.kinetic_energy(sigma)

@@ -1,0 +1,68 @@
+"""Pair errors along every edge at once, and sums of per-edge terms into the receiving agents.
+
+For edge ``(i, j)`` (``i`` receives from ``j``): ``g_ij = g_j^{-1} g_i``, ``grad_ij = grad(g_ij)``,
+the transported neighbour velocity ``Ad(g_i^{-1} g_j) v_j`` and the velocity error
+``w_ij = v_i - Ad(g_i^{-1} g_j) v_j``, which is the body velocity of ``g_ij`` (SPEC section 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..error_functions import ErrorFunction
+from ..graphs import CommunicationGraph
+from ..groups.base import Array
+
+
+@dataclass(frozen=True)
+class PairErrors:
+    """Per-edge quantities, each with the edge axis at ``-2`` (or ``-3`` for matrices)."""
+
+    g_rel: Array  #: (..., E, d, d)   g_ij = g_j^{-1} g_i
+    Ad_ij: Array  #: (..., E, m, m)   Ad(g_i^{-1} g_j), which transports j's velocities to i
+    transported: Array  #: (..., E, m)   Ad(g_i^{-1} g_j) v_j
+    w: Array  #: (..., E, m)   w_ij = v_i - Ad(g_i^{-1} g_j) v_j
+    grad: Array  #: (..., E, m)   grad(g_ij)
+
+
+class EdgeKernel:
+    """Evaluates pair errors on a graph's edge list and sums them per receiver, in O(E)."""
+
+    def __init__(self, graph: CommunicationGraph, psi: ErrorFunction):
+        self.graph = graph
+        self.psi = psi
+        self.group = psi.group
+        self.receiver = graph.receiver
+        self.sender = graph.sender
+        self._sum = graph.receiver_sum
+
+    def pairs(self, g: Array, v: Array) -> PairErrors:
+        """Pair errors for nodes ``g (..., N, d, d)``, ``v (..., N, m)`` (N includes the reference)."""
+        G = self.group
+        g_i, g_j = g[..., self.receiver, :, :], g[..., self.sender, :, :]
+        g_rel = G.between(g_i, g_j)
+        Ad_ij = G.Ad(G.inverse(g_rel))
+        transported = np.einsum("...ij,...j->...i", Ad_ij, v[..., self.sender, :])
+        w = v[..., self.receiver, :] - transported
+        return PairErrors(g_rel=g_rel, Ad_ij=Ad_ij, transported=transported, w=w, grad=self.psi.grad(g_rel))
+
+    def to_receivers(self, per_edge: Array) -> Array:
+        """``sum_j a_ij x_ij`` for per-edge ``x (..., E, k)``: result ``(..., n, k)``."""
+        x = np.moveaxis(per_edge, -2, 0)
+        flat = x.reshape(x.shape[0], -1)
+        out = self._sum @ flat
+        return np.moveaxis(out.reshape((self.graph.n_agents,) + x.shape[1:]), 0, -2)
+
+    def transport(self, pairs: PairErrors, a: Array) -> Array:
+        """``sum_j a_ij Ad(g_i^{-1} g_j) a_j`` for node vectors ``a (..., N, m)``."""
+        return self.to_receivers(np.einsum("...ij,...j->...i", pairs.Ad_ij, a[..., self.sender, :]))
+
+    def potential(self, pairs: PairErrors) -> Array:
+        """``Psi(g_ij)`` per edge, ``(..., E)``."""
+        return self.psi.value(pairs.g_rel)
+
+    def disagreement(self, pairs: PairErrors) -> Array:
+        """Largest geodesic distance ``|log(g_j^{-1} g_i)|`` over the edges, ``(...)``."""
+        return np.max(np.linalg.norm(self.group.log(pairs.g_rel), axis=-1), axis=-1)

@@ -1,0 +1,42 @@
+"""Objective I: agree on position, velocities to zero (paper Eq. Consensus_Closed_loop_Dynamics_Lie_group).
+
+``v_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss v_i)``, with Lyapunov function
+``V1 = Kp/2 sum_ij a_ij Psi(g_j^{-1} g_i) + 1/2 sum_i alpha_i v_i . I v_i`` and
+``dV1/dt = -sum_i v_i . R_diss v_i`` (Theorem 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..integrators.rkmk import State
+from .base import ConsensusLaw, Evaluation
+
+
+class PositionConsensus(ConsensusLaw):
+    """Objective I on an undirected graph."""
+
+    objective = 1
+
+    def _solve(self, t, state: State):
+        pairs = self.kernel.pairs(state.g, state.v)
+        grad_sum = self.kernel.to_receivers(pairs.grad)
+        force = self.gains.Kp * grad_sum + self.gains.dissipate(state.v)
+        acc = -self.agents.apply_inverse(force) / self.agents.alpha[:, None]
+        return acc, pairs, {}
+
+    def evaluate(self, t, state: State) -> Evaluation:
+        acc, pairs, _ = self._solve(t, state)
+        # the sum over ordered pairs counts each undirected edge twice, hence Kp/2
+        v1 = 0.5 * self.gains.Kp * np.sum(self.kernel.potential(pairs), axis=-1)
+        v1 = v1 + np.sum(self.agents.kinetic_energy(state.v), axis=-1)
+        rate = -np.sum(state.v * self.gains.dissipate(state.v), axis=(-2, -1))
+        return Evaluation(
+            acceleration=acc,
+            torque=self.agents.torque(state.v, acc),
+            lyapunov=v1,
+            lyapunov_agent=None,
+            disagreement=self.kernel.disagreement(pairs),
+            coupling_residual=None,
+            lyapunov_rate=rate,
+        )

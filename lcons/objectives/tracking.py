@@ -1,0 +1,74 @@
+"""Objective III: every agent tracks a reference known to some of them, over a directed graph.
+
+The graph's extra node is the reference, whose ``g_r`` is integrated with the agents and whose
+``v_r(t), v_r'(t)`` are known. ``sigma_i`` uses the directed ``ã_ij`` (errata 4). The loop
+``delta_i v_i' - sum_j ã_ij Ad(g_i^{-1} g_j) v_j' = b_i`` is solved exactly, generation by
+generation from the reference, since each agent's parents are solved before it; on an out-tree
+``delta_i = 1`` and per edge ``V2`` decreases (Theorem 3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..integrators.rkmk import State
+from .base import ConsensusLaw, Evaluation
+
+
+class ReferenceTracking(ConsensusLaw):
+    """Objective III on a directed acyclic graph rooted at the reference."""
+
+    objective = 3
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if self.reference is None:
+            raise ValueError("objective 3 needs a reference")
+        g = self.graph
+        # Per generation: the agents, the edges into them, and the sparse sum over those edges.
+        self._levels = []
+        for agents in g.generations:
+            edges = np.flatnonzero(np.isin(g.receiver, agents))
+            local = np.searchsorted(agents, g.receiver[edges])
+            S = sp.csr_matrix((np.ones(edges.size), (local, np.arange(edges.size))), shape=(agents.size, edges.size))
+            self._levels.append((agents, edges, g.sender[edges], S))
+
+    def nodes(self, t, state: State):
+        if state.g_driven is None:
+            raise ValueError("objective 3 integrates the reference: the state needs g_driven")
+        g_r = state.g_driven[..., None, :, :]
+        v_r = np.broadcast_to(self.reference.velocity.value(t), state.v.shape[:-2] + (1, self.group.dim))
+        return np.concatenate([state.g, g_r], axis=-3), np.concatenate([state.v, v_r], axis=-2)
+
+    def _solve(self, t, state: State):
+        g_nodes, v_nodes = self.nodes(t, state)
+        pairs = self.kernel.pairs(g_nodes, v_nodes)
+        grad_sum, sigma = self.sigma(pairs)
+        b = self.sigma_rhs(state, pairs, self.sigma_target(grad_sum, sigma))
+        acc = np.empty(v_nodes.shape)
+        acc[..., -1, :] = self.reference.velocity.derivative(t)
+        delta = self.graph.degree
+        for agents, edges, senders, S in self._levels:
+            parts = np.einsum("...eij,...ej->...ei", pairs.Ad_ij[..., edges, :, :], acc[..., senders, :])
+            moved = np.moveaxis(parts, -2, 0)
+            summed = np.moveaxis((S @ moved.reshape(edges.size, -1)).reshape((agents.size,) + moved.shape[1:]), 0, -2)
+            acc[..., agents, :] = (b[..., agents, :] + summed) / delta[agents, None]
+        return acc[..., :-1, :], pairs, {"sigma": sigma, "grad_sum": grad_sum}
+
+    def evaluate(self, t, state: State) -> Evaluation:
+        acc, pairs, extra = self._solve(t, state)
+        sigma, grad_sum = extra["sigma"], extra["grad_sum"]
+        v2 = self.v2_per_agent(pairs, sigma)
+        # Theorem 3: dV2_i/dt = -Kp^2 grad . I^{-1} grad - sigma . R_diss sigma (in-degree 1)
+        rate = -(self.gains.Kp**2) * np.sum(grad_sum * self.agents.apply_inverse(grad_sum), axis=-1)
+        rate = rate - np.sum(sigma * self.gains.dissipate(sigma), axis=-1)
+        return Evaluation(
+            acceleration=acc,
+            torque=self.agents.torque(state.v, acc),
+            lyapunov=np.sum(v2, axis=-1),
+            lyapunov_agent=v2,
+            disagreement=self.kernel.disagreement(pairs),
+            coupling_residual=None,
+            lyapunov_rate=rate,
+        )
