@@ -69,6 +69,8 @@ def _units(law: ConsensusLaw) -> dict[str, str]:
     }
     if law.objective in (2, 3):
         units["metrics/lyapunov_agent"] = units["metrics/lyapunov"]
+    if law.objective in (1, 3):
+        units["metrics/lyapunov_rate"] = "W" if rot else "1/s"
     if law.objective == 2:
         units["metrics/coupling_residual"] = "rad/s^2" if rot else "1/s^2"
     if rot:
@@ -120,6 +122,8 @@ def simulate(problem: Problem, on_record: Callable[[float], None] | None = None)
         rec["metrics/constraint"].append(constraint)
         if "metrics/lyapunov_agent" in rec:
             rec["metrics/lyapunov_agent"].append(ev.lyapunov_agent)
+        if "metrics/lyapunov_rate" in rec:
+            rec["metrics/lyapunov_rate"].append(ev.lyapunov_rate)
         if "metrics/coupling_residual" in rec:
             rec["metrics/coupling_residual"].append(ev.coupling_residual)
         if ref is not None:

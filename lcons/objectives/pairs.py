@@ -37,6 +37,12 @@ class EdgeKernel:
         self.receiver = graph.receiver
         self.sender = graph.sender
         self._sum = graph.receiver_sum
+        # Edges sorted by receiver, every agent receiving: a segmented sum (reduceat) adds them
+        # without moving axes or going through scipy.sparse, which dominates at small n.
+        degree = np.bincount(self.receiver, minlength=graph.n_agents)
+        self._segments = None
+        if np.all(np.diff(self.receiver) >= 0) and np.all(degree > 0):
+            self._segments = np.concatenate([[0], np.cumsum(degree)[:-1]])
 
     def pairs(self, g: Array, v: Array) -> PairErrors:
         """Pair errors for nodes ``g (..., N, d, d)``, ``v (..., N, m)`` (N includes the reference)."""
@@ -50,6 +56,8 @@ class EdgeKernel:
 
     def to_receivers(self, per_edge: Array) -> Array:
         """``sum_j a_ij x_ij`` for per-edge ``x (..., E, k)``: result ``(..., n, k)``."""
+        if self._segments is not None:
+            return np.add.reduceat(per_edge, self._segments, axis=-2)
         x = np.moveaxis(per_edge, -2, 0)
         flat = x.reshape(x.shape[0], -1)
         out = self._sum @ flat
