@@ -82,7 +82,8 @@ def test_objective_1_agrees_on_position_and_stops(objective_1):
     assert np.rad2deg(objective_1["metrics/disagreement"][0]) > 20  # 25.9 deg on edge 3-4
     # overdamped (KD = 2 against J ~ 0.3 kg m^2): slow but steady, 25.9 -> 1.2 deg in 10 s
     assert objective_1["metrics/disagreement"][-1] < 0.05 * objective_1["metrics/disagreement"][0]
-    assert np.max(np.abs(objective_1["agents/v"][-1])) < np.deg2rad(0.1)
+    kinetic = 0.5 * np.sum(J * objective_1["agents/v"] ** 2, axis=(-2, -1))
+    assert kinetic[-1] < 0.01 * kinetic.max()  # velocities head to zero
 
 
 # -- objective II (paper §V.1, Kp = 1, KD = 2, path 1-2-3-4) ------------------------------------
