@@ -83,35 +83,75 @@ def _units(law: ConsensusLaw) -> dict[str, str]:
     return units
 
 
+def _check_initial_state(law: ConsensusLaw, state: State) -> None:
+    n, G = law.agents.n, law.group
+    if state.g.shape != (n, G.matrix_dim, G.matrix_dim) or state.v.shape != (n, G.dim):
+        raise ValueError(
+            f"initial state must be g {(n, G.matrix_dim, G.matrix_dim)} and v {(n, G.dim)}, "
+            f"got {state.g.shape} and {state.v.shape}"
+        )
+    elements = state.g if state.g_driven is None else np.concatenate([state.g, state.g_driven[None]])
+    if not (np.all(np.isfinite(elements)) and np.all(np.isfinite(state.v))):
+        raise ValueError("initial state has non-finite entries")
+    off = np.flatnonzero(G.constraint_error(elements) > CONSTRAINT_LIMIT)
+    if off.size:
+        who = "the reference" if off[0] == n else f"agent {off[0] + 1}"
+        raise ValueError(f"initial element of {who} is not in {G.name} (constraint error > {CONSTRAINT_LIMIT:g})")
+
+
 def simulate(problem: Problem, on_record: Callable[[float], None] | None = None) -> SimulationResult:
     """Run ``problem``; ``on_record(t)`` is called at each recorded time (for progress bars)."""
     law = problem.law
-    G = law.group
-    stepper = RKMK(G, get_tableau(problem.method))
+    stepper = RKMK(law.group, get_tableau(problem.method))
     ref = law.reference
     state = State(
         g=np.asarray(problem.g0, dtype=float),
         v=np.asarray(problem.v0, dtype=float),
         g_driven=None if ref is None else np.asarray(ref.g0, dtype=float),
     )
+    _check_initial_state(law, state)
     times = step_times(problem.t0, problem.t_final, problem.dt)
-    driven_velocity = None if ref is None else ref.velocity.value
-
-    rec: dict[str, list] = {k: [] for k in _units(law)}
-    rec.pop("graph/edges")
-    status, message = "completed", f"reached t = {problem.t_final:g} s"
+    units = _units(law)
+    rec: dict[str, list] = {k: [] for k in units if k != "graph/edges" and not k.endswith("euler_deg")}
     start = _time.perf_counter()
+    # Overflow on the way to divergence is reported as a status, not as numpy warnings.
+    with np.errstate(over="ignore", invalid="ignore"):
+        status, message = _run(law, stepper, state, times, problem, rec, on_record)
+    wall = _time.perf_counter() - start
+
+    data = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
+    if "agents/euler_deg" in units:
+        data["agents/euler_deg"] = euler_deg_from_matrix(data["agents/g"])
+    if "reference/euler_deg" in units:
+        data["reference/euler_deg"] = euler_deg_from_matrix(data["reference/g"])
+    data["graph/edges"] = law.graph.edges().astype(np.int64)
+    return SimulationResult(
+        datasets=data,
+        units=units,
+        status=status,
+        message=message,
+        wall_time_s=wall,
+        attrs={
+            "group": law.group.name,
+            "objective": law.objective,
+            "integrator": stepper.tableau.name,
+            "dt": float(problem.dt),
+            "theorem": law.graph_check.theorem or "none",
+        },
+    )
+
+
+def _run(law, stepper, state, times, problem, rec, on_record) -> tuple[str, str]:
+    """Step along ``times``, appending each record to ``rec``; return ``(status, message)``."""
+    G, ref = law.group, law.reference
+    driven_velocity = None if ref is None else ref.velocity.value
     for _, t, s in iterate(stepper, law.rhs, state, times, problem.record_every, driven_velocity):
+        finite = bool(np.all(np.isfinite(s.g)) and np.all(np.isfinite(s.v)))
+        if not finite:
+            return "diverged", f"non-finite state at t = {t:.6g} s"
         constraint = float(np.max(G.constraint_error(s.g)))
-        finite = np.all(np.isfinite(s.g)) and np.all(np.isfinite(s.v))
-        if not finite or not constraint <= CONSTRAINT_LIMIT:
-            status = "diverged"
-            message = (
-                f"non-finite state at t = {t:.6g} s"
-                if not finite
-                else f"group constraint error {constraint:.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s"
-            )
-            break
+        if not constraint <= CONSTRAINT_LIMIT:
+            return "diverged", f"group constraint error {constraint:.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s"
         ev = law.evaluate(t, s)
         rec["time"].append(t)
         rec["agents/g"].append(s.g)
@@ -120,36 +160,17 @@ def simulate(problem: Problem, on_record: Callable[[float], None] | None = None)
         rec["metrics/lyapunov"].append(ev.lyapunov)
         rec["metrics/disagreement"].append(ev.disagreement)
         rec["metrics/constraint"].append(constraint)
-        if "metrics/lyapunov_agent" in rec:
-            rec["metrics/lyapunov_agent"].append(ev.lyapunov_agent)
-        if "metrics/lyapunov_rate" in rec:
-            rec["metrics/lyapunov_rate"].append(ev.lyapunov_rate)
-        if "metrics/coupling_residual" in rec:
-            rec["metrics/coupling_residual"].append(ev.coupling_residual)
+        optional = {
+            "metrics/lyapunov_agent": ev.lyapunov_agent,
+            "metrics/lyapunov_rate": ev.lyapunov_rate,
+            "metrics/coupling_residual": ev.coupling_residual,
+        }
+        for key, value in optional.items():
+            if key in rec:
+                rec[key].append(value)
         if ref is not None:
             rec["reference/g"].append(s.g_driven)
             rec["reference/v"].append(ref.velocity.value(t))
         if on_record is not None:
             on_record(t)
-    wall = _time.perf_counter() - start
-
-    data = {k: np.asarray(v, dtype=float) for k, v in rec.items() if not k.endswith("euler_deg")}
-    if "agents/euler_deg" in rec:
-        data["agents/euler_deg"] = euler_deg_from_matrix(data["agents/g"])
-    if "reference/euler_deg" in rec:
-        data["reference/euler_deg"] = euler_deg_from_matrix(data["reference/g"])
-    data["graph/edges"] = law.graph.edges().astype(np.int64)
-    return SimulationResult(
-        datasets=data,
-        units=_units(law),
-        status=status,
-        message=message,
-        wall_time_s=wall,
-        attrs={
-            "group": G.name,
-            "objective": law.objective,
-            "integrator": stepper.tableau.name,
-            "dt": float(problem.dt),
-            "theorem": law.graph_check.theorem or "none",
-        },
-    )
+    return "completed", f"reached t = {problem.t_final:g} s"
