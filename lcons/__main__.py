@@ -1,5 +1,5 @@
 """``python -m lcons`` is the ``lcons`` console script."""
 
-from .cli import app
+from .cli import entry
 
-app(prog_name="lcons")
+entry()

@@ -1,10 +1,22 @@
-"""The ``lcons`` command line: thin typer commands over the library API."""
+"""The ``lcons`` command line: thin typer commands over the library API.
+
+Exit codes: 0 ok; 1 simulation failed (diverged; the trace is kept, marked so); 2 usage or
+input error (one line ``FILE:LINE: key.path: message``, nothing written); 3 ``check`` found a
+difference; 130 interrupted (the trace so far is kept, marked ``interrupted``).
+"""
 
 from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import List, Optional
 
 import typer
 
 from . import __version__
+
+EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_DIFFERENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 app = typer.Typer(
     name="lcons",
@@ -28,3 +40,160 @@ def main(
     ),
 ) -> None:
     """Consensus of mechanical systems on Lie groups."""
+
+
+def _fail(message: str, code: int = EXIT_INPUT) -> None:
+    typer.echo(message, err=True)
+    raise typer.Exit(code)
+
+
+def _load(config: Path, overrides: list[str]):
+    from .scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(config, overrides)
+    except ScenarioError as exc:
+        _fail(str(exc))
+
+
+@app.command()
+def run(
+    config: Path = typer.Argument(..., help="Scenario file (YAML)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Directory for trace.h5 [default: results/<name>/]."),
+    overrides: List[str] = typer.Option([], "--set", help="Override a key: --set integrator.dt=5e-4 (value is YAML)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing trace.h5 in the output directory."),
+) -> None:
+    """Run a scenario and write its HDF5 trace."""
+    from .runner import default_output_dir, run as run_scenario
+
+    built = _load(config, overrides)
+    out_dir = output if output is not None else default_output_dir(built)
+    target = out_dir / "trace.h5"
+    if target.exists() and not overwrite:
+        _fail(f"{target}: a trace is already there; pass --overwrite to replace it, or -o DIR")
+    for warning in built.warnings:
+        typer.echo(f"warning: {warning}", err=True)
+    steps = built.problem.t_final / built.problem.dt
+    progress = None
+    if sys.stdout.isatty() and steps * built.problem.law.agents.n > 2e5:
+        progress = _progress_bar(built.problem.t_final)
+    try:
+        if progress is not None:
+            with progress as (bar, task):
+                summary = run_scenario(built, out_dir, str(config), on_record=lambda t: bar.update(task, completed=t))
+        else:
+            summary = run_scenario(built, out_dir, str(config))
+    except OSError as exc:
+        _fail(f"{target}: cannot write the trace: {exc.strerror or exc}")
+    for line in summary.lines():
+        typer.echo(line)
+    if summary.status == "diverged":
+        raise typer.Exit(EXIT_FAILED)
+    if summary.status == "interrupted":
+        raise typer.Exit(EXIT_INTERRUPTED)
+
+
+class _progress_bar:
+    """A rich progress bar over simulated time, as a context manager yielding ``(bar, task)``."""
+
+    def __init__(self, t_final: float):
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.bar = Progress(TextColumn("t = {task.completed:.2f} / {task.total:g} s"), BarColumn(), TimeRemainingColumn())
+        self.t_final = t_final
+
+    def __enter__(self):
+        self.bar.__enter__()
+        return self.bar, self.bar.add_task("run", total=self.t_final)
+
+    def __exit__(self, *exc):
+        return self.bar.__exit__(*exc)
+
+
+@app.command()
+def validate(
+    config: Path = typer.Argument(..., help="Scenario file (YAML)."),
+    overrides: List[str] = typer.Option([], "--set", help="Override a key, as for run."),
+) -> None:
+    """Check a scenario, then show which theorem covers it and whether it starts in the certified set."""
+    from .runner import validation_rows
+
+    built = _load(config, overrides)
+    rows = validation_rows(built)
+    width = max(len(k) for k, _ in rows)
+    typer.echo(f"{config}: valid")
+    for key, value in rows:
+        typer.echo(f"  {key:<{width}}  {value}")
+    for warning in built.warnings:
+        typer.echo(f"warning: {warning}", err=True)
+
+
+def _read(path: Path):
+    from .trace import read_trace
+
+    if not path.exists():
+        _fail(f"{path}: no such file")
+    try:
+        return read_trace(path)
+    except OSError as exc:
+        _fail(f"{path}: not a readable HDF5 trace ({exc})")
+
+
+@app.command()
+def check(
+    trace: Path = typer.Argument(..., help="Trace to check."),
+    reference: Path = typer.Argument(..., help="Reference trace: every dataset in it is compared."),
+    rtol: float = typer.Option(1e-9, "--rtol", help="Relative tolerance."),
+    atol: float = typer.Option(1e-12, "--atol", help="Absolute tolerance."),
+) -> None:
+    """Compare a trace with a reference, dataset by dataset (time exactly); exit 3 if they differ."""
+    from .trace import compare_traces
+
+    if rtol < 0 or atol < 0:
+        _fail("--rtol and --atol must be non-negative")
+    results = compare_traces(_read(trace), _read(reference), rtol, atol)
+    width = max((len(r.name) for r in results), default=4)
+    for r in results:
+        mark = "ok  " if r.ok else "DIFF"
+        detail = r.note if r.note and not r.ok else f"max |a-b| {r.max_abs:.3g}, max rel {r.max_rel:.3g} at {r.where}"
+        typer.echo(f"{mark} {r.name:<{width}}  {detail}")
+    bad = [r for r in results if not r.ok]
+    typer.echo(f"{len(results) - len(bad)} of {len(results)} datasets agree (rtol {rtol:g}, atol {atol:g})")
+    if bad:
+        raise typer.Exit(EXIT_DIFFERENT)
+
+
+@app.command()
+def plot(
+    traces: List[Path] = typer.Argument(None, help="Traces to plot [default: the newest under results/]."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Directory for the figures [default: beside each trace]."),
+    fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
+) -> None:
+    """Draw the paper's figures for one or more traces."""
+    from .plot import plot_trace
+
+    if fmt not in ("png", "pdf", "svg"):
+        _fail(f"--format: {fmt!r} is not one of png, pdf, svg")
+    if not traces:
+        found = sorted(Path("results").glob("**/trace.h5"), key=lambda p: p.stat().st_mtime)
+        if not found:
+            _fail("results/: no trace.h5 to plot; run a scenario first or name a trace")
+        traces = [found[-1]]
+    for path in traces:
+        trace = _read(path)
+        out_dir = output if output is not None else path.parent
+        if output is not None and len(traces) > 1:
+            out_dir = output / path.parent.name
+        for written in plot_trace(trace, out_dir, fmt):
+            typer.echo(str(written))
+
+
+def entry() -> None:
+    """Console-script entry point; ``LCONS_DEBUG=1`` shows tracebacks of unexpected errors."""
+    try:
+        app(prog_name="lcons")
+    except Exception as exc:  # pragma: no cover - last resort, keep one line for users
+        if os.environ.get("LCONS_DEBUG"):
+            raise
+        typer.echo(f"lcons: internal error: {exc.__class__.__name__}: {exc} (set LCONS_DEBUG=1 for a traceback)", err=True)
+        sys.exit(EXIT_FAILED)

@@ -45,7 +45,7 @@ class SimulationResult:
 
     datasets: dict[str, np.ndarray]
     units: dict[str, str]
-    status: str  #: "completed" | "diverged"
+    status: str  #: "completed" | "diverged" | "interrupted"
     message: str
     wall_time_s: float
     attrs: dict[str, object] = field(default_factory=dict)
@@ -115,8 +115,17 @@ def simulate(problem: Problem, on_record: Callable[[float], None] | None = None)
     rec: dict[str, list] = {k: [] for k in units if k != "graph/edges" and not k.endswith("euler_deg")}
     start = _time.perf_counter()
     # Overflow on the way to divergence is reported as a status, not as numpy warnings.
-    with np.errstate(over="ignore", invalid="ignore"):
-        status, message = _run(law, stepper, state, times, problem, rec, on_record)
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            status, message = _run(law, stepper, state, times, problem, rec, on_record)
+    except KeyboardInterrupt:
+        # keep every complete record: an interrupt may land between two appends of one record
+        keep = min(len(v) for v in rec.values())
+        if keep == 0:
+            raise  # nothing recorded: nothing to save
+        for v in rec.values():
+            del v[keep:]
+        status, message = "interrupted", f"interrupted after t = {rec['time'][-1]:.6g} s"
     wall = _time.perf_counter() - start
 
     data = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
@@ -134,7 +143,7 @@ def simulate(problem: Problem, on_record: Callable[[float], None] | None = None)
         attrs={
             "group": law.group.name,
             "objective": law.objective,
-            "integrator": stepper.tableau.name,
+            "integrator": f"rkmk-{stepper.tableau.name}",  # RKMK on the named tableau
             "dt": float(problem.dt),
             "theorem": law.graph_check.theorem or "none",
         },

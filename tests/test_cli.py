@@ -1,8 +1,18 @@
-"""The console script answers --help and --version (the runner commands arrive with their issue)."""
+"""The command line: run / validate / check / plot, exit codes, and every kind of bad input.
 
+Bad input must give exit 2, exactly one line ``FILE:LINE: key.path: message`` on stderr, no
+traceback, and no trace file.
+"""
+
+import re
 import subprocess
 import sys
+from pathlib import Path
 
+import h5py
+import numpy as np
+import pytest
+import yaml
 from typer.testing import CliRunner
 
 from lcons import __version__
@@ -10,20 +20,303 @@ from lcons.cli import app
 
 runner = CliRunner()
 
+# A short objective II scenario; the line numbers below are asserted in the bad-input cases.
+BASE = """\
+name: cli-test
+group: SO3
+objective: 2
+agents:
+  count: 3
+  inertia: [0.23, 0.28, 0.35]
+  initial:
+    - {euler_deg: [20, 20, 20], omega_deg_s: [1, 1, 1]}
+    - {euler_deg: [30, 30, 30], omega_deg_s: [2, 2, 2]}
+    - {euler_deg: [50, 50, 50], omega_deg_s: [2, 2, 2]}
+graph:
+  kind: path
+controller: {Kp: 1.0, KD: 2.0}
+integrator: {method: rkmk4, dt: 0.01, t_final: 0.5}
+output: {every: 5}
+"""
 
-def test_version():
-    result = runner.invoke(app, ["--version"])
+TRACKING = """\
+name: cli-track
+group: SO3
+objective: 3
+agents:
+  inertia: [0.23, 0.28, 0.35]
+  initial:
+    - {euler_deg: [20, 20, 20]}
+    - {euler_deg: [30, 30, 30]}
+graph:
+  kind: edges
+  edges: [[r, 1], [1, 2]]
+controller: {Kp: 20.0, KD: 10.0}
+reference:
+  omega_deg_s: {kind: sinusoid, amplitude: [10, 10, 10], frequency_hz: [0.125], phase_deg: [0, 90, 0]}
+integrator: {dt: 0.01, t_final: 0.5}
+"""
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def write(tmp_path, text, name="s.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_version_and_help():
+    assert invoke("--version").stdout.strip() == f"lcons {__version__}"
+    result = invoke("--help")
     assert result.exit_code == 0
-    assert result.stdout.strip() == f"lcons {__version__}"
+    for command in ("run", "plot", "validate", "check"):
+        assert command in result.stdout
 
 
-def test_help():
-    result = runner.invoke(app, ["--help"])
-    assert result.exit_code == 0
-    assert "Lie groups" in result.stdout
-
-
-def test_installed_console_script_runs():
-    # through the interpreter's own entry point, as `lcons --version` would
+def test_console_script_is_installed_and_answers():
     out = subprocess.run([sys.executable, "-m", "lcons", "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == f"lcons {__version__}"
+
+
+# -- run ------------------------------------------------------------------------------------------
+
+
+def test_run_writes_a_complete_trace(tmp_path):
+    cfg = write(tmp_path, BASE)
+    out = tmp_path / "out"
+    result = invoke("run", cfg, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    assert "completed" in result.stdout and "final disagreement" in result.stdout and "wall" in result.stdout
+    with h5py.File(out / "trace.h5") as f:
+        assert f.attrs["status"] == "completed"
+        assert f["time"].shape == (11,) and f["time"][-1] == 0.5
+        assert f["agents/g"].shape == (11, 3, 3, 3)
+        for name in ("time", "agents/g", "agents/v", "agents/u", "metrics/coupling_residual", "graph/edges"):
+            assert "units" in f[name].attrs
+        assert f["agents/u"].attrs["units"] == "N m" and f["time"].attrs["units"] == "s"
+        assert f["agents/v"].compression == "gzip" and f["agents/v"].chunks is not None
+        assert f["agents/v"].dims[0][0].name == "/time"  # dimension scale on the time axis
+        for key in ("config", "lcons_version", "group", "objective", "integrator", "dt", "created", "wall_time_s", "numpy_version", "scipy_version", "host", "started_utc", "finished_utc"):
+            assert key in f.attrs, key
+        config = yaml.safe_load(f.attrs["config"])
+    assert config["integrator"] == {"method": "rkmk4", "dt": 0.01, "t_final": 0.5}
+    assert not list(out.glob(".*partial*"))
+
+
+def test_resolved_config_reproduces_the_run(tmp_path):
+    out1, out2 = tmp_path / "a", tmp_path / "b"
+    assert invoke("run", write(tmp_path, BASE), "-o", out1, "--set", "integrator.dt=0.02").exit_code == 0
+    with h5py.File(out1 / "trace.h5") as f:
+        resolved = f.attrs["config"]
+    assert invoke("run", write(tmp_path, resolved, "resolved.yaml"), "-o", out2).exit_code == 0
+    assert invoke("check", out2 / "trace.h5", out1 / "trace.h5", "--rtol", "0", "--atol", "0").exit_code == 0
+
+
+def test_set_overrides_are_parsed_as_yaml_and_validated(tmp_path):
+    cfg = write(tmp_path, BASE)
+    out = tmp_path / "o"
+    result = invoke("run", cfg, "-o", out, "--set", "controller.P=[1, 2, 3]", "--set", "output.every=1")
+    assert result.exit_code == 0, result.stderr
+    with h5py.File(out / "trace.h5") as f:
+        assert yaml.safe_load(f.attrs["config"])["controller"]["P"] == [1.0, 2.0, 3.0]
+        assert f["time"].shape == (51,)
+
+
+def test_existing_trace_is_not_overwritten_silently(tmp_path):
+    cfg = write(tmp_path, BASE)
+    out = tmp_path / "o"
+    assert invoke("run", cfg, "-o", out).exit_code == 0
+    before = (out / "trace.h5").read_bytes()
+    result = invoke("run", cfg, "-o", out)
+    assert result.exit_code == 2 and "--overwrite" in result.stderr
+    assert (out / "trace.h5").read_bytes() == before
+    assert invoke("run", cfg, "-o", out, "--overwrite").exit_code == 0
+
+
+def test_default_output_is_results_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write(tmp_path, BASE)
+    assert invoke("run", "s.yaml").exit_code == 0
+    assert (tmp_path / "results" / "cli-test" / "trace.h5").exists()
+    # plot with no argument takes the newest trace under results/
+    result = invoke("plot")
+    assert result.exit_code == 0, result.stderr
+    assert (tmp_path / "results" / "cli-test" / "metrics.png").exists()
+
+
+def test_diverged_run_exits_1_and_keeps_the_trace_marked(tmp_path):
+    cfg = write(tmp_path, BASE.replace("KD: 2.0", "KD: 10000.0").replace("dt: 0.01", "dt: 0.05").replace("t_final: 0.5", "t_final: 5.0"))
+    out = tmp_path / "o"
+    result = invoke("run", cfg, "-o", out, "--set", "output.every=1")
+    assert result.exit_code == 1
+    assert "diverged" in result.stdout and "t = " in result.stdout
+    with h5py.File(out / "trace.h5") as f:
+        assert f.attrs["status"] == "diverged"
+        assert 0 < f["time"][-1] < 5.0
+
+
+def test_tracking_run_and_validate(tmp_path):
+    cfg = write(tmp_path, TRACKING)
+    result = invoke("validate", cfg)
+    assert result.exit_code == 0, result.stderr
+    assert "Theorem 3" in result.stdout and "tau_L" in result.stdout and "S^3" in result.stdout
+    out = tmp_path / "o"
+    assert invoke("run", cfg, "-o", out).exit_code == 0
+    with h5py.File(out / "trace.h5") as f:
+        assert f["reference/g"].shape == (6, 3, 3) and f["reference/euler_deg"].shape == (6, 3)  # every 10th of 50 steps
+        assert f["graph/edges"][()].tolist() == [[0, 2], [1, 0]]
+
+
+def test_validate_reports_theorem_and_certified_set(tmp_path):
+    result = invoke("validate", write(tmp_path, BASE))
+    assert result.exit_code == 0
+    assert re.search(r"theorem\s+Theorem 2", result.stdout)
+    assert re.search(r"initial state in S\^2\s+yes", result.stdout)
+    far = BASE.replace("[50, 50, 50], omega_deg_s: [2, 2, 2]", "[170, 0, 0], omega_deg_s: [200, 2, 2]")
+    result = invoke("validate", write(tmp_path, far, "far.yaml"))
+    assert result.exit_code == 0 and re.search(r"initial state in S\^2\s+no", result.stdout)
+
+
+def test_graph_outside_the_theorems_warns_but_runs(tmp_path):
+    cfg = write(tmp_path, BASE.replace("kind: path", "kind: complete"))
+    result = invoke("run", cfg, "-o", tmp_path / "o")
+    assert result.exit_code == 0
+    assert "warning: no theorem of the paper covers this case" in result.stderr
+
+
+# -- check ----------------------------------------------------------------------------------------
+
+
+def test_check_equal_and_different(tmp_path):
+    cfg = write(tmp_path, BASE)
+    assert invoke("run", cfg, "-o", tmp_path / "a").exit_code == 0
+    assert invoke("run", cfg, "-o", tmp_path / "b", "--set", "controller.Kp=1.0001").exit_code == 0
+    same = invoke("check", tmp_path / "a" / "trace.h5", tmp_path / "a" / "trace.h5")
+    assert same.exit_code == 0 and "datasets agree" in same.stdout
+    diff = invoke("check", tmp_path / "b" / "trace.h5", tmp_path / "a" / "trace.h5")
+    assert diff.exit_code == 3
+    assert re.search(r"DIFF agents/v .*t = ", diff.stdout)
+    assert re.search(r"ok\s+time", diff.stdout)  # time is identical
+    loose = invoke("check", tmp_path / "b" / "trace.h5", tmp_path / "a" / "trace.h5", "--rtol", "1e-2", "--atol", "1e-3")
+    assert loose.exit_code == 0
+
+
+def test_check_missing_dataset_and_missing_file(tmp_path):
+    cfg = write(tmp_path, BASE)
+    assert invoke("run", cfg, "-o", tmp_path / "a").exit_code == 0
+    small = tmp_path / "small.h5"
+    with h5py.File(tmp_path / "a" / "trace.h5") as src, h5py.File(small, "w") as dst:
+        dst["time"] = src["time"][()]
+    result = invoke("check", small, tmp_path / "a" / "trace.h5")
+    assert result.exit_code == 3 and "missing from the trace" in result.stdout
+    result = invoke("check", tmp_path / "nope.h5", small)
+    assert result.exit_code == 2 and result.stderr.strip() == f"{tmp_path / 'nope.h5'}: no such file"
+
+
+def test_plot_formats(tmp_path):
+    cfg = write(tmp_path, TRACKING)
+    assert invoke("run", cfg, "-o", tmp_path / "o").exit_code == 0
+    result = invoke("plot", tmp_path / "o" / "trace.h5", "-o", tmp_path / "fig", "--format", "pdf")
+    assert result.exit_code == 0, result.stderr
+    names = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert names == ["attitude.pdf", "graph.pdf", "input.pdf", "metrics.pdf", "velocity.pdf"]
+    assert invoke("plot", tmp_path / "o" / "trace.h5", "--format", "bmp").exit_code == 2
+
+
+# -- bad input ------------------------------------------------------------------------------------
+
+BAD = {
+    # case: (edit of BASE as (old, new), expected line, expected path, message fragment)
+    "yaml syntax": (("graph:\n  kind: path", "graph:\n  kind: [path"), 13, "yaml", "syntax error"),
+    "unknown key": (("  kind: path", "  kind: path\n  colour: red"), 13, "graph.colour", "unknown key"),
+    "unknown top-level key": (("objective: 2", "objective: 2\nobjectve: 2"), 4, "objectve", "unknown key"),
+    "wrong type": (("Kp: 1.0", "Kp: one"), 13, "controller.Kp", "valid number"),
+    "objective out of range": (("objective: 2", "objective: 4"), 3, "objective", "1, 2 or 3"),
+    "dt zero": (("dt: 0.01", "dt: 0"), 14, "integrator.dt", "greater than 0"),
+    "dt negative": (("dt: 0.01", "dt: -0.01"), 14, "integrator.dt", "greater than 0"),
+    "t_final below dt": (("t_final: 0.5", "t_final: 0.001"), 14, "integrator.t_final", "shorter than dt"),
+    "inertia not positive definite": (("[0.23, 0.28, 0.35]", "[0.23, -0.28, 0.35]"), 6, "agents.inertia", "not positive definite"),
+    "inertia not symmetric": (("[0.23, 0.28, 0.35]", "[[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]"), 6, "agents.inertia", "not symmetric"),
+    "inertia wrong shape": (("[0.23, 0.28, 0.35]", "[0.23, 0.28]"), 6, "agents.inertia", "diagonal (3)"),
+    "euler vector length": (("[30, 30, 30], omega", "[30, 30], omega"), 9, "agents.initial[1].euler_deg", "needs 3 numbers"),
+    "P vector length": (("KD: 2.0}", "KD: 2.0, P: [1, 1]}"), 13, "controller.P", "needs 3 numbers"),
+    "count mismatch": (("count: 3", "count: 4"), 7, "agents.initial", "3 initial states for count: 4"),
+    "edge out of range": (("  kind: path", "  kind: edges\n  edges: [[1, 2], [2, 5]]"), 13, "graph.edges[1][1]", "out of range 1..3"),
+    "disconnected": (("  kind: path", "  kind: edges\n  edges: [[1, 2]]"), 11, "graph", "not connected"),
+    "reference for objective 2": (("output: {every: 5}", "output: {every: 5}\nreference: {euler_deg: [0, 0, 0]}"), 16, "reference", "objective 3"),
+    "reference node in an undirected graph": (("  kind: path", "  kind: edges\n  edges: [[r, 1], [1, 2], [2, 3]]"), 13, "graph.edges[0][0]", "'r' is not an agent"),
+    "duplicate key": (("objective: 2", "objective: 2\nobjective: 1"), 4, "yaml", "duplicate key"),
+    "directed for objective 2": (("  kind: path", "  kind: path\n  directed: true"), 13, "graph.directed", "objective 2 needs directed: false"),
+    "bad method": (("method: rkmk4", "method: rkmk9"), 14, "integrator.method", "unknown integration method"),
+    "bool for a number": (("every: 5", "every: true"), 15, "output.every", "valid integer"),
+}
+
+
+def assert_one_line_error(result, file, line, path, fragment):
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    err = result.stderr
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    expected = f"{file}:{line}: {path}: " if line is not None else f"{file}: "
+    assert err.startswith(expected), (err, expected)
+    assert fragment in err, err
+
+
+@pytest.mark.parametrize("case", BAD, ids=list(BAD))
+def test_bad_input_is_one_line_exit_2_and_no_trace(tmp_path, case):
+    (old, new), line, path, fragment = BAD[case]
+    assert old in BASE
+    cfg = write(tmp_path, BASE.replace(old, new, 1))
+    out = tmp_path / "out"
+    for command in (["run", cfg, "-o", out], ["validate", cfg]):
+        assert_one_line_error(invoke(*command), cfg, line, path, fragment)
+    assert not out.exists()
+
+
+def test_objective_3_without_reference(tmp_path):
+    text = TRACKING.replace("reference:\n  omega_deg_s: {kind: sinusoid, amplitude: [10, 10, 10], frequency_hz: [0.125], phase_deg: [0, 90, 0]}\n", "")
+    cfg = write(tmp_path, text)
+    assert_one_line_error(invoke("run", cfg, "-o", tmp_path / "o"), cfg, 3, "objective", "needs a `reference`")
+
+
+def test_objective_3_graph_not_reachable_from_reference(tmp_path):
+    cfg = write(tmp_path, TRACKING.replace("[[r, 1], [1, 2]]", "[[r, 1], [2, 1]]"))
+    assert_one_line_error(invoke("run", cfg, "-o", tmp_path / "o"), cfg, 9, "graph", "reachable from the reference")
+
+
+def test_missing_file(tmp_path):
+    missing = tmp_path / "nope.yaml"
+    assert_one_line_error(invoke("run", missing), missing, None, None, "no such file")
+
+
+def test_missing_required_key(tmp_path):
+    cfg = write(tmp_path, BASE.replace("controller: {Kp: 1.0, KD: 2.0}\n", ""))
+    assert_one_line_error(invoke("run", cfg), cfg, 1, "controller", "required key is missing")
+
+
+@pytest.mark.parametrize(
+    "assignment, path, fragment",
+    [
+        ("integrator.dtt=0.1", "integrator.dtt", "no such key"),
+        ("controller.gain=1", "controller.gain", "no such key"),
+        ("integrator.dt=-1", "integrator.dt", "greater than 0"),
+        ("integrator.dt", "integrator.dt", "expected key.path=value"),
+        ("agents.initial.7.euler_deg=[0, 0, 0]", "agents.initial.7.euler_deg", "out of range"),
+    ],
+)
+def test_bad_set_overrides(tmp_path, assignment, path, fragment):
+    cfg = write(tmp_path, BASE)
+    result = invoke("run", cfg, "-o", tmp_path / "o", "--set", assignment)
+    assert result.exit_code == 2 and result.stderr.count("\n") == 1
+    assert result.stderr.startswith(f"{cfg}: --set {path}") or result.stderr.startswith(f"{cfg}: --set {path.replace('.7', '[7]')}"), result.stderr
+    assert fragment in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_real_console_script_prints_no_traceback(tmp_path):
+    cfg = write(tmp_path, BASE.replace("Kp: 1.0", "Kp: -1.0"))
+    out = subprocess.run([sys.executable, "-m", "lcons", "run", str(cfg)], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [f"{cfg}:13: controller.Kp: input should be greater than 0 (got -1.0)"]

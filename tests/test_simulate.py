@@ -32,7 +32,7 @@ def test_a_stable_run_completes(rng):
     g0 = SO3.exp(0.3 * rng.normal(size=(3, 3)))
     result = simulate(Problem(law(2.0), g0, np.zeros((3, 3)), dt=0.01, t_final=1.0, record_every=7))
     assert result.status == "completed" and result["time"][-1] == 1.0
-    assert result.wall_time_s > 0 and result.attrs["integrator"] == "rk4"
+    assert result.wall_time_s > 0 and result.attrs["integrator"] == "rkmk-rk4"
 
 
 def test_initial_state_is_checked(rng):

@@ -1,0 +1,191 @@
+"""Figures of a trace, like the paper's: per-component panels, one line per agent, reference dashed.
+
+Each function takes a :class:`lcons.trace.Trace` and returns a matplotlib figure; ``plot_trace``
+writes them all. Rendering is headless (Agg) and sized for a two-column paper (3.5 in wide).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import networkx as nx  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..trace import Trace  # noqa: E402
+
+#: more agents than this are not drawn one line each: the first MAX_LINES are, and the title says so
+MAX_LINES = 12
+#: graphs with more nodes than this are not drawn
+MAX_GRAPH_NODES = 200
+
+STYLE = {
+    "font.size": 8,
+    "axes.labelsize": 8,
+    "axes.titlesize": 8,
+    "legend.fontsize": 7,
+    "xtick.labelsize": 7,
+    "ytick.labelsize": 7,
+    "lines.linewidth": 1.0,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "savefig.bbox": "tight",
+    "savefig.dpi": 300,
+}
+
+
+def _is_so3(trace: Trace) -> bool:
+    return trace.attrs.get("group") == "SO3"
+
+
+def _agents_shown(n: int) -> tuple[int, str]:
+    shown = min(n, MAX_LINES)
+    return shown, "" if shown == n else f" (first {shown} of {n} agents)"
+
+
+def _component_panels(trace: Trace, key: str, labels: list[str], unit: str, scale: float, title: str, reference: str | None):
+    data = trace[key] * scale
+    t = trace["time"]
+    n = data.shape[1]
+    shown, note = _agents_shown(n)
+    m = data.shape[2]
+    fig, axes = plt.subplots(m, 1, sharex=True, figsize=(3.5, 1.15 * m + 0.5), squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k in range(m):
+        ax = axes[k, 0]
+        for i in range(shown):
+            ax.plot(t, data[:, i, k], color=colors[i % len(colors)], label=f"agent {i + 1}")
+        if reference is not None and reference in trace:
+            ax.plot(t, trace[reference][:, k] * scale, "k--", label="reference")
+        ax.set_ylabel(f"{labels[k]} [{unit}]")
+    axes[-1, 0].set_xlabel("time [s]")
+    axes[0, 0].set_title(title + note)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=min(len(names), 5), bbox_to_anchor=(0.5, 1.0), frameon=False)
+    fig.align_ylabels(axes[:, 0])
+    return fig
+
+
+def attitude_figure(trace: Trace):
+    """Euler angles (SO(3)) or positions (R^n) against time."""
+    if _is_so3(trace):
+        return _component_panels(trace, "agents/euler_deg", ["$\\phi$", "$\\theta$", "$\\psi$"], "deg", 1.0,
+                                 "Euler angles (ZYX)", "reference/euler_deg")
+    m = trace["agents/v"].shape[2]
+    pos = np.asarray(trace["agents/g"])[..., :-1, -1]
+    view = Trace(trace.path, {"time": trace["time"], "agents/x": pos, **(
+        {"reference/x": np.asarray(trace["reference/g"])[..., :-1, -1]} if "reference/g" in trace else {})}, {}, trace.attrs)
+    return _component_panels(view, "agents/x", [f"$x_{k + 1}$" for k in range(m)], trace.units.get("agents/g", "1"), 1.0,
+                             "Positions", "reference/x")
+
+
+def velocity_figure(trace: Trace):
+    """Body angular velocities (SO(3), deg/s) or velocities (R^n)."""
+    if _is_so3(trace):
+        return _component_panels(trace, "agents/v", ["$\\omega_1$", "$\\omega_2$", "$\\omega_3$"], "deg/s", np.rad2deg(1.0),
+                                 "Body angular velocities", "reference/v")
+    m = trace["agents/v"].shape[2]
+    return _component_panels(trace, "agents/v", [f"$v_{k + 1}$" for k in range(m)], trace.units["agents/v"], 1.0,
+                             "Velocities", "reference/v")
+
+
+def input_figure(trace: Trace):
+    """Control inputs (torques on SO(3), N m)."""
+    m = trace["agents/u"].shape[2]
+    names = ["$u_1$", "$u_2$", "$u_3$"] if m == 3 else [f"$u_{k + 1}$" for k in range(m)]
+    return _component_panels(trace, "agents/u", names, trace.units["agents/u"], 1.0,
+                             "Control torques" if _is_so3(trace) else "Control inputs", None)
+
+
+def _positive(x: np.ndarray) -> np.ndarray:
+    """Values for a log axis: exact zeros (and negatives from round-off) are left out."""
+    x = np.asarray(x, dtype=float)
+    return np.where(x > 0, x, np.nan)
+
+
+def metrics_figure(trace: Trace):
+    """Disagreement and Lyapunov function on log scales, and objective II's coupling residual."""
+    t = trace["time"]
+    panels = ["disagreement", "lyapunov"] + (["residual"] if "metrics/coupling_residual" in trace else [])
+    fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(3.5, 1.3 * len(panels) + 0.4), squeeze=False)
+    ax = axes[0, 0]
+    if _is_so3(trace):
+        ax.semilogy(t, _positive(np.rad2deg(trace["metrics/disagreement"])), "k")
+        ax.set_ylabel("max edge distance [deg]")
+    else:
+        ax.semilogy(t, _positive(trace["metrics/disagreement"]), "k")
+        ax.set_ylabel("max edge distance")
+    ax.set_title("Disagreement and Lyapunov function")
+    ax = axes[1, 0]
+    objective = int(trace.attrs.get("objective", 0))
+    unit = trace.units.get("metrics/lyapunov", "1")
+    if "metrics/lyapunov_agent" in trace:
+        per_agent = trace["metrics/lyapunov_agent"]
+        shown, _ = _agents_shown(per_agent.shape[1])
+        for i in range(shown):
+            ax.semilogy(t, _positive(per_agent[:, i]), lw=0.8, label=f"$V_2$ agent {i + 1}")
+    ax.semilogy(t, _positive(trace["metrics/lyapunov"]), "k", label="$V_1$" if objective == 1 else "$\\sum V_2$")
+    ax.set_ylabel(f"Lyapunov [{unit}]")
+    ax.legend(loc="upper right", ncol=2)
+    if "residual" in panels:
+        ax = axes[2, 0]
+        ax.semilogy(t, _positive(trace["metrics/coupling_residual"]), "k")
+        ax.set_ylabel(f"$\\|Mv' - b\\|$ [{trace.units['metrics/coupling_residual']}]")
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.align_ylabels(axes[:, 0])
+    return fig
+
+
+def graph_figure(trace: Trace):
+    """The communication graph, agents numbered from 1, the reference as ``r``; None if too large."""
+    edges = np.asarray(trace["graph/edges"])
+    n = trace["agents/v"].shape[1]
+    directed = "reference/g" in trace
+    if n + directed > MAX_GRAPH_NODES:
+        return None
+    G = nx.DiGraph() if directed else nx.Graph()
+    G.add_nodes_from(range(n + (1 if directed else 0)))
+    G.add_edges_from((int(j), int(i)) for i, j in edges)  # arcs point along the information flow
+    root = n if directed else 0
+    depth = nx.single_source_shortest_path_length(G.to_undirected() if directed else G, root)
+    for v in G.nodes:
+        G.nodes[v]["layer"] = depth.get(v, max(depth.values()) + 1)
+    pos = nx.multipartite_layout(G, subset_key="layer", align="horizontal")
+    pos = {v: (x, -y) for v, (x, y) in pos.items()}  # root on top
+    labels = {v: ("r" if directed and v == n else str(v + 1)) for v in G.nodes}
+    fig, ax = plt.subplots(figsize=(3.0, 2.4))
+    colors = ["0.85" if labels[v] == "r" else "white" for v in G.nodes]
+    nx.draw_networkx(G, pos, ax=ax, labels=labels, node_color=colors, edgecolors="k", node_size=320, font_size=8,
+                     arrows=directed, arrowsize=10)
+    ax.set_title("Communication graph" + (" (r: reference)" if directed else ""))
+    ax.axis("off")
+    return fig
+
+
+FIGURES = {
+    "attitude": attitude_figure,
+    "velocity": velocity_figure,
+    "input": input_figure,
+    "metrics": metrics_figure,
+    "graph": graph_figure,
+}
+
+
+def plot_trace(trace: Trace, out_dir: Path, fmt: str = "png") -> list[Path]:
+    """Write every figure of ``trace`` into ``out_dir`` as ``<name>.<fmt>``; return the paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    with plt.rc_context(STYLE):
+        for name, make in FIGURES.items():
+            fig = make(trace)
+            if fig is None:
+                continue
+            path = out_dir / f"{name}.{fmt}"
+            fig.savefig(path, format=fmt)
+            plt.close(fig)
+            written.append(path)
+    return written

@@ -1,0 +1,197 @@
+"""Running a scenario end to end: build, simulate, write the trace with its run record, summarise.
+
+This is the library behind ``lcons run`` and ``lcons validate``; the command line only parses
+arguments and prints.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import platform
+import socket
+import subprocess
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .groups.so3 import SO3Group
+from .objectives import ConsensusLaw
+from .scenario import BuiltScenario
+from .simulate import SimulationResult, simulate
+from .trace import write_trace
+
+#: agreement threshold the run summary reports the settling time for
+AGREEMENT_DEG = 0.1
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def git_commit() -> str | None:
+    """The commit of the lcons source tree, ``-dirty`` if it has local changes; None if unknown."""
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no", "--", "."],
+            capture_output=True, text=True, timeout=5,
+        )
+        return head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def default_output_dir(built: BuiltScenario, root: Path = Path("results")) -> Path:
+    return root / built.scenario.name
+
+
+@dataclass
+class RunSummary:
+    """What ``lcons run`` prints at the end."""
+
+    status: str
+    message: str
+    final_disagreement: float  #: rad (SO(3)) or the group's unit
+    settle_time: float | None  #: first time after which disagreement stays below AGREEMENT_DEG
+    wall_time_s: float
+    trace: Path
+    angular: bool
+
+    def lines(self) -> list[str]:
+        if self.angular:
+            final = f"{np.rad2deg(self.final_disagreement):.3g} deg"
+            settle = f"within {AGREEMENT_DEG:g} deg from t = {self.settle_time:.3g} s" if self.settle_time is not None else f"never within {AGREEMENT_DEG:g} deg"
+        else:
+            final = f"{self.final_disagreement:.3g}"
+            settle = f"within {np.deg2rad(AGREEMENT_DEG):.3g} from t = {self.settle_time:.3g} s" if self.settle_time is not None else "never settled"
+        return [
+            f"{self.status}: {self.message}",
+            f"final disagreement {final}; {settle}",
+            f"integration {self.wall_time_s:.2f} s wall; trace {self.trace}",
+        ]
+
+
+def settle_time(time: np.ndarray, disagreement: np.ndarray, threshold: float) -> float | None:
+    """First recorded time from which ``disagreement`` stays below ``threshold`` to the end."""
+    above = np.flatnonzero(~(disagreement < threshold))
+    if above.size == 0:
+        return float(time[0])
+    if above[-1] == len(time) - 1:
+        return None
+    return float(time[above[-1] + 1])
+
+
+def run_record(built: BuiltScenario, result: SimulationResult, started: str, finished: str, scenario_file: str) -> dict:
+    """Root attributes of the trace (SPEC section 6 plus provenance)."""
+    import h5py
+    import scipy
+
+    return {
+        "config": built.resolved_yaml,
+        "scenario_file": scenario_file,
+        "name": built.scenario.name,
+        "lcons_version": __version__,
+        "group": result.attrs["group"],
+        "objective": int(result.attrs["objective"]),
+        "integrator": result.attrs["integrator"],
+        "dt": float(result.attrs["dt"]),
+        "theorem": result.attrs["theorem"],
+        "created": started,
+        "started_utc": started,
+        "finished_utc": finished,
+        "git_commit": git_commit(),
+        "python_version": platform.python_version(),
+        "numpy_version": np.__version__,
+        "scipy_version": scipy.__version__,
+        "h5py_version": h5py.__version__,
+        "host": socket.gethostname(),
+        "wall_time_s": float(result.wall_time_s),
+        "status": result.status,
+        "message": result.message,
+    }
+
+
+def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Callable[[float], None] | None = None) -> RunSummary:
+    """Simulate ``built`` and write ``out_dir/trace.h5``; the trace is complete or absent."""
+    started = _utc_now()
+    result = simulate(built.problem, on_record=on_record)
+    finished = _utc_now()
+    path = write_trace(out_dir / "trace.h5", result.datasets, result.units, run_record(built, result, started, finished, scenario_file))
+    law = built.problem.law
+    angular = isinstance(law.group, SO3Group)
+    d = result["metrics/disagreement"]
+    threshold = np.deg2rad(AGREEMENT_DEG)
+    return RunSummary(
+        status=result.status,
+        message=result.message,
+        final_disagreement=float(d[-1]),
+        settle_time=settle_time(result["time"], d, threshold),
+        wall_time_s=result.wall_time_s,
+        trace=path,
+        angular=angular,
+    )
+
+
+# -- validate: the theorem conditions -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Whether an initial condition lies in the paper's certified set ``S^1``, ``S^2`` or ``S^3``."""
+
+    set_name: str
+    value: float  #: the Lyapunov quantity at t = 0 (the largest one for S^2, S^3)
+    bound: float
+    inside: bool
+    detail: str
+
+
+def certificate(law: ConsensusLaw, g0: np.ndarray, v0: np.ndarray) -> Certificate:
+    """``S^1``: ``V1(0) <= Kp/2 tau_L``; ``S^2``/``S^3``: ``Kp Psi_ij + 1/2 alpha_i sigma_i.I sigma_i <= tau_L`` per edge."""
+    from .integrators.rkmk import State
+
+    tau = law.psi.tau_L
+    ref = law.reference
+    state = State(g0, v0, None if ref is None else ref.g0)
+    if law.objective == 1:
+        V1 = float(law.evaluate(0.0, state).lyapunov)
+        bound = 0.5 * law.gains.Kp * tau
+        return Certificate("S^1", V1, bound, V1 <= bound, "V1(0) against Kp tau_L / 2")
+    g_nodes, v_nodes = law.nodes(0.0, state)
+    pairs = law.kernel.pairs(g_nodes, v_nodes)
+    _, sigma = law.sigma(pairs)
+    per_edge = law.gains.Kp * law.kernel.potential(pairs) + law.agents.kinetic_energy(sigma)[law.graph.receiver]
+    k = int(np.argmax(per_edge))
+    i, j = int(law.graph.receiver[k]), int(law.graph.sender[k])
+    who = "r" if j == law.agents.n else str(j + 1)
+    value = float(per_edge[k])
+    name = "S^2" if law.objective == 2 else "S^3"
+    return Certificate(name, value, tau, value <= tau, f"largest on edge {i + 1} <- {who}, against tau_L")
+
+
+def validation_rows(built: BuiltScenario) -> list[tuple[str, str]]:
+    """The rows ``lcons validate`` prints: graph, theorem, tau_L, certified set."""
+    law = built.problem.law
+    check = law.graph_check
+    kind = "directed" if check.directed else "undirected"
+    shape = ("out-tree" if check.directed else "tree") if check.tree else ("DAG" if check.directed and check.acyclic else "graph")
+    cert = certificate(law, built.problem.g0, built.problem.v0)
+    rows = [
+        ("scenario", f"{built.scenario.name} (objective {law.objective}, {law.group.name}, {law.agents.n} agents)"),
+        ("graph", f"{kind} {shape}, {law.graph.n_edges // (1 if check.directed else 2)} edges, "
+                  f"{'connected' if check.connected else 'not connected'}; in-degrees {list(check.in_degrees)}"),
+        ("theorem", check.theorem or f"none ({'; '.join(check.problems)})"),
+        ("tau_L", f"{law.psi.tau_L:.6g}"),
+        (f"initial state in {cert.set_name}", f"{'yes' if cert.inside else 'no'}: {cert.value:.6g} <= {cert.bound:.6g} ({cert.detail})"
+         if cert.inside else f"no: {cert.value:.6g} > {cert.bound:.6g} ({cert.detail})"),
+        ("integrator", f"{built.problem.method}, dt = {built.problem.dt:g} s, t_final = {built.problem.t_final:g} s, "
+                       f"record every {built.problem.record_every} steps"),
+    ]
+    return rows
+

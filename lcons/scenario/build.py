@@ -1,0 +1,369 @@
+"""From a scenario file to a runnable :class:`lcons.simulate.Problem`, checking what the schema cannot.
+
+Scenario units are the user's (degrees, deg/s, agents numbered from 1, the reference ``"r"``);
+everything built here is SI and 0-based. Every rejection is a :class:`ScenarioError` pointing
+at the offending key's line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydantic import ValidationError
+
+from .. import graphs as gb
+from ..error_functions import QuadraticErrorRn, TraceErrorSO3
+from ..graphs import CommunicationGraph
+from ..groups import SO3, Rn, matrix_from_euler_deg
+from ..groups.base import MatrixLieGroup
+from ..integrators.tableau import get_tableau
+from ..mechanics import Agents
+from ..objectives import LAWS, Gains
+from ..reference import ConstantVelocity, Reference, SinusoidVelocity, VelocityProfile
+from ..simulate import Problem
+from .schema import Scenario, schema_has_path
+from .source import ScenarioError, Source, apply_override, load_source
+
+
+@dataclass
+class BuiltScenario:
+    """A validated scenario, its problem, and what a user should know before running it."""
+
+    scenario: Scenario
+    problem: Problem
+    warnings: list[str]
+    source: Source
+
+    @property
+    def resolved_yaml(self) -> str:
+        """The scenario with defaults and overrides filled in (what the trace records)."""
+        return resolved_yaml(self.scenario)
+
+
+class _CompactDumper(yaml.SafeDumper):
+    """Lists without mappings inside are written inline (``[20.0, 20.0, 20.0]``), as people write them."""
+
+
+def _represent_list(dumper, data):
+    flow = not any(isinstance(x, dict) for x in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_CompactDumper.add_representer(list, _represent_list)
+
+
+def resolved_yaml(scenario: Scenario) -> str:
+    """The validated scenario with every default filled in, as YAML that ``lcons run`` accepts."""
+    data = scenario.model_dump(mode="json", exclude_none=True)
+    return yaml.dump(data, Dumper=_CompactDumper, sort_keys=False, width=100, allow_unicode=True)
+
+
+def _clean_loc(data, loc: tuple) -> tuple:
+    """The real key path of a pydantic error location (without the union and tag names it adds)."""
+    out, node = [], data
+    for i, part in enumerate(loc):
+        if isinstance(node, dict) and isinstance(part, str):
+            if part in node:
+                out.append(part)
+                node = node[part]
+            elif i == len(loc) - 1:  # a missing or an unknown key
+                out.append(part)
+        elif isinstance(node, list) and isinstance(part, int) and part < len(node):
+            out.append(part)
+            node = node[part]
+    return tuple(out)
+
+
+def _message(err: dict) -> str:
+    kind, msg = err["type"], err["msg"]
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "missing":
+        return "required key is missing"
+    if "input" in err and kind not in ("missing",):
+        shown = repr(err["input"])
+        if len(shown) > 40:
+            shown = shown[:37] + "..."
+        return f"{msg[0].lower()}{msg[1:]} (got {shown})"
+    return msg
+
+
+def validate(source: Source) -> Scenario:
+    """Schema validation, errors mapped to file lines."""
+    try:
+        return Scenario.model_validate(source.data)
+    except ValidationError as exc:
+        errors = exc.errors()
+        # Report the most specific error: the one with the deepest real location.
+        cleaned = [(_clean_loc(source.data, tuple(e["loc"])), e) for e in errors]
+        loc, err = max(cleaned, key=lambda c: len(c[0]))
+        error = source.error(loc, _message(err))
+        if len(errors) > 1:
+            error.message += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
+        raise error from None
+
+
+def load_scenario(path: str | Path, overrides: list[str] = ()) -> BuiltScenario:
+    """Read, override, validate and build ``path``; raises :class:`ScenarioError`."""
+    source = load_source(path)
+    for assignment in overrides:
+        apply_override(source, assignment, schema_has_path)
+    return build(source)
+
+
+# -- building --------------------------------------------------------------------------------
+
+
+def _vector(source: Source, loc: tuple, value, length: int, what: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (length,):
+        raise source.error(loc, f"{what} needs {length} numbers, got {len(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise source.error(loc, f"{what} must be finite")
+    return arr
+
+
+def _group(s: Scenario, source: Source) -> MatrixLieGroup:
+    if s.group == "SO3":
+        if s.dimension not in (None, 3):
+            raise source.error(("dimension",), "SO3 has dimension 3; leave the key out")
+        return SO3
+    if s.dimension is None:
+        raise source.error(("group",), "group Rn needs `dimension: n`")
+    return Rn(s.dimension)
+
+
+def _agent_count(s: Scenario, source: Source) -> int:
+    initial = s.agents.initial
+    if isinstance(initial, list):
+        if s.agents.count is not None and s.agents.count != len(initial):
+            raise source.error(
+                ("agents", "initial"), f"{len(initial)} initial states for count: {s.agents.count}"
+            )
+        if not initial:
+            raise source.error(("agents", "initial"), "at least one agent is needed")
+        return len(initial)
+    if s.agents.count is None:
+        raise source.error(("agents", "count"), "random initial states need agents.count")
+    return s.agents.count
+
+
+def _inertia(s: Scenario, source: Source, n: int, m: int) -> np.ndarray:
+    """``(n, m, m)`` inertia; an ``m x m`` nested list is one shared matrix, even when ``n = m``."""
+    loc = ("agents", "inertia")
+    try:
+        raw = np.asarray(s.agents.inertia, dtype=float)
+    except (TypeError, ValueError):
+        raise source.error(loc, "inertia must be numbers: a diagonal, a matrix, or one per agent") from None
+    if raw.shape == (m,):
+        I, per_agent = np.broadcast_to(np.diag(raw), (n, m, m)), False
+    elif raw.shape == (m, m):
+        I, per_agent = np.broadcast_to(raw, (n, m, m)), False
+    elif raw.shape == (n, m):
+        I, per_agent = raw[:, :, None] * np.eye(m), True
+    elif raw.shape == (n, m, m):
+        I, per_agent = raw, True
+    else:
+        raise source.error(
+            loc, f"inertia must be a diagonal ({m}), a {m}x{m} matrix, or {n} of either; got shape {list(raw.shape)}"
+        )
+    for k in range(n if per_agent else 1):
+        where, whose = (loc + (k,), f" of agent {k + 1}") if per_agent else (loc, "")
+        Ik = I[k]
+        if not np.all(np.isfinite(Ik)):
+            raise source.error(where, f"inertia{whose} must be finite")
+        if np.max(np.abs(Ik - Ik.T)) > 1e-12 * np.max(np.abs(Ik)):
+            raise source.error(where, f"inertia{whose} is not symmetric")
+        if np.linalg.eigvalsh(Ik)[0] <= 0:
+            raise source.error(where, f"inertia{whose} is not positive definite")
+    return np.ascontiguousarray(I)
+
+
+def _alpha(s: Scenario, source: Source, n: int) -> np.ndarray:
+    a = s.agents.alpha
+    arr = np.full(n, float(a)) if isinstance(a, float) else np.asarray(a, dtype=float)
+    if arr.shape != (n,):
+        raise source.error(("agents", "alpha"), f"alpha needs one number or {n} (one per agent), got {len(a)}")
+    if np.any(~np.isfinite(arr)) or np.any(arr <= 0):
+        raise source.error(("agents", "alpha"), "alpha must be positive")
+    return arr
+
+
+def _initial_states(s: Scenario, source: Source, G: MatrixLieGroup, n: int):
+    init = s.agents.initial
+    m = G.dim
+    so3 = s.group == "SO3"
+    if not isinstance(init, list):
+        r = init.random
+        where = ("agents", "initial", "random")
+        if so3 and (r.max_position is not None or r.max_velocity):
+            raise source.error(where, "SO3 takes max_angle_deg and max_omega_deg_s")
+        if not so3 and (r.max_angle_deg is not None or r.max_omega_deg_s):
+            raise source.error(where, "Rn takes max_position and max_velocity")
+        rng = np.random.default_rng(r.seed)
+        if so3:  # uniform axes, angles uniform in [0, max_angle_deg]
+            axes = rng.normal(size=(n, m))
+            axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+            angles = np.deg2rad(60.0 if r.max_angle_deg is None else r.max_angle_deg) * rng.uniform(0, 1, n)
+            return SO3.exp(axes * angles[:, None]), np.deg2rad(r.max_omega_deg_s) * rng.uniform(-1, 1, (n, m))
+        x = (1.0 if r.max_position is None else r.max_position) * rng.uniform(-1, 1, (n, m))
+        return G.exp(x), r.max_velocity * rng.uniform(-1, 1, (n, m))
+    gs, vs = [], []
+    for k, st in enumerate(init):
+        loc = ("agents", "initial", k)
+        if so3:
+            if st.position is not None or st.velocity is not None:
+                raise source.error(loc, "SO3 initial states are euler_deg and omega_deg_s")
+            if st.euler_deg is None:
+                raise source.error(loc + ("euler_deg",), "required key is missing")
+            eul = _vector(source, loc + ("euler_deg",), st.euler_deg, 3, "euler_deg")
+            om = np.zeros(3) if st.omega_deg_s is None else _vector(source, loc + ("omega_deg_s",), st.omega_deg_s, 3, "omega_deg_s")
+            gs.append(matrix_from_euler_deg(eul))
+            vs.append(np.deg2rad(om))
+        else:
+            if st.euler_deg is not None or st.omega_deg_s is not None:
+                raise source.error(loc, "Rn initial states are position and velocity")
+            if st.position is None:
+                raise source.error(loc + ("position",), "required key is missing")
+            x = _vector(source, loc + ("position",), st.position, m, "position")
+            vel = np.zeros(m) if st.velocity is None else _vector(source, loc + ("velocity",), st.velocity, m, "velocity")
+            gs.append(G.exp(x))
+            vs.append(vel)
+    return np.stack(gs), np.stack(vs)
+
+
+def _node(source: Source, loc: tuple, value, n: int, allow_reference: bool) -> int:
+    if isinstance(value, str):
+        if value == "r" and allow_reference:
+            return n
+        hint = ' (the reference "r" is for objective 3)' if value == "r" else ""
+        raise source.error(loc, f"{value!r} is not an agent number 1..{n}{hint}")
+    if not 1 <= value <= n:
+        raise source.error(loc, f"agent {value} is out of range 1..{n}")
+    return value - 1
+
+
+def _graph(s: Scenario, source: Source, n: int) -> CommunicationGraph:
+    spec = s.graph
+    want_directed = s.objective == 3
+    directed = want_directed if spec.directed is None else spec.directed
+    if directed != want_directed:
+        need = "directed: true" if want_directed else "directed: false"
+        raise source.error(("graph", "directed"), f"objective {s.objective} needs {need}")
+    if spec.kind != "edges" and spec.edges is not None:
+        raise source.error(("graph", "edges"), "edges is for kind: edges")
+    if spec.kind != "random_tree" and spec.seed is not None:
+        raise source.error(("graph", "seed"), "seed is for kind: random_tree")
+    if spec.kind == "path":
+        return gb.path(n, directed)
+    if spec.kind == "star":
+        if spec.center > n:
+            raise source.error(("graph", "center"), f"agent {spec.center} is out of range 1..{n}")
+        return gb.star(n, spec.center - 1, directed)
+    if spec.kind == "complete":
+        if directed:
+            raise source.error(("graph", "kind"), "a complete graph is undirected; objective 3 needs an out-tree")
+        return gb.complete(n)
+    if spec.kind == "random_tree":
+        if spec.seed is None:
+            raise source.error(("graph", "seed"), "random_tree needs a seed")
+        return gb.random_tree(n, spec.seed, directed)
+    if not spec.edges:
+        raise source.error(("graph", "edges"), "kind: edges needs a list of edges [a, b]")
+    pairs = []
+    for k, e in enumerate(spec.edges):
+        loc = ("graph", "edges", k)
+        if len(e) != 2:
+            raise source.error(loc, f"an edge is a pair [a, b], got {len(e)} entries")
+        a = _node(source, loc + (0,), e[0], n, directed)
+        b = _node(source, loc + (1,), e[1], n, False)
+        if a == b:
+            raise source.error(loc, "an agent cannot be its own neighbour")
+        pairs.append((a, b))
+    seen = set()
+    for k, (a, b) in enumerate(pairs):
+        key = (a, b) if directed else frozenset((a, b))
+        if key in seen:
+            raise source.error(("graph", "edges", k), "repeated edge")
+        seen.add(key)
+    return CommunicationGraph.directed_from_arcs(n, pairs) if directed else CommunicationGraph.undirected(n, pairs)
+
+
+def _profile(source: Source, loc: tuple, spec, m: int, degrees: bool) -> VelocityProfile:
+    scale = np.deg2rad(1.0) if degrees else 1.0
+    if spec.kind == "constant":
+        return ConstantVelocity(scale * _vector(source, loc + ("value",), spec.value, m, "value"))
+
+    def vec(key, value):
+        arr = np.asarray(value, dtype=float)
+        if arr.size == 1:
+            arr = np.full(m, float(arr.reshape(-1)[0]))
+        return _vector(source, loc + (key,), arr.tolist(), m, key)
+
+    amplitude = scale * vec("amplitude", spec.amplitude)
+    frequency = vec("frequency_hz", spec.frequency_hz)
+    phase = np.deg2rad(vec("phase_deg", spec.phase_deg if spec.phase_deg is not None else [0.0]))
+    return SinusoidVelocity(amplitude, frequency, phase)
+
+
+def _reference(s: Scenario, source: Source, G: MatrixLieGroup) -> Reference | None:
+    if s.objective != 3:
+        if s.reference is not None:
+            raise source.error(("reference",), f"a reference is for objective 3, not objective {s.objective}")
+        return None
+    if s.reference is None:
+        raise source.error(("objective",), "objective 3 needs a `reference` (initial element and velocity)")
+    r = s.reference
+    if s.group == "SO3":
+        if r.position is not None or r.velocity is not None:
+            raise source.error(("reference",), "an SO3 reference is euler_deg and omega_deg_s")
+        eul = np.zeros(3) if r.euler_deg is None else _vector(source, ("reference", "euler_deg"), r.euler_deg, 3, "euler_deg")
+        if r.omega_deg_s is None:
+            raise source.error(("reference", "omega_deg_s"), "required key is missing")
+        return Reference(matrix_from_euler_deg(eul), _profile(source, ("reference", "omega_deg_s"), r.omega_deg_s, 3, True))
+    if r.euler_deg is not None or r.omega_deg_s is not None:
+        raise source.error(("reference",), "an Rn reference is position and velocity")
+    x = np.zeros(G.dim) if r.position is None else _vector(source, ("reference", "position"), r.position, G.dim, "position")
+    if r.velocity is None:
+        raise source.error(("reference", "velocity"), "required key is missing")
+    return Reference(G.exp(x), _profile(source, ("reference", "velocity"), r.velocity, G.dim, False))
+
+
+def build(source: Source) -> BuiltScenario:
+    """Validate ``source`` and build its problem; raises :class:`ScenarioError`."""
+    s = validate(source)
+    G = _group(s, source)
+    m = G.dim
+    n = _agent_count(s, source)
+    agents = Agents.build(G, n, _inertia(s, source, n, m), _alpha(s, source, n))
+    g0, v0 = _initial_states(s, source, G, n)
+    graph = _graph(s, source, n)
+    check = graph.check(s.objective)
+    if not check.runnable:
+        raise source.error(("graph",), "; ".join(check.problems))
+    c = s.controller
+    P = np.ones(m) if c.P is None else _vector(source, ("controller", "P"), c.P, m, "P")
+    if np.any(P <= 0):
+        raise source.error(("controller", "P"), "P must be positive")
+    psi = TraceErrorSO3(P) if s.group == "SO3" else QuadraticErrorRn(G, P)
+    try:
+        gains = Gains.build(m, c.Kp, c.KD, c.R_diss)
+    except ValueError as exc:
+        raise source.error(("controller", "R_diss"), str(exc)) from None
+    reference = _reference(s, source, G)
+    integ = s.integrator
+    try:
+        method = get_tableau(integ.method).name
+    except KeyError as exc:
+        raise source.error(("integrator", "method"), exc.args[0]) from None
+    if integ.t_final < integ.dt:
+        raise source.error(("integrator", "t_final"), f"t_final ({integ.t_final:g} s) is shorter than dt ({integ.dt:g} s)")
+    law = LAWS[s.objective](agents, graph, psi, gains, reference)
+    warnings = []
+    if check.theorem is None:
+        warnings.append(f"no theorem of the paper covers this case: {'; '.join(check.problems)}")
+    problem = Problem(law, g0, v0, method=method, dt=integ.dt, t_final=integ.t_final, record_every=s.output.every)
+    return BuiltScenario(scenario=s, problem=problem, warnings=warnings, source=source)

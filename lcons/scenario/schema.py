@@ -1,0 +1,136 @@
+"""The scenario schema: strict pydantic models, unknown keys rejected, units in the key names.
+
+Structure and types are checked here; what depends on several keys at once (vector lengths per
+group, agent counts, graph structure) is checked while building (``lcons.scenario.build``).
+Every key, with its unit and default, is listed in ``docs/scenario.md``.
+"""
+
+from __future__ import annotations
+
+import typing
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class InitialState(_Strict):
+    """One agent's initial state: SO(3) ``euler_deg`` + ``omega_deg_s``; R^n ``position`` + ``velocity``."""
+
+    euler_deg: list[float] | None = None  #: ZYX (phi, theta, psi), deg
+    omega_deg_s: list[float] | None = None  #: body angular velocity, deg/s (default 0)
+    position: list[float] | None = None  #: R^n
+    velocity: list[float] | None = None  #: R^n (default 0)
+
+
+class RandomInitial(_Strict):
+    """Random initial states: rotations by up to ``max_angle_deg`` about uniform axes, etc."""
+
+    seed: int
+    max_angle_deg: float | None = Field(default=None, ge=0, le=180)  #: SO(3), default 60
+    max_omega_deg_s: float = Field(default=0.0, ge=0)  #: SO(3)
+    max_position: float | None = Field(default=None, ge=0)  #: R^n, default 1
+    max_velocity: float = Field(default=0.0, ge=0)  #: R^n
+
+
+class RandomInitialSpec(_Strict):
+    random: RandomInitial
+
+
+class AgentsSpec(_Strict):
+    count: int | None = Field(default=None, ge=1)
+    #: diagonal (m,), full (m, m), or one of those per agent; kg m^2 on SO(3). Shapes are
+    #: checked while building (a nested m x m list is read as one full matrix).
+    inertia: list[Any]
+    alpha: float | list[float] = 1.0
+    initial: list[InitialState] | RandomInitialSpec
+
+
+class GraphSpec(_Strict):
+    kind: Literal["path", "star", "complete", "edges", "random_tree"]
+    #: kind edges: pairs of agents 1..n ("r" is the reference); directed: [a, b] means b receives from a
+    edges: list[list[Union[int, str]]] | None = None
+    directed: bool | None = None  #: default: true for objective 3, false otherwise
+    seed: int | None = None  #: random_tree
+    center: int = Field(default=1, ge=1)  #: star
+
+
+class ControllerSpec(_Strict):
+    Kp: float = Field(gt=0)
+    KD: float = Field(ge=0)
+    P: list[float] | None = None  #: weights of the error function, default all 1
+    R_diss: list[list[float]] | None = None  #: dissipation matrix, default KD * I
+
+
+class ConstantProfile(_Strict):
+    kind: Literal["constant"]
+    value: list[float]
+
+
+class SinusoidProfile(_Strict):
+    kind: Literal["sinusoid"]
+    amplitude: list[float]
+    frequency_hz: list[float]
+    phase_deg: list[float] | None = None  #: default 0
+
+
+Profile = Annotated[Union[ConstantProfile, SinusoidProfile], Field(discriminator="kind")]
+
+
+class ReferenceSpec(_Strict):
+    euler_deg: list[float] | None = None  #: SO(3) R_r(0), ZYX deg, default 0
+    omega_deg_s: Profile | None = None  #: SO(3) w_r(t), deg/s
+    position: list[float] | None = None  #: R^n x_r(0), default 0
+    velocity: Profile | None = None  #: R^n v_r(t)
+
+
+class IntegratorSpec(_Strict):
+    method: str = "rkmk4"
+    dt: float = Field(default=1e-3, gt=0)  #: s
+    t_final: float = Field(default=10.0, gt=0)  #: s
+
+
+class OutputSpec(_Strict):
+    every: int = Field(default=10, ge=1)  #: record every k-th step (t = 0 and t_final always)
+
+
+class Scenario(_Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=100)
+    description: str = ""
+    group: Literal["SO3", "Rn"]
+    dimension: int | None = Field(default=None, ge=1)  #: n of R^n
+    objective: Literal[1, 2, 3]
+    agents: AgentsSpec
+    graph: GraphSpec
+    controller: ControllerSpec
+    reference: ReferenceSpec | None = None
+    integrator: IntegratorSpec = IntegratorSpec()
+    output: OutputSpec = OutputSpec()
+
+
+def schema_has_path(loc: tuple, model: type[BaseModel] = Scenario) -> bool:
+    """Whether ``loc`` names a key the schema defines (list indices allowed where lists are)."""
+    if not loc:
+        return True
+    head, rest = loc[0], loc[1:]
+    if not isinstance(head, str) or head not in model.model_fields:
+        return False
+    return _annotation_has_path(model.model_fields[head].annotation, rest)
+
+
+def _annotation_has_path(annotation: Any, loc: tuple) -> bool:
+    if not loc or annotation is Any:
+        return True
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is list:
+        return isinstance(loc[0], int) and _annotation_has_path(args[0] if args else Any, loc[1:])
+    if origin is Annotated:
+        return _annotation_has_path(args[0], loc)
+    if args:  # Union / Optional
+        return any(_annotation_has_path(a, loc) for a in args)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return schema_has_path(loc, annotation)
+    return False

@@ -1,0 +1,189 @@
+"""Reading a scenario file: YAML data with the line of every key, ``--set`` overrides, one-line errors.
+
+Every problem with a scenario is a :class:`ScenarioError` whose text is
+``FILE:LINE: key.path: message`` (or ``FILE: --set key.path: message`` for an override), so the
+command line can print it as it is and exit 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+Loc = tuple[Any, ...]
+
+
+def format_path(loc: Loc) -> str:
+    """``("agents", "initial", 2, "euler_deg")`` -> ``agents.initial[2].euler_deg``."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+class ScenarioError(Exception):
+    """A bad scenario: where (file, line, key path) and what is wrong, as one line."""
+
+    def __init__(self, file: str, line: int | None, loc: Loc | str | None, message: str, from_override: bool = False):
+        self.file, self.line, self.message, self.from_override = file, line, message, from_override
+        self.path = loc if isinstance(loc, str) or loc is None else format_path(loc)
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        if self.from_override:
+            return f"{self.file}: --set {self.path}: {self.message}"
+        where = f"{self.file}:{self.line}" if self.line is not None else self.file
+        return f"{where}: {self.message}" if self.path is None else f"{where}: {self.path}: {self.message}"
+
+
+@dataclass
+class Source:
+    """Parsed scenario data, the line of each key path, and which paths came from ``--set``."""
+
+    file: str
+    data: dict
+    lines: dict[Loc, int]
+    overridden: list[Loc] = field(default_factory=list)
+
+    def line_of(self, loc: Loc) -> int | None:
+        """Line of the longest prefix of ``loc`` that the file has (a missing key: its parent)."""
+        loc = tuple(loc)
+        while loc:
+            if loc in self.lines:
+                return self.lines[loc]
+            loc = loc[:-1]
+        return self.lines.get((), 1)
+
+    def error(self, loc: Loc, message: str) -> ScenarioError:
+        """The error for ``loc``, attributed to an override when one set or contains it."""
+        loc = tuple(loc)
+        for o in self.overridden:
+            if loc[: len(o)] == o:
+                return ScenarioError(self.file, None, loc, message, from_override=True)
+        return ScenarioError(self.file, self.line_of(loc), loc, message)
+
+
+def _line_map(node: yaml.Node, loc: Loc, out: dict[Loc, int]) -> None:
+    out[loc] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        for key, value in node.value:
+            k = key.value
+            out[loc + (k,)] = key.start_mark.line + 1
+            _line_map(value, loc + (k,), out)
+            out[loc + (k,)] = key.start_mark.line + 1  # the key's line, not its value's
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _line_map(item, loc + (i,), out)
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate keys (PyYAML silently keeps the last one)."""
+
+
+def _construct_mapping(loader, node, deep=False):
+    seen = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} (first on line {seen[key]})", key_node.start_mark
+            )
+        seen[key] = key_node.start_mark.line + 1
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _yaml_error(file: str, exc: yaml.YAMLError) -> ScenarioError:
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc)
+    return ScenarioError(file, mark.line + 1 if mark else None, "yaml", f"syntax error: {problem}")
+
+
+def load_source(path: str | Path) -> Source:
+    """Parse ``path`` into data and a line map; errors are :class:`ScenarioError`."""
+    file = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(file, None, None, "no such file") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
+        raise ScenarioError(file, None, None, f"cannot read: {exc.__class__.__name__}") from None
+    return parse_source(text, file)
+
+
+def parse_source(text: str, file: str = "<string>") -> Source:
+    """Like :func:`load_source`, from text."""
+    try:
+        node = yaml.compose(text, Loader=_UniqueKeyLoader)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as exc:
+        raise _yaml_error(file, exc) from None
+    if node is None or not isinstance(data, dict):
+        raise ScenarioError(file, 1, "(top level)", "a scenario is a YAML mapping of keys (name, group, objective, ...)")
+    lines: dict[Loc, int] = {}
+    _line_map(node, (), lines)
+    return Source(file=file, data=data, lines=lines)
+
+
+def _parse_key_path(text: str) -> Loc:
+    parts: list[Any] = []
+    for piece in text.split("."):
+        if not piece:
+            raise ValueError("empty key in the path")
+        parts.append(int(piece) if piece.isdigit() else piece)
+    return tuple(parts)
+
+
+def apply_override(source: Source, assignment: str, is_known: "callable") -> None:
+    """Apply ``key.path=value`` (value parsed as YAML) to ``source``.
+
+    ``is_known(loc)`` says whether the schema has that key path; an unknown one is an error,
+    even if the file does not set it (a typo must not pass silently).
+    """
+    if "=" not in assignment:
+        raise ScenarioError(source.file, None, assignment, "expected key.path=value", from_override=True)
+    key, _, raw = assignment.partition("=")
+    key = key.strip()
+    try:
+        loc = _parse_key_path(key)
+    except ValueError as exc:
+        raise ScenarioError(source.file, None, key, str(exc), from_override=True) from None
+    try:
+        value = yaml.load(raw, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(source.file, None, key, f"value is not valid YAML ({getattr(exc, 'problem', exc)})", from_override=True) from None
+    if not is_known(loc):
+        raise ScenarioError(source.file, None, key, "no such key in the scenario schema", from_override=True)
+    node: Any = source.data
+    for i, part in enumerate(loc[:-1]):
+        nxt = loc[i + 1]
+        if isinstance(node, dict):
+            if part not in node or node[part] is None:
+                node[part] = [] if isinstance(nxt, int) else {}
+            node = node[part]
+        elif isinstance(node, list) and isinstance(part, int):
+            if part >= len(node):
+                raise ScenarioError(
+                    source.file, None, key,
+                    f"index {part} is out of range ({format_path(loc[:i])} has {len(node)} entries)", from_override=True,
+                )
+            node = node[part]
+        else:
+            raise ScenarioError(source.file, None, key, f"cannot set inside {format_path(loc[: i + 1])}", from_override=True)
+    last = loc[-1]
+    if isinstance(node, dict):
+        node[last] = value
+    elif isinstance(node, list) and isinstance(last, int) and last < len(node):
+        node[last] = value
+    else:
+        size = f" ({format_path(loc[:-1])} has {len(node)} entries)" if isinstance(node, list) else ""
+        raise ScenarioError(source.file, None, key, f"index {last} is out of range{size}", from_override=True)
+    source.overridden.append(loc)
