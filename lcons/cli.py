@@ -147,6 +147,8 @@ def check(
     atol: float = typer.Option(1e-12, "--atol", help="Absolute tolerance."),
 ) -> None:
     """Compare a trace with a reference, dataset by dataset (time exactly); exit 3 if they differ."""
+    import numpy as np
+
     from .trace import compare_traces
 
     if rtol < 0 or atol < 0:
@@ -155,7 +157,12 @@ def check(
     width = max((len(r.name) for r in results), default=4)
     for r in results:
         mark = "ok  " if r.ok else "DIFF"
-        detail = r.note if r.note and not r.ok else f"max |a-b| {r.max_abs:.3g}, max rel {r.max_rel:.3g} at {r.where}"
+        if not np.isfinite(r.tolerance_ratio) and r.note:
+            detail = r.note
+        elif r.max_abs == 0:
+            detail = "identical"
+        else:
+            detail = f"max |a-b| {r.max_abs:.3g}; worst at {r.where}: {r.tolerance_ratio:.3g} x tolerance"
         typer.echo(f"{mark} {r.name:<{width}}  {detail}")
     bad = [r for r in results if not r.ok]
     typer.echo(f"{len(results) - len(bad)} of {len(results)} datasets agree (rtol {rtol:g}, atol {atol:g})")

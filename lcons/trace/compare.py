@@ -23,13 +23,14 @@ class DatasetComparison:
     ok: bool
     max_abs: float  #: largest |a - b| (nan if shapes differ or the dataset is missing)
     max_rel: float  #: largest |a - b| / |b| over entries with b != 0
-    where: str  #: where the worst tolerance violation (or largest difference) is
+    where: str  #: where the entry closest to (or furthest past) its tolerance is
     note: str = ""
+    tolerance_ratio: float = 0.0  #: max of |a - b| / (atol + rtol |b|): above 1 fails
 
 
 def compare_arrays(name: str, a: np.ndarray, b: np.ndarray, rtol: float, atol: float, time: np.ndarray | None) -> DatasetComparison:
     if a.shape != b.shape:
-        return DatasetComparison(name, False, np.nan, np.nan, "", f"shape {list(a.shape)} != reference {list(b.shape)}")
+        return DatasetComparison(name, False, np.nan, np.nan, "", f"shape {list(a.shape)} != reference {list(b.shape)}", np.inf)
     if a.size == 0:
         return DatasetComparison(name, True, 0.0, 0.0, "")
     exact = name in EXACT or a.dtype.kind in "iub" or b.dtype.kind in "iub"
@@ -46,7 +47,9 @@ def compare_arrays(name: str, a: np.ndarray, b: np.ndarray, rtol: float, atol: f
     if time is not None and a.ndim >= 1 and len(time) == a.shape[0]:
         where += f", t = {time[idx[0]]:.6g} s"
     ok = bool(np.all(excess <= 0))
-    return DatasetComparison(name, ok, float(np.max(diff)), float(np.max(rel)), where, "exact" if exact else "")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(diff == 0, 0.0, diff / allowed)
+    return DatasetComparison(name, ok, float(np.max(diff)), float(np.max(rel)), where, "exact" if exact else "", float(np.max(ratio)))
 
 
 def compare_traces(trace: Trace, reference: Trace, rtol: float, atol: float) -> list[DatasetComparison]:
@@ -55,7 +58,7 @@ def compare_traces(trace: Trace, reference: Trace, rtol: float, atol: float) -> 
     out = []
     for name in sorted(reference.datasets):
         if name not in trace.datasets:
-            out.append(DatasetComparison(name, False, np.nan, np.nan, "", "missing from the trace"))
+            out.append(DatasetComparison(name, False, np.nan, np.nan, "", "missing from the trace", np.inf))
             continue
         out.append(compare_arrays(name, trace[name], reference[name], rtol, atol, time))
     return out

@@ -1,0 +1,34 @@
+"""Regression: the shipped configs against the decimated reference traces in tests/reference/.
+
+Tolerances: the same code on another machine or numpy version differs only by the order of
+floating-point operations (~1 ulp each), which the contracting closed loops do not amplify
+beyond ~1e-12 relative over 10^4 steps; rtol = 1e-8 leaves four decades of margin and still
+catches any change to a formula (a 1e-4 change of Kp puts obj2 thousands of tolerances off).
+atol = 1e-10 covers quantities that sit at round-off (disagreement, residuals and Lyapunov
+values of ~1e-13 after convergence), whose relative differences mean nothing.
+Rebuild the references with scripts/regen_references.py only when numbers are meant to change.
+"""
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from lcons.cli import app
+from lcons.trace import compare_traces, read_trace
+
+ROOT = Path(__file__).resolve().parent.parent
+RTOL, ATOL = 1e-8, 1e-10
+
+
+@pytest.mark.parametrize("name", ["obj1", "obj2", "obj3"])
+def test_shipped_config_matches_its_reference_trace(name, tmp_path):
+    result = CliRunner().invoke(app, ["run", str(ROOT / "configs" / f"{name}.yaml"), "-o", str(tmp_path), "--set", "output.every=100"])
+    assert result.exit_code == 0, result.stderr
+    trace = read_trace(tmp_path / "trace.h5")
+    reference = read_trace(ROOT / "tests" / "reference" / f"{name}.h5")
+    comparisons = compare_traces(trace, reference, RTOL, ATOL)
+    assert len(comparisons) >= 10
+    bad = [c for c in comparisons if not c.ok]
+    assert not bad, "\n".join(f"{c.name}: {c.max_abs:.3g} at {c.where} {c.note}" for c in bad)
+    assert trace.attrs["config"] == reference.attrs["config"]
