@@ -54,6 +54,9 @@ class ErrorFunction(abc.ABC):
         """
 
 
+_OFF_DIAGONAL = 1.0 - np.eye(3)
+
+
 class TraceErrorSO3(ErrorFunction):
     """``Psi(R) = 1/2 tr(P (I - R))`` with ``P = diag(p1, p2, p3) > 0`` (paper, Section IV).
 
@@ -68,9 +71,15 @@ class TraceErrorSO3(ErrorFunction):
         self.P = _positive_weights(P, 3, "the SO(3) trace error function")
 
     def value(self, g: ArrayLike) -> Array:
+        # 1 - R_kk cancels near the identity, and an R off SO(3) by round-off e makes it wrong
+        # by ~e. For a unit column, 1 - R_kk = sum_{j != k} R_jk^2 / (1 + R_kk): no cancellation,
+        # and a normalisation error only enters at second order. Used where R_kk > 0.
         g = np.asarray(g, dtype=float)
         diag = np.diagonal(g, axis1=-2, axis2=-1)
-        return 0.5 * np.sum(self.P * (1.0 - diag), axis=-1)
+        off = np.sum((g * _OFF_DIAGONAL) ** 2, axis=-2)  # sum over j != k of R_jk^2, per column k
+        near = diag > 0.0
+        one_minus = np.where(near, off / np.where(near, 1.0 + diag, 1.0), 1.0 - diag)
+        return 0.5 * np.sum(self.P * one_minus, axis=-1)
 
     def grad(self, g: ArrayLike) -> Array:
         g = np.asarray(g, dtype=float)

@@ -105,3 +105,20 @@ def test_bad_weights_are_rejected(P):
 def test_default_error_function_per_group():
     assert isinstance(default_error_function(SO3), TraceErrorSO3)
     assert isinstance(default_error_function(Rn(2), (1.0, 3.0)), QuadraticErrorRn)
+
+
+@pytest.mark.parametrize("theta", [1e-8, 1e-5, 1e-2, 1.0, 2.5, 3.1, np.pi])
+def test_trace_error_is_relatively_accurate_at_every_angle(theta):
+    # Psi(exp(theta n)) = sum_k p_k sin^2(theta/2) (1 - n_k^2) in closed form; the naive
+    # 1 - R_kk loses all digits below theta ~ 1e-8 (and the Lyapunov floors with them).
+    P = np.array([0.5, 1.2, 2.0])
+    n = np.array([0.6, 0.0, 0.8])
+    exact = np.sum(P * np.sin(theta / 2) ** 2 * (1 - n**2))
+    assert TraceErrorSO3(P).value(SO3.exp(theta * n)) == pytest.approx(exact, rel=1e-12)
+
+
+def test_trace_error_is_insensitive_to_round_off_off_the_group():
+    # An element that left SO(3) by 1e-13 (what 10^4 steps of rounding can do) must not show a
+    # potential of 1e-13: the error enters at second order.
+    R = np.eye(3) * (1 + 1e-13)
+    assert TraceErrorSO3().value(R) == 0.0

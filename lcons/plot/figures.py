@@ -53,7 +53,7 @@ def _component_panels(trace: Trace, key: str, labels: list[str], unit: str, scal
     n = data.shape[1]
     shown, note = _agents_shown(n)
     m = data.shape[2]
-    fig, axes = plt.subplots(m, 1, sharex=True, figsize=(3.5, 1.15 * m + 0.5), squeeze=False)
+    fig, axes = plt.subplots(m, 1, sharex=True, figsize=(3.5, 1.15 * m + 0.7), squeeze=False, layout="constrained")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k in range(m):
         ax = axes[k, 0]
@@ -65,7 +65,8 @@ def _component_panels(trace: Trace, key: str, labels: list[str], unit: str, scal
     axes[-1, 0].set_xlabel("time [s]")
     axes[0, 0].set_title(title + note)
     handles, names = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=min(len(names), 5), bbox_to_anchor=(0.5, 1.0), frameon=False)
+    fig.legend(handles, names, loc="outside upper center", ncol=min(len(names), 5), frameon=False, handlelength=1.5,
+               columnspacing=1.0)
     fig.align_ylabels(axes[:, 0])
     return fig
 
@@ -111,7 +112,8 @@ def metrics_figure(trace: Trace):
     """Disagreement and Lyapunov function on log scales, and objective II's coupling residual."""
     t = trace["time"]
     panels = ["disagreement", "lyapunov"] + (["residual"] if "metrics/coupling_residual" in trace else [])
-    fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(3.5, 1.3 * len(panels) + 0.4), squeeze=False)
+    fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(3.5, 1.3 * len(panels) + 0.4), squeeze=False,
+                             layout="constrained")
     ax = axes[0, 0]
     if _is_so3(trace):
         ax.semilogy(t, _positive(np.rad2deg(trace["metrics/disagreement"])), "k")
