@@ -13,7 +13,10 @@ from lcons.integrators import DOPRI5, RK4, RKMK, TABLEAUX, ButcherTableau, State
 
 T = 2.0
 # Steps N per run of length T: halvings, finest error well above round-off for each order.
-STEPS = {1: [20, 40, 80, 160, 320], 2: [20, 40, 80, 160, 320], 3: [20, 40, 80, 160, 320], 4: [20, 40, 80, 160, 320], 5: [20, 40, 80, 160]}
+STEPS = {1: [20, 40, 80, 160, 320], 2: [20, 40, 80, 160, 320], 3: [20, 40, 80, 160, 320], 4: [20, 40, 80, 160, 320], 5: [20, 40, 80, 160], 8: [4, 6, 8, 12]}
+# DOP853 reaches round-off within a few steps: each problem needs its own window.
+ENERGY_STEPS = {**STEPS, 8: [3, 4, 6, 8]}
+NON_AUTONOMOUS_STEPS = {**STEPS, 8: [12, 16, 24, 32]}
 METHODS = list(TABLEAUX.values())
 over_methods = pytest.mark.parametrize("tableau", METHODS, ids=lambda t: t.name)
 
@@ -42,13 +45,13 @@ def order_conditions(A, b, c, order):
 @over_methods
 def test_tableau_satisfies_its_order_conditions(tableau):
     p = min(tableau.order, 4)
-    np.testing.assert_allclose(order_conditions(tableau.A, tableau.b, tableau.c, p), 0.0, atol=1e-15)
+    np.testing.assert_allclose(order_conditions(tableau.A, tableau.b, tableau.c, p), 0.0, atol=1e-14)
     if tableau.order <= 3:
         # ... and not the next ones: the nominal order is the true order
         assert np.max(np.abs(order_conditions(tableau.A, tableau.b, tableau.c, tableau.order + 1))) > 1e-3
-    if tableau.is_embedded:
-        q = min(tableau.embedded_order, 4)
-        np.testing.assert_allclose(order_conditions(tableau.A, tableau.b_embedded, tableau.c, q), 0.0, atol=1e-15)
+    for weights, order in tableau.embedded:
+        q = min(order, 4)
+        np.testing.assert_allclose(order_conditions(tableau.A, weights, tableau.c, q), 0.0, atol=1e-14)
 
 
 def test_tableau_lookup_by_alias():
@@ -109,7 +112,7 @@ def test_order_on_the_free_rigid_body(tableau, rigid_body_reference):
 def test_energy_error_of_the_free_rigid_body_has_the_methods_order(tableau):
     # Kinetic energy is a first integral; its error is at least of the method's order
     # (Heun's happens to be third order here, hence a lower bound only).
-    steps = STEPS[tableau.order]
+    steps = ENERGY_STEPS[tableau.order]
     energy = lambda v: 0.5 * np.sum(J_BODY * v**2)
     errors = [abs(energy(final_state(tableau, n).v[-1]) - energy(W0)) for n in steps]
     assert fitted_order(steps, errors) > tableau.order - 0.15, errors
@@ -152,7 +155,7 @@ def test_closed_form_is_right():
 
 @over_methods
 def test_order_on_a_non_autonomous_problem_and_its_driven_copy(tableau):
-    steps = STEPS[tableau.order]
+    steps = NON_AUTONOMOUS_STEPS[tableau.order]
     errors, driven_errors = [], []
     for n in steps:
         state = State(R_exact(0.0)[None], w_exact(0.0)[None], g_driven=R_exact(0.0))

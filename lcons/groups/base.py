@@ -100,6 +100,13 @@ class MatrixLieGroup(abc.ABC):
     def constraint_error(self, g: ArrayLike) -> Array:
         """How far ``g`` is from the group, ``(...)``; round-off level for a faithful integrator."""
 
+    def coordinate_scale(self, g: ArrayLike) -> Array:
+        """Magnitude of positions per algebra coordinate, ``(..., m)``, for relative tolerances.
+
+        Generic: 1 (angles on a compact group are relative to one radian); R^n: ``|x|``.
+        """
+        return np.ones(np.shape(g)[:-2] + (self.dim,))
+
     # -- helpers ------------------------------------------------------------------------------
     def act(self, g: ArrayLike, xi: ArrayLike) -> Array:
         """``Ad(g) xi`` without forming the matrix where a subclass can do better."""

@@ -62,6 +62,9 @@ class RnGroup(MatrixLieGroup):
     def dexpinv(self, u: ArrayLike, w: ArrayLike) -> Array:
         return np.array(np.broadcast_to(w, np.broadcast_shapes(np.shape(u), np.shape(w))), dtype=float)
 
+    def coordinate_scale(self, g: ArrayLike) -> Array:
+        return np.abs(self.vee(g))
+
     def constraint_error(self, g: ArrayLike) -> Array:
         """Largest deviation from the ``[[I, x], [0, 1]]`` pattern."""
         g = np.asarray(g, dtype=float)

@@ -1,7 +1,7 @@
 """Time stepping on ``G^n x R^{nm}``: a generic RKMK stepper driven by Butcher tableaux."""
 
 from .rkmk import RKMK, State, Trajectory, integrate, iterate, step_times
-from .tableau import DOPRI5, HEUN, KUTTA3, LIE_EULER, RK4, TABLEAUX, ButcherTableau, get_tableau
+from .tableau import DOP853, DOPRI5, HEUN, KUTTA3, LIE_EULER, RK4, TABLEAUX, ButcherTableau, DenseOutput, get_tableau
 
 __all__ = [
     "RKMK",
@@ -18,4 +18,10 @@ __all__ = [
     "KUTTA3",
     "RK4",
     "DOPRI5",
+    "DOP853",
+    "DenseOutput",
 ]
+
+from .adaptive import AdaptiveRKMK, StepSizeTooSmall, StepStats  # noqa: E402
+
+__all__ += ["AdaptiveRKMK", "StepSizeTooSmall", "StepStats"]

@@ -9,7 +9,7 @@ same stages, so that every stage sees a consistent reference.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field
 
 import math
 
@@ -36,6 +36,23 @@ class State:
 VectorField = Callable[[float, State], tuple[Array, Array]]
 #: ``velocity(t) -> xi`` of the driven element, ``(..., m)``.
 DrivenVelocity = Callable[[float], Array]
+
+
+@dataclass
+class Stages:
+    """Slopes of one step's stages in the algebra chart at the step's start.
+
+    ``k`` (group part, ``dexpinv(u_i, xi_i)``), ``l`` (accelerations), ``kd`` (driven element);
+    ``last`` is the raw field ``(xi, v')`` of the final stage, the next step's first when the
+    method is FSAL.
+    """
+
+    driven: bool
+    k: list = field(default_factory=list)
+    l: list = field(default_factory=list)
+    kd: list = field(default_factory=list)
+    last: tuple | None = None
+    evaluations: int = 0
 
 
 class RKMK:
@@ -67,43 +84,43 @@ class RKMK:
         h: float,
         state: State,
         driven_velocity: DrivenVelocity | None = None,
-    ) -> tuple[list[Array], list[Array], list[Array]]:
-        """The stage slopes ``(k, l, k_driven)`` of one step (``k_driven`` empty without driving)."""
-        G = self.group
-        k: list[Array] = []
-        l: list[Array] = []
-        kd: list[Array] = []
-        driven = state.g_driven is not None and driven_velocity is not None
+        first: tuple[Array, Array] | None = None,
+    ) -> "Stages":
+        """The stage slopes of one step; ``first`` is the field at ``(t, state)`` if known (FSAL)."""
+        st = Stages(driven=state.g_driven is not None and driven_velocity is not None)
         for i, row in enumerate(self._rows):
-            ti = t + float(self.tableau.c[i]) * h
-            if row:
-                u = h * sum(a * k[j] for j, a in row)
-                Yi = State(
-                    g=G.compose(state.g, G.exp(u)),
-                    v=state.v + h * sum(a * l[j] for j, a in row),
-                    g_driven=None,
-                )
-                if driven:
-                    ud = h * sum(a * kd[j] for j, a in row)
-                    Yi = replace(Yi, g_driven=G.compose(state.g_driven, G.exp(ud)))
-                else:
-                    Yi = replace(Yi, g_driven=state.g_driven)
-                xi, vdot = rhs(ti, Yi)
-                k.append(G.dexpinv(u, xi))
-                if driven:
-                    kd.append(G.dexpinv(ud, driven_velocity(ti)))
-            else:
-                # u_i = 0, where dexpinv is the identity.
-                xi, vdot = rhs(ti, state)
-                k.append(np.asarray(xi, dtype=float))
-                if driven:
-                    kd.append(np.asarray(driven_velocity(ti), dtype=float))
-            l.append(np.asarray(vdot, dtype=float))
-        return k, l, kd
+            raw = first if (i == 0 and first is not None) else None
+            self.add_stage(rhs, t + float(self.tableau.c[i]) * h, h, state, row, st, driven_velocity, raw)
+        return st
 
-    def combine(self, state: State, h: float, weights: np.ndarray, k, l, kd) -> State:
+    def add_stage(self, rhs, ti: float, h: float, state: State, row, st: "Stages", driven_velocity, raw=None) -> None:
+        """Evaluate one stage with increments ``row = [(j, a_ij)]`` and append its slopes to ``st``."""
+        G = self.group
+        if row:
+            u = h * sum(a * st.k[j] for j, a in row)
+            g_driven = state.g_driven
+            if st.driven:
+                ud = h * sum(a * st.kd[j] for j, a in row)
+                g_driven = G.compose(state.g_driven, G.exp(ud))
+            Yi = State(g=G.compose(state.g, G.exp(u)), v=state.v + h * sum(a * st.l[j] for j, a in row), g_driven=g_driven)
+            xi, vdot = rhs(ti, Yi)
+            st.k.append(G.dexpinv(u, xi))
+            if st.driven:
+                st.kd.append(G.dexpinv(ud, driven_velocity(ti)))
+        else:
+            # u_i = 0, where dexpinv is the identity.
+            xi, vdot = rhs(ti, state) if raw is None else raw
+            st.k.append(np.asarray(xi, dtype=float))
+            if st.driven:
+                st.kd.append(np.asarray(driven_velocity(ti), dtype=float))
+        st.l.append(np.asarray(vdot, dtype=float))
+        st.last = (np.asarray(xi, dtype=float), st.l[-1])
+        st.evaluations += 0 if raw is not None else 1
+
+    def combine(self, state: State, h: float, weights: np.ndarray, st: "Stages") -> State:
         """The state ``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` for stage weights ``w``."""
         G = self.group
+        k, l, kd = st.k, st.l, st.kd
         nz = [(i, float(w)) for i, w in enumerate(weights) if w != 0.0]
         g = G.compose(state.g, G.exp(h * sum(w * k[i] for i, w in nz)))
         v = state.v + h * sum(w * l[i] for i, w in nz)
@@ -121,8 +138,7 @@ class RKMK:
         driven_velocity: DrivenVelocity | None = None,
     ) -> State:
         """Advance ``state`` from ``t`` to ``t + h``."""
-        k, l, kd = self.stages(rhs, t, h, state, driven_velocity)
-        return self.combine(state, h, self.tableau.b, k, l, kd)
+        return self.combine(state, h, self.tableau.b, self.stages(rhs, t, h, state, driven_velocity))
 
 
 def step_times(t0: float, t_final: float, dt: float) -> np.ndarray:

@@ -1,4 +1,11 @@
-"""Explicit Butcher tableaux, the only thing that distinguishes one RKMK method from another."""
+"""Explicit Butcher tableaux, the only thing that distinguishes one RKMK method from another.
+
+A tableau may carry embedded solutions (for step-size control) and a continuous extension
+(dense output). The Dormand–Prince 5(4) weights are written out as fractions; the DOP853
+coefficients (Hairer, Nørsett & Wanner, *Solving ODEs I*, II.10) are taken from scipy's
+``DOP853`` class, which holds them as data, rather than transcribed by hand; every tableau is
+checked against the order conditions and by measured convergence orders in the tests.
+"""
 
 from __future__ import annotations
 
@@ -9,11 +16,31 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class DenseOutput:
+    """A continuous extension ``u(t_n + s h) = h sum_i b_i(s) k_i``.
+
+    ``kind = "polynomial"``: ``b_i(s) = sum_j P[i, j] s^(j+1)`` (Dormand–Prince 5(4), order 4).
+    ``kind = "dop853"``: Hairer's order-7 interpolant, which needs ``extra`` stages (rows of
+    ``A_extra``, times ``c_extra``) and the coefficients ``D``.
+    """
+
+    kind: str
+    order: int
+    P: np.ndarray | None = None
+    A_extra: np.ndarray | None = None
+    c_extra: np.ndarray | None = None
+    D: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
 class ButcherTableau:
     """An explicit Runge–Kutta method: ``c``, strictly lower-triangular ``A``, weights ``b``.
 
-    ``b_embedded`` (with ``embedded_order``) gives the second solution of an embedded pair,
-    whose difference from the main one estimates the local error.
+    ``embedded`` lists ``(weights, order)`` of the embedded solutions; ``error_kind`` says how
+    their differences from ``b`` make one error norm: ``"embedded"`` (one solution, the usual
+    RMS) or ``"dop853"`` (Hairer's 5th/3rd-order blend). When the last stage is evaluated at the
+    step's end point (last row of ``A`` equals ``b``, ``c = 1``) the method is FSAL: that
+    evaluation is the next step's first.
     """
 
     name: str
@@ -21,8 +48,9 @@ class ButcherTableau:
     b: np.ndarray
     c: np.ndarray
     order: int
-    b_embedded: np.ndarray | None = None
-    embedded_order: int | None = None
+    embedded: tuple[tuple[np.ndarray, int], ...] = ()
+    error_kind: str = "embedded"
+    dense: DenseOutput | None = None
     aliases: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -36,8 +64,11 @@ class ButcherTableau:
             raise ValueError(f"{self.name}: c is not the row sums of A")
         if abs(self.b.sum() - 1.0) > 1e-14:
             raise ValueError(f"{self.name}: weights b do not sum to 1")
-        if (self.b_embedded is None) != (self.embedded_order is None):
-            raise ValueError(f"{self.name}: b_embedded and embedded_order go together")
+        for w, _ in self.embedded:
+            if w.shape != (s,) or abs(w.sum() - 1.0) > 1e-13:
+                raise ValueError(f"{self.name}: embedded weights must be {s} numbers summing to 1")
+        if self.error_kind not in ("embedded", "dop853"):
+            raise ValueError(f"{self.name}: unknown error_kind {self.error_kind!r}")
 
     @property
     def stages(self) -> int:
@@ -45,10 +76,28 @@ class ButcherTableau:
 
     @property
     def is_embedded(self) -> bool:
-        return self.b_embedded is not None
+        return bool(self.embedded)
+
+    @property
+    def error_order(self) -> int:
+        """Order ``q`` in the step-size law ``h ~ err^(-1/(q+1))``: the highest embedded order."""
+        return max(order for _, order in self.embedded)
+
+    @property
+    def fsal(self) -> bool:
+        return bool(self.c[-1] == 1.0 and np.array_equal(self.A[-1], self.b) and self.b[-1] == 0.0)
+
+    @property
+    def error_vectors(self) -> tuple[np.ndarray, ...]:
+        """``b - b_embedded`` for each embedded solution."""
+        return tuple(self.b - w for w, _ in self.embedded)
 
 
-def _tableau(name, A, b, c, order, b_embedded=None, embedded_order=None, aliases=()):
+def _floats(xs) -> np.ndarray:
+    return np.array([float(x) for x in xs])
+
+
+def _tableau(name, A, b, c, order, embedded=(), aliases=(), **kwargs):
     """Build a tableau from exact fractions (rows of A may be ragged: the lower triangle)."""
     s = len(b)
     full = np.zeros((s, s))
@@ -57,12 +106,12 @@ def _tableau(name, A, b, c, order, b_embedded=None, embedded_order=None, aliases
     return ButcherTableau(
         name=name,
         A=full,
-        b=np.array([float(x) for x in b]),
-        c=np.array([float(x) for x in c]),
+        b=_floats(b),
+        c=_floats(c),
         order=order,
-        b_embedded=None if b_embedded is None else np.array([float(x) for x in b_embedded]),
-        embedded_order=embedded_order,
+        embedded=tuple((_floats(w), q) for w, q in embedded),
         aliases=tuple(aliases),
+        **kwargs,
     )
 
 
@@ -88,6 +137,14 @@ RK4 = _tableau(
     aliases=("rkmk4",),
 )
 
+
+def _dopri5_dense() -> DenseOutput:
+    # Dormand–Prince's continuous extension (order 4); scipy's RK45 keeps the same numbers.
+    from scipy.integrate import RK45
+
+    return DenseOutput(kind="polynomial", order=4, P=np.array(RK45.P, dtype=float))
+
+
 # Dormand & Prince (1980), the 5(4) pair with the first-same-as-last property.
 DOPRI5 = _tableau(
     "dopri5",
@@ -103,12 +160,47 @@ DOPRI5 = _tableau(
     [F(35, 384), 0, F(500, 1113), F(125, 192), F(-2187, 6784), F(11, 84), 0],
     [0, F(1, 5), F(3, 10), F(4, 5), F(8, 9), 1, 1],
     5,
-    b_embedded=[F(5179, 57600), 0, F(7571, 16695), F(393, 640), F(-92097, 339200), F(187, 2100), F(1, 40)],
-    embedded_order=4,
+    embedded=[([F(5179, 57600), 0, F(7571, 16695), F(393, 640), F(-92097, 339200), F(187, 2100), F(1, 40)], 4)],
+    dense=_dopri5_dense(),
     aliases=("dp54", "rkmk-dp54"),
 )
 
-TABLEAUX: dict[str, ButcherTableau] = {t.name: t for t in (LIE_EULER, HEUN, KUTTA3, RK4, DOPRI5)}
+
+def _dop853() -> ButcherTableau:
+    """DOP853 as a 13-stage FSAL tableau (the 13th stage is the end point) with its 5th- and
+    3rd-order embedded solutions and order-7 dense output."""
+    from scipy.integrate import DOP853 as S
+
+    s = S.n_stages  # 12
+    A = np.zeros((s + 1, s + 1))
+    A[:s, :s] = S.A
+    A[s, :s] = S.B
+    b = np.append(np.asarray(S.B, dtype=float), 0.0)
+    c = np.append(np.asarray(S.C, dtype=float), 1.0)
+    E5, E3 = np.asarray(S.E5, dtype=float), np.asarray(S.E3, dtype=float)
+    dense = DenseOutput(
+        kind="dop853",
+        order=7,
+        A_extra=np.asarray(S.A_EXTRA, dtype=float),
+        c_extra=np.asarray(S.C_EXTRA, dtype=float),
+        D=np.asarray(S.D, dtype=float),
+    )
+    return ButcherTableau(
+        name="dop853",
+        A=A,
+        b=b,
+        c=c,
+        order=8,
+        embedded=((b - E5, 5), (b - E3, 3)),
+        error_kind="dop853",
+        dense=dense,
+        aliases=("rkmk-dop853", "rkmk8"),
+    )
+
+
+DOP853 = _dop853()
+
+TABLEAUX: dict[str, ButcherTableau] = {t.name: t for t in (LIE_EULER, HEUN, KUTTA3, RK4, DOPRI5, DOP853)}
 
 
 def get_tableau(name: str) -> ButcherTableau:

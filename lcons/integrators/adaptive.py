@@ -1,0 +1,281 @@
+"""Adaptive RKMK: embedded pairs, step-size control, and dense output on the group.
+
+Within a step from ``(g_n, v_n)`` every stage lives in the algebra chart ``g = g_n exp(u)``,
+where RKMK *is* the classical method applied to ``u' = dexpinv(u, xi)``, ``v' = a``. So the
+embedded error estimate and the continuous extension of the classical tableau apply to
+``(u, v)`` unchanged: the error is measured in algebra and velocity coordinates, and the dense
+output is ``g_n exp(u(s))`` with ``u(s)`` the tableau's interpolant, which stays on the group.
+
+Step-size control is the standard one (Hairer, Nørsett & Wanner, II.4): RMS norm of the error
+over ``atol + rtol |y|``, ``h_new = h min(max_factor, max(min_factor, safety err^(-1/(q+1))))``,
+rejected steps retried, no growth right after a rejection. All leading batch entries share one
+step size.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import math
+
+import numpy as np
+
+from ..groups.base import Array, MatrixLieGroup
+from .rkmk import RKMK, DrivenVelocity, Stages, State, VectorField
+from .tableau import ButcherTableau
+
+
+class StepSizeTooSmall(RuntimeError):
+    """The controller asked for a step below round-off of the current time."""
+
+
+@dataclass
+class StepStats:
+    """Work counters of an adaptive run."""
+
+    evaluations: int = 0  #: right-hand-side evaluations
+    accepted: int = 0
+    rejected: int = 0
+
+
+@dataclass
+class Step:
+    """One attempted step: its end state, error norm, and what dense output needs."""
+
+    t: float
+    h: float
+    start: State
+    end: State
+    stages: Stages
+    error: float
+    dense_stages: Stages | None = None  #: with the extra stages of DOP853's interpolant
+
+
+class AdaptiveRKMK:
+    """Variable-step RKMK on an embedded tableau (``dopri5``, ``dop853``)."""
+
+    def __init__(
+        self,
+        group: MatrixLieGroup,
+        tableau: ButcherTableau,
+        rtol: float = 1e-6,
+        atol: float = 1e-9,
+        safety: float = 0.9,
+        min_factor: float = 0.2,
+        max_factor: float = 10.0,
+        max_step: float = math.inf,
+        first_step: float | None = None,
+    ):
+        if not tableau.is_embedded:
+            raise ValueError(f"{tableau.name} has no embedded solution: adaptive steps need one (dopri5, dop853)")
+        if not (rtol > 0 and atol >= 0):
+            raise ValueError("rtol must be positive and atol non-negative")
+        self.group = group
+        self.tableau = tableau
+        self.stepper = RKMK(group, tableau)
+        self.rtol, self.atol = float(rtol), float(atol)
+        self.safety, self.min_factor, self.max_factor = safety, min_factor, max_factor
+        self.max_step = max_step
+        self.first_step = first_step
+        self.exponent = -1.0 / (tableau.error_order + 1)
+        self.stats = StepStats()
+        dense = tableau.dense
+        self._extra_rows = []
+        if dense is not None and dense.kind == "dop853":
+            s = tableau.stages
+            for row in dense.A_extra:
+                self._extra_rows.append([(j, float(a)) for j, a in enumerate(row[: s + len(self._extra_rows)]) if a != 0.0])
+
+    # -- error norm --------------------------------------------------------------------------
+    def _scales(self, start: State, end: State) -> list[Array]:
+        G = self.group
+        pos = np.maximum(G.coordinate_scale(start.g), G.coordinate_scale(end.g))
+        sc = [self.atol + self.rtol * pos, self.atol + self.rtol * np.maximum(np.abs(start.v), np.abs(end.v))]
+        if start.g_driven is not None and end.g_driven is not None:
+            posd = np.maximum(G.coordinate_scale(start.g_driven), G.coordinate_scale(end.g_driven))
+            sc.append(self.atol + self.rtol * posd)
+        return sc
+
+    def _parts(self, st: Stages, weights: np.ndarray) -> list[Array]:
+        nz = [(i, float(w)) for i, w in enumerate(weights) if w != 0.0]
+        slopes = [st.k, st.l] + ([st.kd] if st.kd else [])
+        return [sum((w * x[i] for i, w in nz), np.zeros_like(x[0])) for x in slopes]
+
+    def error_norm(self, h: float, start: State, end: State, st: Stages) -> float:
+        """The scaled norm of the local error estimate (accept the step when it is <= 1)."""
+        scales = self._scales(start, end)
+        vectors = self.tableau.error_vectors
+        size = sum(s.size for s in scales)
+        if self.tableau.error_kind == "embedded":
+            total = sum(float(np.sum((h * e / s) ** 2)) for e, s in zip(self._parts(st, vectors[0]), scales))
+            return math.sqrt(total / size)
+        # dop853: Hairer's blend of the 5th- and 3rd-order estimates
+        e5 = sum(float(np.sum((e / s) ** 2)) for e, s in zip(self._parts(st, vectors[0]), scales))
+        e3 = sum(float(np.sum((e / s) ** 2)) for e, s in zip(self._parts(st, vectors[1]), scales))
+        if e5 == 0.0 and e3 == 0.0:
+            return 0.0
+        return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * size)
+
+    # -- one step ----------------------------------------------------------------------------
+    def attempt(self, rhs: VectorField, t: float, h: float, state: State, driven_velocity=None, first=None) -> Step:
+        """Take one step of size ``h`` (FSAL: ``first`` is the field at ``(t, state)``)."""
+        st = self.stepper.stages(rhs, t, h, state, driven_velocity, first)
+        self.stats.evaluations += st.evaluations
+        end = self.stepper.combine(state, h, self.tableau.b, st)
+        return Step(t=t, h=h, start=state, end=end, stages=st, error=self.error_norm(h, state, end, st))
+
+    def dense(self, rhs: VectorField, step: Step, times, driven_velocity=None) -> list[State]:
+        """States at ``times`` inside ``[step.t, step.t + step.h]`` from the continuous extension."""
+        d = self.tableau.dense
+        if d is None:
+            raise ValueError(f"{self.tableau.name} has no dense output")
+        G, h, start = self.group, step.h, step.start
+        st = step.stages
+        if d.kind == "dop853" and step.dense_stages is None:
+            ext = Stages(driven=st.driven, k=list(st.k), l=list(st.l), kd=list(st.kd))
+            for row, c in zip(self._extra_rows, d.c_extra):
+                self.stepper.add_stage(rhs, step.t + float(c) * h, h, start, row, ext, driven_velocity)
+            self.stats.evaluations += ext.evaluations
+            step.dense_stages = ext
+        out = []
+        for t in times:
+            s = (t - step.t) / h
+            if d.kind == "polynomial":
+                weights = d.P @ (s ** np.arange(1, d.P.shape[1] + 1))
+                parts = self._parts(st, weights)
+                parts = [h * p for p in parts]
+            else:
+                parts = self._dop853_increments(step, s)
+            g = G.compose(start.g, G.exp(parts[0]))
+            v = start.v + parts[1]
+            gd = start.g_driven
+            if len(parts) > 2:
+                gd = G.compose(start.g_driven, G.exp(parts[2]))
+            out.append(State(g=g, v=v, g_driven=gd))
+        return out
+
+    def _dop853_increments(self, step: Step, s: float) -> list[Array]:
+        """Hairer's DOP853 interpolant in the chart: ``y(s) - y_n`` for ``(u, v, u_driven)``."""
+        d, h = self.tableau.dense, step.h
+        ext, st = step.dense_stages, step.stages
+        delta = self._parts(st, self.tableau.b)
+        delta = [h * x for x in delta]
+        n_stages = self.tableau.stages
+        first = [st.k[0], st.l[0]] + ([st.kd[0]] if st.kd else [])
+        last = [st.k[n_stages - 1], st.l[n_stages - 1]] + ([st.kd[n_stages - 1]] if st.kd else [])
+        out = []
+        for p in range(len(delta)):
+            slopes = [ext.k, ext.l, ext.kd][p]
+            F = [delta[p], h * first[p] - delta[p], 2 * delta[p] - h * (last[p] + first[p])]
+            for row in d.D:
+                F.append(h * sum(float(c) * slopes[i] for i, c in enumerate(row) if c != 0.0))
+            y = np.zeros_like(delta[p])
+            for i, f in enumerate(reversed(F)):
+                y = (y + f) * (s if i % 2 == 0 else 1.0 - s)
+            out.append(y)
+        return out
+
+    # -- driving a whole run -------------------------------------------------------------------
+    def initial_step(self, rhs: VectorField, t0: float, state: State, driven_velocity=None, first=None) -> float:
+        """Hairer's starting step: ``h`` with ``(h^(q+1)) |f'| ~ 0.01`` in the scaled norm."""
+        G = self.group
+        xi0, a0 = first if first is not None else rhs(t0, state)
+        self.stats.evaluations += 0 if first is not None else 1
+        scales = self._scales(state, state)
+        y0 = [G.coordinate_scale(state.g), state.v]
+        f0 = [np.asarray(xi0), np.asarray(a0)]
+        if state.g_driven is not None and driven_velocity is not None:
+            y0.append(G.coordinate_scale(state.g_driven))
+            f0.append(np.asarray(driven_velocity(t0)))
+
+        def rms(xs):
+            size = sum(s.size for s in scales[: len(xs)])
+            return math.sqrt(sum(float(np.sum((x / s) ** 2)) for x, s in zip(xs, scales)) / size)
+
+        d0, d1 = rms(y0), rms(f0)
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        h0 = min(h0, self.max_step)
+        Y1 = State(
+            g=G.compose(state.g, G.exp(h0 * f0[0])),
+            v=state.v + h0 * f0[1],
+            g_driven=None if len(f0) < 3 else G.compose(state.g_driven, G.exp(h0 * f0[2])),
+        )
+        xi1, a1 = rhs(t0 + h0, Y1)
+        self.stats.evaluations += 1
+        f1 = [G.dexpinv(h0 * f0[0], xi1), np.asarray(a1)]
+        if len(f0) > 2:
+            f1.append(G.dexpinv(h0 * f0[2], driven_velocity(t0 + h0)))
+        d2 = rms([a - b for a, b in zip(f1, f0)]) / h0
+        q = self.tableau.error_order
+        h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** (1.0 / (q + 1))
+        return min(100 * h0, h1, self.max_step)
+
+    def iterate(
+        self,
+        rhs: VectorField,
+        state: State,
+        t0: float,
+        t_final: float,
+        output_times: np.ndarray | None = None,
+        driven_velocity: DrivenVelocity | None = None,
+        every: int | None = None,
+    ) -> Iterator[tuple[int, float, State]]:
+        """Integrate to ``t_final``, yielding ``(step, t, state)`` at ``output_times`` (dense
+        output; ``t0`` and ``t_final`` included) or, with ``every``, at every k-th accepted step."""
+        if output_times is None and every is None:
+            raise ValueError("give output_times or every")
+        outs = None if output_times is None else np.asarray(output_times, dtype=float)
+        pending = 0
+        if outs is not None:
+            if outs.size == 0 or np.any(np.diff(outs) <= 0) or outs[0] < t0 or outs[-1] > t_final:
+                raise ValueError("output_times must increase within [t0, t_final]")
+            while pending < outs.size and outs[pending] <= t0:
+                yield 0, float(t0), state
+                pending += 1
+        else:
+            yield 0, float(t0), state
+        first = rhs(t0, state)
+        self.stats.evaluations += 1
+        h = self.first_step if self.first_step is not None else self.initial_step(rhs, t0, state, driven_velocity, first)
+        t, n = float(t0), 0
+        rejected_last = False
+        while t < t_final:
+            h = min(h, self.max_step, t_final - t)
+            if t + h >= t_final or (t_final - (t + h)) < 1e-12 * max(1.0, abs(t_final)):
+                h = t_final - t  # land exactly on t_final
+            if h <= 16 * np.finfo(float).eps * max(1.0, abs(t)):
+                raise StepSizeTooSmall(f"step size {h:.3g} s at t = {t:.6g} s is below round-off")
+            step = self.attempt(rhs, t, h, state, driven_velocity, first)
+            err = step.error
+            if not np.isfinite(err):
+                raise FloatingPointError(f"non-finite error estimate at t = {t:.6g} s")
+            if err > 1.0:
+                self.stats.rejected += 1
+                h *= max(self.min_factor, self.safety * err**self.exponent)
+                rejected_last = True
+                continue
+            self.stats.accepted += 1
+            n += 1
+            t_new = t_final if h == t_final - t else t + h
+            if outs is not None:
+                inside = []
+                while pending < outs.size and outs[pending] <= t_new:
+                    inside.append(float(outs[pending]))
+                    pending += 1
+                interior = [x for x in inside if x < t_new]
+                dense = dict(zip(interior, self.dense(rhs, step, interior, driven_velocity))) if interior else {}
+                for x in inside:
+                    yield n, x, dense.get(x, step.end) if x < t_new else step.end
+            elif n % every == 0 or t_new >= t_final:
+                yield n, t_new, step.end
+            factor = self.max_factor if err == 0 else min(self.max_factor, self.safety * err**self.exponent)
+            if rejected_last:
+                factor = min(1.0, factor)
+            rejected_last = False
+            state, t = step.end, t_new
+            first = step.stages.last if self.tableau.fsal else None
+            if first is None:
+                first = rhs(t, state)
+                self.stats.evaluations += 1
+            h *= factor
