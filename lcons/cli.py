@@ -73,9 +73,11 @@ def run(
         _fail(f"{target}: a trace is already there; pass --overwrite to replace it, or -o DIR")
     for warning in built.warnings:
         typer.echo(f"warning: {warning}", err=True)
-    steps = built.problem.t_final / built.problem.dt
+    p = built.problem
+    # a rough count of agent-steps: fixed steps, or (adaptive) ~10 stages per record
+    steps = p.t_final / p.output_dt * 10 if p.adaptive and p.output_dt else (1e3 if p.adaptive else p.t_final / p.dt)
     progress = None
-    if sys.stdout.isatty() and steps * built.problem.law.agents.n > 2e5:
+    if sys.stdout.isatty() and steps * p.law.agents.n > 2e5:
         progress = _progress_bar(built.problem.t_final)
     try:
         if progress is not None:

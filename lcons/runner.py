@@ -20,8 +20,8 @@ from . import __version__
 from .groups.so3 import SO3Group
 from .objectives import ConsensusLaw
 from .scenario import BuiltScenario
-from .simulate import SimulationResult, simulate
-from .trace import write_trace
+from .simulate import SimulationResult, simulate, trace_units
+from .trace import TraceWriter
 
 #: agreement threshold the run summary reports the settling time for
 AGREEMENT_DEG = 0.1
@@ -92,16 +92,11 @@ def run_record(built: BuiltScenario, result: SimulationResult, started: str, fin
     import h5py
     import scipy
 
-    return {
+    record = {
         "config": built.resolved_yaml,
         "scenario_file": scenario_file,
         "name": built.scenario.name,
         "lcons_version": __version__,
-        "group": result.attrs["group"],
-        "objective": int(result.attrs["objective"]),
-        "integrator": result.attrs["integrator"],
-        "dt": float(result.attrs["dt"]),
-        "theorem": result.attrs["theorem"],
         "created": started,
         "started_utc": started,
         "finished_utc": finished,
@@ -115,26 +110,27 @@ def run_record(built: BuiltScenario, result: SimulationResult, started: str, fin
         "status": result.status,
         "message": result.message,
     }
+    record.update(result.attrs)  # group, objective, integrator, dt, theorem, step counts
+    return record
 
 
 def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Callable[[float], None] | None = None) -> RunSummary:
-    """Simulate ``built`` and write ``out_dir/trace.h5``; the trace is complete or absent."""
-    started = _utc_now()
-    result = simulate(built.problem, on_record=on_record)
-    finished = _utc_now()
-    path = write_trace(out_dir / "trace.h5", result.datasets, result.units, run_record(built, result, started, finished, scenario_file))
+    """Simulate ``built``, streaming ``out_dir/trace.h5``; the trace is complete or absent."""
     law = built.problem.law
-    angular = isinstance(law.group, SO3Group)
+    started = _utc_now()
+    writer = TraceWriter(out_dir / "trace.h5", trace_units(law))
+    with writer:
+        result = simulate(built.problem, on_record=on_record, recorder=writer)
+        path = writer.finish(run_record(built, result, started, _utc_now(), scenario_file))
     d = result["metrics/disagreement"]
-    threshold = np.deg2rad(AGREEMENT_DEG)
     return RunSummary(
         status=result.status,
         message=result.message,
         final_disagreement=float(d[-1]),
-        settle_time=settle_time(result["time"], d, threshold),
+        settle_time=settle_time(result["time"], d, np.deg2rad(AGREEMENT_DEG)),
         wall_time_s=result.wall_time_s,
         trace=path,
-        angular=angular,
+        angular=isinstance(law.group, SO3Group),
     )
 
 

@@ -1,22 +1,25 @@
 """The library entry point: a fully built problem in, the recorded arrays of the trace out.
 
-``simulate`` integrates a consensus law with a fixed-step RKMK method, evaluates the law's
-diagnostics at every recorded step, and returns arrays named as in the trace layout (SPEC
-section 6). It stops early, marking the run ``diverged``, on a non-finite state or a group
+``simulate`` integrates a consensus law with a fixed-step or adaptive RKMK method, evaluates
+the law's diagnostics at every recorded time, and hands each record, named as in the trace
+layout (SPEC section 6), to a recorder: memory by default, or a streaming HDF5 writer. It stops early, marking the run ``diverged``, on a non-finite state or a group
 constraint error above ``1e-6``; what was recorded up to then is kept.
 """
 
 from __future__ import annotations
 
+import math
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from .groups.base import Array
 from .groups.euler import euler_deg_from_matrix
 from .groups.so3 import SO3Group
+from .integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall
 from .integrators.rkmk import RKMK, State, iterate, step_times
 from .integrators.tableau import get_tableau
 from .objectives.base import ConsensusLaw
@@ -27,7 +30,13 @@ CONSTRAINT_LIMIT = 1e-6
 
 @dataclass(frozen=True)
 class Problem:
-    """Everything a run needs: the law (group, agents, graph, gains, reference) and the run."""
+    """Everything a run needs: the law (group, agents, graph, gains, reference) and the run.
+
+    Fixed step: ``method`` any tableau, step ``dt``. Adaptive: ``rtol`` set, ``method`` an
+    embedded pair (``dopri5``, ``dop853``), ``dt`` unused. Records: every ``record_every``-th
+    (accepted) step, or at ``t0 + k output_dt`` when ``output_dt`` is set (dense output when
+    adaptive; a multiple of ``dt`` when fixed).
+    """
 
     law: ConsensusLaw
     g0: Array  #: (n, d, d) initial positions
@@ -37,11 +46,28 @@ class Problem:
     t_final: float = 10.0
     record_every: int = 10
     t0: float = 0.0
+    output_dt: float | None = None
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float = math.inf
+
+    @property
+    def adaptive(self) -> bool:
+        return self.rtol is not None
+
+    def output_times(self) -> np.ndarray | None:
+        """Record times for ``output_dt`` (ending exactly at ``t_final``), else None."""
+        if self.output_dt is None:
+            return None
+        return step_times(self.t0, self.t_final, self.output_dt)
 
 
 @dataclass
 class SimulationResult:
-    """Arrays keyed by trace path (``"agents/g"``, ``"metrics/lyapunov"``, ...) and run facts."""
+    """Arrays keyed by trace path (``"agents/g"``, ``"metrics/lyapunov"``, ...) and run facts.
+
+    With a streaming recorder only ``time`` and the scalar metrics are kept in memory.
+    """
 
     datasets: dict[str, np.ndarray]
     units: dict[str, str]
@@ -54,7 +80,38 @@ class SimulationResult:
         return self.datasets[key]
 
 
-def _units(law: ConsensusLaw) -> dict[str, str]:
+class Recorder(Protocol):
+    """Where records go: :class:`MemoryRecorder`, or a streaming :class:`lcons.trace.TraceWriter`."""
+
+    def write_static(self, key: str, value: np.ndarray) -> None: ...
+
+    def append(self, record: dict[str, np.ndarray]) -> None: ...
+
+
+class MemoryRecorder:
+    """Keeps every record in memory (the default of :func:`simulate`)."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {}
+        self.static: dict[str, np.ndarray] = {}
+
+    def write_static(self, key: str, value: np.ndarray) -> None:
+        self.static[key] = np.asarray(value)
+
+    def append(self, record: dict[str, np.ndarray]) -> None:
+        for key, value in record.items():
+            self.rows.setdefault(key, []).append(value)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {**{k: np.asarray(v) for k, v in self.rows.items()}, **self.static}
+
+
+#: scalar per-record datasets simulate keeps in memory whatever the recorder (for summaries)
+_SUMMARY_KEYS = ("time", "metrics/lyapunov", "metrics/disagreement", "metrics/constraint", "metrics/coupling_residual")
+
+
+def trace_units(law: ConsensusLaw) -> dict[str, str]:
+    """The ``units`` attribute of every dataset a run of ``law`` records."""
     rot = isinstance(law.group, SO3Group)
     vel, inp, dist = ("rad/s", "N m", "rad") if rot else ("1/s", "1", "1")
     units = {
@@ -99,10 +156,43 @@ def _check_initial_state(law: ConsensusLaw, state: State) -> None:
         raise ValueError(f"initial element of {who} is not in {G.name} (constraint error > {CONSTRAINT_LIMIT:g})")
 
 
-def simulate(problem: Problem, on_record: Callable[[float], None] | None = None) -> SimulationResult:
-    """Run ``problem``; ``on_record(t)`` is called at each recorded time (for progress bars)."""
+def _trajectory(problem: Problem, state: State, stats: dict) -> Iterator[tuple[int, float, State]]:
+    """The recorded states of the run: fixed-step or adaptive, as the problem says."""
     law = problem.law
-    stepper = RKMK(law.group, get_tableau(problem.method))
+    tableau = get_tableau(problem.method)
+    driven_velocity = None if law.reference is None else law.reference.velocity.value
+    outs = problem.output_times()
+    if problem.adaptive:
+        atol = 1e-3 * problem.rtol if problem.atol is None else problem.atol
+        integ = AdaptiveRKMK(law.group, tableau, rtol=problem.rtol, atol=atol, max_step=problem.max_step)
+        stats["integrator"] = integ
+        yield from integ.iterate(law.rhs, state, problem.t0, problem.t_final, outs, driven_velocity,
+                                 every=None if outs is not None else problem.record_every)
+        return
+    every = problem.record_every
+    if outs is not None:
+        ratio = problem.output_dt / problem.dt
+        every = int(round(ratio))
+        if every < 1 or abs(ratio - every) > 1e-9 * ratio:
+            raise ValueError(f"output_dt ({problem.output_dt:g} s) must be a multiple of dt ({problem.dt:g} s)")
+    yield from iterate(RKMK(law.group, tableau), law.rhs, state, step_times(problem.t0, problem.t_final, problem.dt),
+                       every, driven_velocity)
+
+
+def simulate(
+    problem: Problem,
+    on_record: Callable[[float], None] | None = None,
+    recorder: Recorder | None = None,
+) -> SimulationResult:
+    """Run ``problem``; ``on_record(t)`` is called at each recorded time (for progress bars).
+
+    Records go to ``recorder`` (default: memory, returned in the result's ``datasets``); a
+    streaming recorder keeps memory flat in the horizon.
+    """
+    law = problem.law
+    tableau = get_tableau(problem.method)
+    if problem.adaptive and not tableau.is_embedded:
+        raise ValueError(f"adaptive steps (rtol) need an embedded pair (dopri5, dop853), not {tableau.name}")
     ref = law.reference
     state = State(
         g=np.asarray(problem.g0, dtype=float),
@@ -110,51 +200,51 @@ def simulate(problem: Problem, on_record: Callable[[float], None] | None = None)
         g_driven=None if ref is None else np.asarray(ref.g0, dtype=float),
     )
     _check_initial_state(law, state)
-    times = step_times(problem.t0, problem.t_final, problem.dt)
-    units = _units(law)
-    rec: dict[str, list] = {k: [] for k in units if k != "graph/edges" and not k.endswith("euler_deg")}
+    units = trace_units(law)
+    memory = recorder is None
+    sink: Recorder = MemoryRecorder() if memory else recorder
+    sink.write_static("graph/edges", law.graph.edges().astype(np.int64))
+    summary: dict[str, list] = {k: [] for k in _SUMMARY_KEYS if k in units}
+    stats: dict = {}
     start = _time.perf_counter()
-    # Overflow on the way to divergence is reported as a status, not as numpy warnings.
     try:
+        # Overflow on the way to divergence is reported as a status, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
-            status, message = _run(law, stepper, state, times, problem, rec, on_record)
+            status, message = _run(law, _trajectory(problem, state, stats), sink, summary, on_record)
     except KeyboardInterrupt:
-        # keep every complete record: an interrupt may land between two appends of one record
-        keep = min(len(v) for v in rec.values())
-        if keep == 0:
+        if not summary["time"]:
             raise  # nothing recorded: nothing to save
-        for v in rec.values():
-            del v[keep:]
-        status, message = "interrupted", f"interrupted after t = {rec['time'][-1]:.6g} s"
+        status, message = "interrupted", f"interrupted after t = {summary['time'][-1]:.6g} s"
+    except (StepSizeTooSmall, FloatingPointError) as exc:
+        status, message = "diverged", str(exc)
     wall = _time.perf_counter() - start
 
-    data = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
-    if "agents/euler_deg" in units:
-        data["agents/euler_deg"] = euler_deg_from_matrix(data["agents/g"])
-    if "reference/euler_deg" in units:
-        data["reference/euler_deg"] = euler_deg_from_matrix(data["reference/g"])
-    data["graph/edges"] = law.graph.edges().astype(np.int64)
-    return SimulationResult(
-        datasets=data,
-        units=units,
-        status=status,
-        message=message,
-        wall_time_s=wall,
-        attrs={
-            "group": law.group.name,
-            "objective": law.objective,
-            "integrator": f"rkmk-{stepper.tableau.name}",  # RKMK on the named tableau
-            "dt": float(problem.dt),
-            "theorem": law.graph_check.theorem or "none",
-        },
-    )
+    datasets = sink.arrays() if memory else {k: np.asarray(v, dtype=float) for k, v in summary.items()}
+    attrs: dict[str, object] = {
+        "group": law.group.name,
+        "objective": law.objective,
+        "integrator": f"rkmk-{tableau.name}",  # RKMK on the named tableau
+        "theorem": law.graph_check.theorem or "none",
+        "n_records": len(summary["time"]),
+    }
+    integ = stats.get("integrator")
+    if integ is not None:
+        span = (summary["time"][-1] if summary["time"] else problem.t0) - problem.t0
+        attrs.update(
+            adaptive=1, rtol=integ.rtol, atol=integ.atol, steps_accepted=integ.stats.accepted,
+            steps_rejected=integ.stats.rejected, rhs_evaluations=integ.stats.evaluations,
+            dt=span / max(integ.stats.accepted, 1),  # mean accepted step
+        )
+    else:
+        attrs.update(adaptive=0, dt=float(problem.dt))
+    return SimulationResult(datasets=datasets, units=units, status=status, message=message, wall_time_s=wall, attrs=attrs)
 
 
-def _run(law, stepper, state, times, problem, rec, on_record) -> tuple[str, str]:
-    """Step along ``times``, appending each record to ``rec``; return ``(status, message)``."""
+def _run(law, trajectory, sink, summary, on_record) -> tuple[str, str]:
+    """Evaluate and record each state of ``trajectory``; return ``(status, message)``."""
     G, ref = law.group, law.reference
-    driven_velocity = None if ref is None else ref.velocity.value
-    for _, t, s in iterate(stepper, law.rhs, state, times, problem.record_every, driven_velocity):
+    so3 = "agents/euler_deg" in trace_units(law)
+    for _, t, s in trajectory:
         finite = bool(np.all(np.isfinite(s.g)) and np.all(np.isfinite(s.v)))
         if not finite:
             return "diverged", f"non-finite state at t = {t:.6g} s"
@@ -162,24 +252,32 @@ def _run(law, stepper, state, times, problem, rec, on_record) -> tuple[str, str]
         if not constraint <= CONSTRAINT_LIMIT:
             return "diverged", f"group constraint error {constraint:.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s"
         ev = law.evaluate(t, s)
-        rec["time"].append(t)
-        rec["agents/g"].append(s.g)
-        rec["agents/v"].append(s.v)
-        rec["agents/u"].append(ev.torque)
-        rec["metrics/lyapunov"].append(ev.lyapunov)
-        rec["metrics/disagreement"].append(ev.disagreement)
-        rec["metrics/constraint"].append(constraint)
-        optional = {
-            "metrics/lyapunov_agent": ev.lyapunov_agent,
-            "metrics/lyapunov_rate": ev.lyapunov_rate,
-            "metrics/coupling_residual": ev.coupling_residual,
+        record = {
+            "time": np.float64(t),
+            "agents/g": s.g,
+            "agents/v": s.v,
+            "agents/u": ev.torque,
+            "metrics/lyapunov": ev.lyapunov,
+            "metrics/disagreement": ev.disagreement,
+            "metrics/constraint": np.float64(constraint),
         }
-        for key, value in optional.items():
-            if key in rec:
-                rec[key].append(value)
+        if so3:
+            record["agents/euler_deg"] = euler_deg_from_matrix(s.g)
+        for key, value in (
+            ("metrics/lyapunov_agent", ev.lyapunov_agent),
+            ("metrics/lyapunov_rate", ev.lyapunov_rate),
+            ("metrics/coupling_residual", ev.coupling_residual),
+        ):
+            if value is not None:
+                record[key] = value
         if ref is not None:
-            rec["reference/g"].append(s.g_driven)
-            rec["reference/v"].append(ref.velocity.value(t))
+            record["reference/g"] = s.g_driven
+            record["reference/v"] = ref.velocity.value(t)
+            if so3:
+                record["reference/euler_deg"] = euler_deg_from_matrix(s.g_driven)
+        sink.append({k: np.asarray(v, dtype=float) for k, v in record.items()})
+        for key, values in summary.items():
+            values.append(float(record[key]))
         if on_record is not None:
             on_record(t)
-    return "completed", f"reached t = {problem.t_final:g} s"
+    return "completed", "reached t = {:g} s".format(t)

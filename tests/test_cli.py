@@ -252,6 +252,11 @@ BAD = {
     "directed for objective 2": (("  kind: path", "  kind: path\n  directed: true"), 13, "graph.directed", "objective 2 needs directed: false"),
     "bad method": (("method: rkmk4", "method: rkmk9"), 14, "integrator.method", "unknown integration method"),
     "bool for a number": (("every: 5", "every: true"), 15, "output.every", "valid integer"),
+    "rtol with a fixed-step method": (("t_final: 0.5}", "t_final: 0.5, rtol: 1e-8}"), 14, "integrator.rtol", "embedded pair"),
+    "dt with rtol": (("method: rkmk4, dt: 0.01, t_final: 0.5}", "method: rkmk-dp54, dt: 0.01, t_final: 0.5, rtol: 1e-8}"), 14, "integrator.dt", "adaptive run"),
+    "atol without rtol": (("t_final: 0.5}", "t_final: 0.5, atol: 1e-9}"), 14, "integrator.atol", "set integrator.rtol"),
+    "every and dt": (("every: 5}", "every: 5, dt: 0.05}"), 15, "output", "not both"),
+    "output.dt not a multiple": (("every: 5}", "dt: 0.015}"), 15, "output.dt", "multiple of integrator.dt"),
 }
 
 
@@ -320,3 +325,26 @@ def test_real_console_script_prints_no_traceback(tmp_path):
     out = subprocess.run([sys.executable, "-m", "lcons", "run", str(cfg)], capture_output=True, text=True, cwd=tmp_path)
     assert out.returncode == 2
     assert out.stderr.strip().splitlines() == [f"{cfg}:13: controller.Kp: input should be greater than 0 (got -1.0)"]
+
+
+def test_adaptive_run_gives_a_uniform_trace_close_to_fixed_steps(tmp_path):
+    fixed = write(tmp_path, BASE.replace("output: {every: 5}", "output: {dt: 0.05}").replace("dt: 0.01", "dt: 0.001"), "fixed.yaml")
+    adaptive = write(tmp_path, BASE.replace("method: rkmk4, dt: 0.01, t_final: 0.5", "method: rkmk-dp54, rtol: 1e-9, t_final: 0.5").replace("output: {every: 5}", "output: {dt: 0.05}"), "adaptive.yaml")
+    assert invoke("run", fixed, "-o", tmp_path / "f").exit_code == 0
+    result = invoke("run", adaptive, "-o", tmp_path / "a")
+    assert result.exit_code == 0, result.stderr
+    with h5py.File(tmp_path / "a" / "trace.h5") as f:
+        np.testing.assert_allclose(f["time"][()], np.linspace(0, 0.5, 11), atol=1e-15)
+        assert f.attrs["adaptive"] == 1 and f.attrs["integrator"] == "rkmk-dopri5"
+        assert f.attrs["steps_accepted"] < 125 and f.attrs["rhs_evaluations"] > 0  # vs 500 fixed steps
+        assert yaml.safe_load(f.attrs["config"])["integrator"]["atol"] == pytest.approx(1e-12)
+    # RK4 at 1 ms is accurate to ~1e-12 here: the adaptive run must agree to its tolerance
+    assert invoke("check", tmp_path / "a" / "trace.h5", tmp_path / "f" / "trace.h5", "--rtol", "1e-6", "--atol", "1e-8").exit_code == 0
+
+
+def test_yaml_exponents_without_a_dot_are_numbers(tmp_path):
+    cfg = write(tmp_path, BASE.replace("dt: 0.01", "dt: 1e-2"))
+    out = tmp_path / "o"
+    assert invoke("run", cfg, "-o", out).exit_code == 0
+    with h5py.File(out / "trace.h5") as f:
+        assert f.attrs["dt"] == 0.01

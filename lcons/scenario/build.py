@@ -332,6 +332,53 @@ def _reference(s: Scenario, source: Source, G: MatrixLieGroup) -> Reference | No
     return Reference(G.exp(x), _profile(source, ("reference", "velocity"), r.velocity, G.dim, False))
 
 
+def _run_settings(s: Scenario, source: Source) -> dict:
+    """Integrator and output settings, with the defaults resolved into the scenario itself."""
+    integ, out = s.integrator, s.output
+    try:
+        tableau = get_tableau(integ.method)
+    except KeyError as exc:
+        raise source.error(("integrator", "method"), exc.args[0]) from None
+    if out.every is not None and out.dt is not None:
+        raise source.error(("output",), "give output.every or output.dt, not both")
+    adaptive = integ.rtol is not None
+    if adaptive:
+        if not tableau.is_embedded:
+            raise source.error(("integrator", "rtol"), f"adaptive steps need an embedded pair (rkmk-dp54, rkmk-dop853), not {integ.method}")
+        if integ.dt is not None:
+            raise source.error(("integrator", "dt"), "dt is for fixed steps; an adaptive run (rtol) chooses its own")
+        if out.every is None and out.dt is None:
+            out.dt = 0.01
+        if integ.atol is None:
+            integ.atol = 1e-3 * integ.rtol
+    else:
+        for key in ("atol", "max_step"):
+            if getattr(integ, key) is not None:
+                raise source.error(("integrator", key), f"{key} is for adaptive runs: set integrator.rtol")
+        if integ.dt is None:
+            integ.dt = 1e-3
+        if integ.t_final < integ.dt:
+            raise source.error(("integrator", "t_final"), f"t_final ({integ.t_final:g} s) is shorter than dt ({integ.dt:g} s)")
+        if out.every is None and out.dt is None:
+            out.every = 10
+        if out.dt is not None:
+            ratio = out.dt / integ.dt
+            if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+                raise source.error(("output", "dt"), f"output.dt must be a multiple of integrator.dt ({integ.dt:g} s) for fixed steps")
+    if out.dt is not None and out.dt > integ.t_final:
+        raise source.error(("output", "dt"), f"output.dt ({out.dt:g} s) is longer than t_final ({integ.t_final:g} s)")
+    return dict(
+        method=tableau.name,
+        dt=integ.dt if integ.dt is not None else 0.0,
+        t_final=integ.t_final,
+        record_every=out.every if out.every is not None else 1,
+        output_dt=out.dt,
+        rtol=integ.rtol,
+        atol=integ.atol,
+        max_step=integ.max_step if integ.max_step is not None else float("inf"),
+    )
+
+
 def build(source: Source) -> BuiltScenario:
     """Validate ``source`` and build its problem; raises :class:`ScenarioError`."""
     s = validate(source)
@@ -354,16 +401,10 @@ def build(source: Source) -> BuiltScenario:
     except ValueError as exc:
         raise source.error(("controller", "R_diss"), str(exc)) from None
     reference = _reference(s, source, G)
-    integ = s.integrator
-    try:
-        method = get_tableau(integ.method).name
-    except KeyError as exc:
-        raise source.error(("integrator", "method"), exc.args[0]) from None
-    if integ.t_final < integ.dt:
-        raise source.error(("integrator", "t_final"), f"t_final ({integ.t_final:g} s) is shorter than dt ({integ.dt:g} s)")
+    run = _run_settings(s, source)
     law = LAWS[s.objective](agents, graph, psi, gains, reference)
     warnings = []
     if check.theorem is None:
         warnings.append(f"no theorem of the paper covers this case: {'; '.join(check.problems)}")
-    problem = Problem(law, g0, v0, method=method, dt=integ.dt, t_final=integ.t_final, record_every=s.output.every)
+    problem = Problem(law, g0, v0, **run)
     return BuiltScenario(scenario=s, problem=problem, warnings=warnings, source=source)

@@ -89,12 +89,16 @@ class ReferenceSpec(_Strict):
 
 class IntegratorSpec(_Strict):
     method: str = "rkmk4"
-    dt: float = Field(default=1e-3, gt=0)  #: s
+    dt: float | None = Field(default=None, gt=0)  #: s, fixed-step runs (default 1e-3)
     t_final: float = Field(default=10.0, gt=0)  #: s
+    rtol: float | None = Field(default=None, gt=0)  #: adaptive runs (embedded pairs)
+    atol: float | None = Field(default=None, ge=0)  #: adaptive runs, default 1e-3 rtol
+    max_step: float | None = Field(default=None, gt=0)  #: s, adaptive runs
 
 
 class OutputSpec(_Strict):
-    every: int = Field(default=10, ge=1)  #: record every k-th step (t = 0 and t_final always)
+    every: int | None = Field(default=None, ge=1)  #: record every k-th step (default 10 for fixed steps)
+    dt: float | None = Field(default=None, gt=0)  #: s, record at t0 + k dt (default 0.01 s when adaptive)
 
 
 class Scenario(_Strict):
