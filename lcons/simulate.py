@@ -253,7 +253,9 @@ def _run(law, trajectory, sink, summary, on_record) -> tuple[str, str]:
             return "diverged", f"group constraint error {constraint:.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s"
         ev = law.evaluate(t, s)
         record = {
-            "time": np.float64(t),
+            # nominal grid time: n dt and k output_dt differ in the last bit (0.001 * 150 is not
+            # 0.05 * 3); rounding to 1 ps makes traces of different integrators comparable exactly
+            "time": np.float64(round(t, 12)),
             "agents/g": s.g,
             "agents/v": s.v,
             "agents/u": ev.torque,
