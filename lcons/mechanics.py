@@ -8,6 +8,7 @@ realises it is ``u = I v' - ad*_v (I v)`` (SO(3): ``J w' + w x J w``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -61,18 +62,31 @@ class Agents:
     def n(self) -> int:
         return int(self.alpha.size)
 
+    @cached_property
+    def _diagonal(self) -> tuple[Array, Array] | None:
+        """``(diag I, diag I^{-1})`` as ``(n, m)`` when every inertia is diagonal (the usual case)."""
+        I = self.inertia
+        d = np.diagonal(I, axis1=-2, axis2=-1)
+        if np.array_equal(I, d[..., :, None] * np.eye(I.shape[-1])):
+            return np.ascontiguousarray(d), 1.0 / d
+        return None
+
     def apply_inertia(self, v: ArrayLike) -> Array:
         """``I_i v_i`` for ``v`` of shape ``(..., n, m)``."""
-        return np.einsum("nij,...nj->...ni", self.inertia, v)
+        if self._diagonal is not None:
+            return np.asarray(v, dtype=float) * self._diagonal[0]
+        return np.matmul(self.inertia, np.asarray(v, dtype=float)[..., None])[..., 0]
 
     def apply_inverse(self, mu: ArrayLike) -> Array:
         """``I_i^{-1} mu_i``."""
-        return np.einsum("nij,...nj->...ni", self.inertia_inv, mu)
+        if self._diagonal is not None:
+            return np.asarray(mu, dtype=float) * self._diagonal[1]
+        return np.matmul(self.inertia_inv, np.asarray(mu, dtype=float)[..., None])[..., 0]
 
     def coadjoint_term(self, v: ArrayLike) -> Array:
         """``ad*_v (I v) = ad(v)^T I v`` (SO(3): ``(J w) x w``)."""
         v = np.asarray(v, dtype=float)
-        return np.einsum("...ji,...j->...i", self.group.ad(v), self.apply_inertia(v))
+        return np.matmul(self.apply_inertia(v)[..., None, :], self.group.ad(v))[..., 0, :]
 
     def torque(self, v: ArrayLike, v_dot: ArrayLike) -> Array:
         """The input ``u = I v' - ad*_v (I v)`` that produces acceleration ``v_dot``."""

@@ -110,7 +110,7 @@ class MatrixLieGroup(abc.ABC):
     # -- helpers ------------------------------------------------------------------------------
     def act(self, g: ArrayLike, xi: ArrayLike) -> Array:
         """``Ad(g) xi`` without forming the matrix where a subclass can do better."""
-        return np.einsum("...ij,...j->...i", self.Ad(g), xi)
+        return np.matmul(self.Ad(g), np.asarray(xi, dtype=float)[..., None])[..., 0]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"

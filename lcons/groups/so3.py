@@ -19,19 +19,6 @@ _DEXPINV_SERIES_BELOW = 0.05
 _LOG_SERIES_BELOW = 1e-6
 
 
-def _cross(a: Array, b: Array) -> Array:
-    # np.cross on the last axis with explicit components: faster than np.cross for small batches
-    # and free of its deprecation of 2-vectors.
-    return np.stack(
-        (
-            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-        ),
-        axis=-1,
-    )
-
-
 class SO3Group(MatrixLieGroup):
     """The special orthogonal group SO(3); ``Ad(R) = R`` and ``ad(w) = hat(w)``."""
 
@@ -101,7 +88,7 @@ class SO3Group(MatrixLieGroup):
         return np.array(g, dtype=float, copy=True)
 
     def act(self, g: ArrayLike, xi: ArrayLike) -> Array:
-        return np.einsum("...ij,...j->...i", g, xi)
+        return np.matmul(g, np.asarray(xi, dtype=float)[..., None])[..., 0]
 
     def dexpinv(self, u: ArrayLike, w: ArrayLike) -> Array:
         """``w + 1/2 u x w + c(|u|) u x (u x w)``, ``c(t) = (1 - (t/2) cot(t/2)) / t^2`` (SPEC 5)."""
@@ -116,8 +103,10 @@ class SO3Group(MatrixLieGroup):
             1.0 / 12.0 + t2 / 720.0 + t2**2 / 30240.0,
             (1.0 - 0.5 * t / np.tan(0.5 * t)) / t**2,
         )
-        uxw = _cross(u, w)
-        return w + 0.5 * uxw + c[..., None] * _cross(u, uxw)
+        # u x w and u x (u x w) as products with hat(u): two matmuls instead of six-term crosses
+        U = self.hat(u)
+        uxw = U @ w[..., None]
+        return w + (0.5 * uxw + c[..., None, None] * (U @ uxw))[..., 0]
 
     def constraint_error(self, g: ArrayLike) -> Array:
         """Frobenius norm of ``R^T R - I``."""

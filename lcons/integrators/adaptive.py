@@ -85,7 +85,7 @@ class AdaptiveRKMK:
         if dense is not None and dense.kind == "dop853":
             s = tableau.stages
             for row in dense.A_extra:
-                self._extra_rows.append([(j, float(a)) for j, a in enumerate(row[: s + len(self._extra_rows)]) if a != 0.0])
+                self._extra_rows.append(np.array(row[: s + len(self._extra_rows)], dtype=float))
 
     # -- error norm --------------------------------------------------------------------------
     def _scales(self, start: State, end: State) -> list[Array]:
@@ -98,9 +98,8 @@ class AdaptiveRKMK:
         return sc
 
     def _parts(self, st: Stages, weights: np.ndarray) -> list[Array]:
-        nz = [(i, float(w)) for i, w in enumerate(weights) if w != 0.0]
         slopes = [st.k, st.l] + ([st.kd] if st.kd else [])
-        return [sum((w * x[i] for i, w in nz), np.zeros_like(x[0])) for x in slopes]
+        return [x.combination(weights) for x in slopes]
 
     def error_norm(self, h: float, start: State, end: State, st: Stages) -> float:
         """The scaled norm of the local error estimate (accept the step when it is <= 1)."""
@@ -133,7 +132,7 @@ class AdaptiveRKMK:
         G, h, start = self.group, step.h, step.start
         st = step.stages
         if d.kind == "dop853" and step.dense_stages is None:
-            ext = Stages(driven=st.driven, k=list(st.k), l=list(st.l), kd=list(st.kd))
+            ext = st.extended(self.tableau.stages + len(self._extra_rows))
             for row, c in zip(self._extra_rows, d.c_extra):
                 self.stepper.add_stage(rhs, step.t + float(c) * h, h, start, row, ext, driven_velocity)
             self.stats.evaluations += ext.evaluations
@@ -168,8 +167,7 @@ class AdaptiveRKMK:
         for p in range(len(delta)):
             slopes = [ext.k, ext.l, ext.kd][p]
             F = [delta[p], h * first[p] - delta[p], 2 * delta[p] - h * (last[p] + first[p])]
-            for row in d.D:
-                F.append(h * sum(float(c) * slopes[i] for i, c in enumerate(row) if c != 0.0))
+            F.extend(h * slopes.combination(row) for row in d.D)
             y = np.zeros_like(delta[p])
             for i, f in enumerate(reversed(F)):
                 y = (y + f) * (s if i % 2 == 0 else 1.0 - s)

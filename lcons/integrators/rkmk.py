@@ -38,6 +38,48 @@ VectorField = Callable[[float, State], tuple[Array, Array]]
 DrivenVelocity = Callable[[float], Array]
 
 
+class Slopes:
+    """Stage slopes of one kind, stacked in one buffer so a combination is a single product."""
+
+    def __init__(self, capacity: int):
+        self.capacity = capacity
+        self.buf: np.ndarray | None = None
+        self.count = 0
+
+    def append(self, x) -> None:
+        x = np.asarray(x, dtype=float)
+        if self.buf is None:
+            self.buf = np.empty((self.capacity,) + x.shape)
+        self.buf[self.count] = x
+        self.count += 1
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        if not -self.count <= i < self.count:
+            raise IndexError(i)
+        return self.buf[i % self.count]
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __bool__(self) -> bool:
+        return self.count > 0
+
+    def combination(self, coefficients: np.ndarray) -> np.ndarray:
+        """``sum_i c_i x_i`` over the first ``len(coefficients)`` slopes (one BLAS call)."""
+        r = len(coefficients)
+        flat = self.buf[:r].reshape(r, -1)
+        return (np.asarray(coefficients, dtype=float) @ flat).reshape(self.buf.shape[1:])
+
+    def extended(self, capacity: int) -> "Slopes":
+        """A copy with room for more slopes (DOP853's dense-output stages)."""
+        out = Slopes(capacity)
+        if self.buf is not None:
+            out.buf = np.empty((capacity,) + self.buf.shape[1:])
+            out.buf[: self.count] = self.buf[: self.count]
+            out.count = self.count
+        return out
+
+
 @dataclass
 class Stages:
     """Slopes of one step's stages in the algebra chart at the step's start.
@@ -48,11 +90,20 @@ class Stages:
     """
 
     driven: bool
-    k: list = field(default_factory=list)
-    l: list = field(default_factory=list)
-    kd: list = field(default_factory=list)
+    capacity: int
+    k: Slopes = None  # type: ignore[assignment]
+    l: Slopes = None  # type: ignore[assignment]
+    kd: Slopes = None  # type: ignore[assignment]
     last: tuple | None = None
     evaluations: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("k", "l", "kd"):
+            if getattr(self, name) is None:
+                setattr(self, name, Slopes(self.capacity))
+
+    def extended(self, capacity: int) -> "Stages":
+        return Stages(self.driven, capacity, self.k.extended(capacity), self.l.extended(capacity), self.kd.extended(capacity))
 
 
 class RKMK:
@@ -68,10 +119,8 @@ class RKMK:
         self.group = group
         self.tableau = tableau
         # Nonzero entries only: the zero pattern of A is structural (e.g. RK4's 0 in row 3).
-        self._rows = [
-            [(j, float(a)) for j, a in enumerate(tableau.A[i, :i]) if a != 0.0]
-            for i in range(tableau.stages)
-        ]
+        # Rows of A as coefficient vectors over the earlier stages (empty for the first stage).
+        self._rows = [tableau.A[i, :i].copy() for i in range(tableau.stages)]
 
     @property
     def order(self) -> int:
@@ -87,22 +136,22 @@ class RKMK:
         first: tuple[Array, Array] | None = None,
     ) -> "Stages":
         """The stage slopes of one step; ``first`` is the field at ``(t, state)`` if known (FSAL)."""
-        st = Stages(driven=state.g_driven is not None and driven_velocity is not None)
+        st = Stages(driven=state.g_driven is not None and driven_velocity is not None, capacity=self.tableau.stages)
         for i, row in enumerate(self._rows):
             raw = first if (i == 0 and first is not None) else None
             self.add_stage(rhs, t + float(self.tableau.c[i]) * h, h, state, row, st, driven_velocity, raw)
         return st
 
-    def add_stage(self, rhs, ti: float, h: float, state: State, row, st: "Stages", driven_velocity, raw=None) -> None:
-        """Evaluate one stage with increments ``row = [(j, a_ij)]`` and append its slopes to ``st``."""
+    def add_stage(self, rhs, ti: float, h: float, state: State, row: np.ndarray, st: Stages, driven_velocity, raw=None) -> None:
+        """Evaluate one stage with coefficients ``row`` (``a_ij`` over the earlier stages)."""
         G = self.group
-        if row:
-            u = h * sum(a * st.k[j] for j, a in row)
+        if np.any(row != 0.0):
+            u = h * st.k.combination(row)
             g_driven = state.g_driven
             if st.driven:
-                ud = h * sum(a * st.kd[j] for j, a in row)
+                ud = h * st.kd.combination(row)
                 g_driven = G.compose(state.g_driven, G.exp(ud))
-            Yi = State(g=G.compose(state.g, G.exp(u)), v=state.v + h * sum(a * st.l[j] for j, a in row), g_driven=g_driven)
+            Yi = State(g=G.compose(state.g, G.exp(u)), v=state.v + h * st.l.combination(row), g_driven=g_driven)
             xi, vdot = rhs(ti, Yi)
             st.k.append(G.dexpinv(u, xi))
             if st.driven:
@@ -110,23 +159,21 @@ class RKMK:
         else:
             # u_i = 0, where dexpinv is the identity.
             xi, vdot = rhs(ti, state) if raw is None else raw
-            st.k.append(np.asarray(xi, dtype=float))
+            st.k.append(xi)
             if st.driven:
-                st.kd.append(np.asarray(driven_velocity(ti), dtype=float))
-        st.l.append(np.asarray(vdot, dtype=float))
+                st.kd.append(driven_velocity(ti))
+        st.l.append(vdot)
         st.last = (np.asarray(xi, dtype=float), st.l[-1])
         st.evaluations += 0 if raw is not None else 1
 
-    def combine(self, state: State, h: float, weights: np.ndarray, st: "Stages") -> State:
+    def combine(self, state: State, h: float, weights: np.ndarray, st: Stages) -> State:
         """The state ``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` for stage weights ``w``."""
         G = self.group
-        k, l, kd = st.k, st.l, st.kd
-        nz = [(i, float(w)) for i, w in enumerate(weights) if w != 0.0]
-        g = G.compose(state.g, G.exp(h * sum(w * k[i] for i, w in nz)))
-        v = state.v + h * sum(w * l[i] for i, w in nz)
+        g = G.compose(state.g, G.exp(h * st.k.combination(weights)))
+        v = state.v + h * st.l.combination(weights)
         g_driven = state.g_driven
-        if kd:
-            g_driven = G.compose(state.g_driven, G.exp(h * sum(w * kd[i] for i, w in nz)))
+        if st.kd:
+            g_driven = G.compose(state.g_driven, G.exp(h * st.kd.combination(weights)))
         return State(g=g, v=v, g_driven=g_driven)
 
     def step(

@@ -18,13 +18,19 @@ from ..groups.base import Array
 
 @dataclass(frozen=True)
 class PairErrors:
-    """Per-edge quantities, each with the edge axis at ``-2`` (or ``-3`` for matrices)."""
+    """Per-edge quantities, each with the edge axis at ``-2`` (``-3`` for elements).
+
+    ``transported`` and ``w`` are None when velocities were not asked for (objective I).
+    """
 
     g_rel: Array  #: (..., E, d, d)   g_ij = g_j^{-1} g_i
-    Ad_ij: Array  #: (..., E, m, m)   Ad(g_i^{-1} g_j), which transports j's velocities to i
-    transported: Array  #: (..., E, m)   Ad(g_i^{-1} g_j) v_j
-    w: Array  #: (..., E, m)   w_ij = v_i - Ad(g_i^{-1} g_j) v_j
+    g_back: Array  #: (..., E, d, d)   g_ij^{-1} = g_i^{-1} g_j, whose Ad transports j's vectors to i
     grad: Array  #: (..., E, m)   grad(g_ij)
+    transported: Array | None = None  #: (..., E, m)   Ad(g_i^{-1} g_j) v_j
+    w: Array | None = None  #: (..., E, m)   w_ij = v_i - Ad(g_i^{-1} g_j) v_j
+
+
+_REDUCEAT_MAX_EDGES = 256
 
 
 class EdgeKernel:
@@ -37,22 +43,27 @@ class EdgeKernel:
         self.receiver = graph.receiver
         self.sender = graph.sender
         self._sum = graph.receiver_sum
-        # Edges sorted by receiver, every agent receiving: a segmented sum (reduceat) adds them
-        # without moving axes or going through scipy.sparse, which dominates at small n.
+        # Few edges, sorted by receiver, every agent receiving: a segmented sum (reduceat) avoids
+        # scipy.sparse's per-call overhead, which dominates at small n; reduceat is the slower of
+        # the two past a few hundred edges (measured: 0.7 vs 2.8 us at E = 6, 343 vs 88 us at 2e4).
         degree = np.bincount(self.receiver, minlength=graph.n_agents)
         self._segments = None
-        if np.all(np.diff(self.receiver) >= 0) and np.all(degree > 0):
+        if graph.n_edges <= _REDUCEAT_MAX_EDGES and np.all(np.diff(self.receiver) >= 0) and np.all(degree > 0):
             self._segments = np.concatenate([[0], np.cumsum(degree)[:-1]])
 
-    def pairs(self, g: Array, v: Array) -> PairErrors:
-        """Pair errors for nodes ``g (..., N, d, d)``, ``v (..., N, m)`` (N includes the reference)."""
+    def pairs(self, g: Array, v: Array | None = None) -> PairErrors:
+        """Pair errors for nodes ``g (..., N, d, d)``, ``v (..., N, m)`` (N includes the reference);
+        without ``v`` only the position errors."""
         G = self.group
         g_i, g_j = g[..., self.receiver, :, :], g[..., self.sender, :, :]
         g_rel = G.between(g_i, g_j)
-        Ad_ij = G.Ad(G.inverse(g_rel))
-        transported = np.einsum("...ij,...j->...i", Ad_ij, v[..., self.sender, :])
+        g_back = G.inverse(g_rel)
+        grad = self.psi.grad(g_rel)
+        if v is None:
+            return PairErrors(g_rel=g_rel, g_back=g_back, grad=grad)
+        transported = G.act(g_back, v[..., self.sender, :])
         w = v[..., self.receiver, :] - transported
-        return PairErrors(g_rel=g_rel, Ad_ij=Ad_ij, transported=transported, w=w, grad=self.psi.grad(g_rel))
+        return PairErrors(g_rel=g_rel, g_back=g_back, grad=grad, transported=transported, w=w)
 
     def to_receivers(self, per_edge: Array) -> Array:
         """``sum_j a_ij x_ij`` for per-edge ``x (..., E, k)``: result ``(..., n, k)``."""
@@ -65,7 +76,7 @@ class EdgeKernel:
 
     def transport(self, pairs: PairErrors, a: Array) -> Array:
         """``sum_j a_ij Ad(g_i^{-1} g_j) a_j`` for node vectors ``a (..., N, m)``."""
-        return self.to_receivers(np.einsum("...ij,...j->...i", pairs.Ad_ij, a[..., self.sender, :]))
+        return self.to_receivers(self.group.act(pairs.g_back, a[..., self.sender, :]))
 
     def potential(self, pairs: PairErrors) -> Array:
         """``Psi(g_ij)`` per edge, ``(..., E)``."""

@@ -19,7 +19,7 @@ class PositionConsensus(ConsensusLaw):
     objective = 1
 
     def _solve(self, t, state: State):
-        pairs = self.kernel.pairs(state.g, state.v)
+        pairs = self.kernel.pairs(state.g)  # objective I needs no velocity errors
         grad_sum = self.kernel.to_receivers(pairs.grad)
         force = self.gains.Kp * grad_sum + self.gains.dissipate(state.v)
         acc = -self.agents.apply_inverse(force) / self.agents.alpha[:, None]

@@ -50,7 +50,7 @@ class ReferenceTracking(ConsensusLaw):
         acc[..., -1, :] = self.reference.velocity.derivative(t)
         delta = self.graph.degree
         for agents, edges, senders, S in self._levels:
-            parts = np.einsum("...eij,...ej->...ei", pairs.Ad_ij[..., edges, :, :], acc[..., senders, :])
+            parts = self.group.act(pairs.g_back[..., edges, :, :], acc[..., senders, :])
             moved = np.moveaxis(parts, -2, 0)
             summed = np.moveaxis((S @ moved.reshape(edges.size, -1)).reshape((agents.size,) + moved.shape[1:]), 0, -2)
             acc[..., agents, :] = (b[..., agents, :] + summed) / delta[agents, None]

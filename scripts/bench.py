@@ -1,0 +1,221 @@
+#!/usr/bin/env python
+"""Benchmark lcons's integrators against scipy's solve_ivp on the same closed loops.
+
+For each case: wall time and final error of lcons (fixed RKMK4 at several steps, adaptive
+RKMK Dormand-Prince 5(4) and DOP853 at several tolerances) and of scipy ``solve_ivp`` (DOP853,
+RK45) on the flattened state ``(R as 9 numbers, w)`` whose right-hand side calls lcons's own
+acceleration function (so both integrate the same closed loop). Errors are measured at
+``t_final`` against a converged lcons run (DOP853, rtol 1e-13) as the largest over agents of
+``||R - R_ref||_F + ||w - w_ref||``. The ratio lcons/scipy is taken at matched error 1e-8 by
+log-log interpolation of wall time against error; scipy is the baseline, run in the same
+process. Also: fixed-step cost per agent-step, the group constraint, and the peak memory of a
+streamed n = 10^5 run (in a subprocess, from its maximum resident set size).
+
+    python scripts/bench.py                 # every case (about half an hour on 2 cores)
+    python scripts/bench.py --quick         # the three paper cases and n = 10^4
+    python scripts/bench.py --cases obj1    # named cases only
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy
+from scipy.integrate import solve_ivp
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from lcons.groups import SO3  # noqa: E402
+from lcons.integrators import RK4, AdaptiveRKMK, RKMK, State, get_tableau, iterate, step_times  # noqa: E402
+from lcons.scenario import load_scenario, parse_source, build  # noqa: E402
+
+MATCHED_ERROR = 1e-8
+
+
+def random_tree_scenario(objective: int, n: int, t_final: float) -> str:
+    return f"""
+name: bench-obj{objective}-n{n}
+group: SO3
+objective: {objective}
+agents:
+  count: {n}
+  inertia: [0.23, 0.28, 0.35]
+  initial: {{random: {{seed: 7, max_angle_deg: 60, max_omega_deg_s: 5}}}}
+graph: {{kind: random_tree, seed: 11}}
+controller: {{Kp: 1.0, KD: 2.0}}
+integrator: {{method: rkmk4, dt: 1.0e-3, t_final: {t_final}}}
+"""
+
+
+@dataclass
+class Case:
+    name: str
+    problem: object
+    rk4_dts: list[float]
+    rtols: list[float]
+
+
+def cases(quick: bool) -> list[Case]:
+    out = []
+    for name in ("obj1", "obj2", "obj3"):
+        p = load_scenario(ROOT / "configs" / f"{name}.yaml").problem
+        out.append(Case(name, p, [5e-2, 2e-2, 1e-2, 5e-3], [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10]))
+    sizes = [(10_000, 10.0)] if quick else [(10_000, 10.0), (100_000, 1.0)]
+    for n, T in sizes:
+        for obj in (1, 2):
+            p = build(parse_source(random_tree_scenario(obj, n, T))).problem
+            dts = [2e-2, 1e-2] if n > 10_000 else [5e-2, 2e-2, 1e-2]
+            out.append(Case(f"obj{obj}-tree-n{n}", p, dts, [1e-4, 1e-6, 1e-8] if n > 10_000 else [1e-3, 1e-4, 1e-5, 1e-6, 1e-8]))
+    return out
+
+
+def final_error(g, v, ref):
+    g_ref, v_ref = ref
+    return float(np.max(np.linalg.norm(g - g_ref, axis=(-2, -1)) + np.linalg.norm(v - v_ref, axis=-1)))
+
+
+def initial_state(p):
+    ref = p.law.reference
+    return State(np.asarray(p.g0), np.asarray(p.v0), None if ref is None else np.asarray(ref.g0))
+
+
+def lcons_adaptive(p, method, rtol):
+    law = p.law
+    driven = None if law.reference is None else law.reference.velocity.value
+    integ = AdaptiveRKMK(law.group, get_tableau(method), rtol=rtol, atol=1e-3 * rtol)
+    t0 = time.perf_counter()
+    *_, (_, _, s) = integ.iterate(law.rhs, initial_state(p), 0.0, p.t_final, np.array([0.0, p.t_final]), driven)
+    return time.perf_counter() - t0, s, integ.stats.evaluations
+
+
+def lcons_fixed(p, dt):
+    law = p.law
+    driven = None if law.reference is None else law.reference.velocity.value
+    times = step_times(0.0, p.t_final, dt)
+    t0 = time.perf_counter()
+    *_, (_, _, s) = iterate(RKMK(law.group, RK4), law.rhs, initial_state(p), times, len(times), driven)
+    return time.perf_counter() - t0, s, 4 * (len(times) - 1)
+
+
+def scipy_run(p, method, rtol):
+    """solve_ivp on (R_1..R_n as 9 numbers each, [R_r], w_1..w_n), lcons's acceleration inside."""
+    law = p.law
+    n = law.agents.n
+    ref = law.reference
+    nr = 0 if ref is None else 1
+
+    def rhs(t, y):
+        R = y[: 9 * (n + nr)].reshape(n + nr, 3, 3)
+        w = y[9 * (n + nr):].reshape(n, 3)
+        state = State(R[:n], w, R[n] if nr else None)
+        acc = law.acceleration(t, state)
+        rates = np.concatenate([w, ref.velocity.value(t)[None]]) if nr else w
+        return np.concatenate([(R @ SO3.hat(rates)).reshape(-1), acc.reshape(-1)])
+
+    s0 = initial_state(p)
+    y0 = np.concatenate([s0.g.reshape(-1)] + ([s0.g_driven.reshape(-1)] if nr else []) + [s0.v.reshape(-1)])
+    t0 = time.perf_counter()
+    sol = solve_ivp(rhs, (0.0, p.t_final), y0, method=method, rtol=rtol, atol=1e-3 * rtol)
+    wall = time.perf_counter() - t0
+    y = sol.y[:, -1]
+    g = y[: 9 * n].reshape(n, 3, 3)
+    return wall, State(g, y[9 * (n + nr):].reshape(n, 3)), sol.nfev
+
+
+def matched_time(rows, target=MATCHED_ERROR):
+    """Wall time at error ``target``, interpolated in log-log between the bracketing runs."""
+    pts = sorted((e, w) for w, e in rows if e > 0 and np.isfinite(e))
+    for (e1, w1), (e2, w2) in zip(pts, pts[1:]):
+        if e1 <= target <= e2:
+            f = (np.log(target) - np.log(e1)) / (np.log(e2) - np.log(e1))
+            return float(np.exp(np.log(w1) + f * (np.log(w2) - np.log(w1))))
+    return None
+
+
+def peak_memory_mb(n: int, t_final: float) -> tuple[float, float]:
+    """Max RSS of ``lcons run`` on an n-agent tree (streamed trace), and the trace's size."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "big.yaml"
+        cfg.write_text(random_tree_scenario(2, n, t_final) + "output: {every: 100}\n")
+        code = (
+            "import resource, sys; from lcons.cli import entry; sys.argv = ['lcons', 'run', sys.argv[1], '-o', sys.argv[2]];\n"
+            "try:\n entry()\nexcept SystemExit: pass\n"
+            "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        )
+        out = subprocess.run([sys.executable, "-c", code, str(cfg), tmp], capture_output=True, text=True, cwd=ROOT)
+        rss = [line for line in out.stdout.splitlines() if line.startswith("MAXRSS")]
+        size = (Path(tmp) / "trace.h5").stat().st_size if (Path(tmp) / "trace.h5").exists() else 0
+        return (int(rss[0].split()[1]) / 1024 if rss else float("nan")), size / 2**20
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="paper cases and n = 10^4 only")
+    ap.add_argument("--cases", nargs="*", help="run only these case names")
+    ap.add_argument("--no-memory", action="store_true", help="skip the n = 10^5 peak-memory run")
+    args = ap.parse_args()
+    print(f"# lcons bench — {platform.node()}, {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")
+    summary = []
+    for case in cases(args.quick):
+        if args.cases and case.name not in args.cases:
+            continue
+        p = case.problem
+        n = p.law.agents.n
+        print(f"\n## {case.name} (n = {n}, objective {p.law.objective}, t_final = {p.t_final:g} s)\n")
+        _, ref_state, _ = lcons_adaptive(p, "dop853", 1e-13)  # also warms caches up
+        ref = (ref_state.g, ref_state.v)
+        print("| run | setting | wall [s] | final error | rhs evals | constraint |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        rows = {"lcons dop853": [], "lcons dopri5": [], "scipy DOP853": [], "scipy RK45": [], "lcons rk4": []}
+
+        def report(label, setting, wall, s, evals):
+            with np.errstate(all="ignore"):
+                err = final_error(s.g, s.v, ref)
+            err = err if np.isfinite(err) else float("inf")
+            cons = float(np.max(np.linalg.norm(np.swapaxes(s.g, -1, -2) @ s.g - np.eye(3), axis=(-2, -1))))
+            rows[label].append((wall, err))
+            print(f"| {label} | {setting} | {wall:.3f} | {err:.2e} | {evals} | {cons:.1e} |", flush=True)
+
+        for dt in case.rk4_dts:
+            report("lcons rk4", f"dt = {dt:g}", *lcons_fixed(p, dt))
+        for method in ("dopri5", "dop853"):
+            for rtol in case.rtols:
+                report(f"lcons {method}", f"rtol = {rtol:g}", *lcons_adaptive(p, method, rtol))
+        for method in ("DOP853", "RK45"):
+            for rtol in case.rtols:
+                report(f"scipy {method}", f"rtol = {rtol:g}", *scipy_run(p, method, rtol))
+        best = min((t for t in (matched_time(rows[k]) for k in ("lcons dop853", "lcons dopri5", "lcons rk4")) if t), default=None)
+        base = matched_time(rows["scipy DOP853"])
+        ratio = best / base if best and base else None
+        line = f"lcons / scipy DOP853 at error {MATCHED_ERROR:g}: " + (f"{ratio:.2f}" if ratio else "n/a (no bracketing runs)")
+        print(f"\n{line}")
+        if n >= 10_000:
+            wall, _, evals = lcons_fixed(p, 1e-2)
+            steps = evals // 4
+            per = wall / (steps * n) * 1e6
+            print(f"fixed-step RKMK4 cost: {per:.2f} us per agent-step")
+            line += f"; RKMK4 {per:.2f} us/agent-step"
+        summary.append((case.name, line))
+    if not args.no_memory and not args.quick and not args.cases:
+        rss, size = peak_memory_mb(100_000, 1.0)
+        print(f"\npeak memory of `lcons run` (objective II, n = 10^5, 1 s, streamed trace of {size:.0f} MiB): {rss:.0f} MiB")
+    print("\n## Summary\n")
+    for name, line in summary:
+        print(f"- {name}: {line}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
