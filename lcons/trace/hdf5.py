@@ -88,6 +88,10 @@ class TraceWriter:
     def finish(self, attrs: dict[str, object]) -> Path:
         """Flush, attach the time scale, write root attributes, and rename into place."""
         try:
+            # an interrupt can land inside append(): keep only the records that are whole
+            for key, rows in self._buffer.items():
+                written = self._file[key].shape[0] if key in self._file else 0
+                del rows[max(self.n_records - written, 0):]
             self.flush()
             f = self._file
             if "time" in f:
