@@ -171,6 +171,12 @@ def certificate(law: ConsensusLaw, g0: np.ndarray, v0: np.ndarray) -> Certificat
     return Certificate(name, value, tau, value <= tau, f"largest on edge {i + 1} <- {who}, against tau_L")
 
 
+def _integrator_row(p) -> str:
+    steps = f"rtol = {p.rtol:g}, atol = {p.atol:g} (adaptive)" if p.adaptive else f"dt = {p.dt:g} s"
+    records = f"record every {p.output_dt:g} s" if p.output_dt is not None else f"record every {p.record_every} steps"
+    return f"rkmk-{p.method}, {steps}, t_final = {p.t_final:g} s, {records}"
+
+
 def validation_rows(built: BuiltScenario) -> list[tuple[str, str]]:
     """The rows ``lcons validate`` prints: graph, theorem, tau_L, certified set."""
     law = built.problem.law
@@ -186,8 +192,7 @@ def validation_rows(built: BuiltScenario) -> list[tuple[str, str]]:
         ("tau_L", f"{law.psi.tau_L:.6g}"),
         (f"initial state in {cert.set_name}", f"{'yes' if cert.inside else 'no'}: {cert.value:.6g} <= {cert.bound:.6g} ({cert.detail})"
          if cert.inside else f"no: {cert.value:.6g} > {cert.bound:.6g} ({cert.detail})"),
-        ("integrator", f"{built.problem.method}, dt = {built.problem.dt:g} s, t_final = {built.problem.t_final:g} s, "
-                       f"record every {built.problem.record_every} steps"),
+        ("integrator", _integrator_row(built.problem)),
     ]
     return rows
 

@@ -346,7 +346,7 @@ def _run_settings(s: Scenario, source: Source) -> dict:
         if not tableau.is_embedded:
             raise source.error(("integrator", "rtol"), f"adaptive steps need an embedded pair (rkmk-dp54, rkmk-dop853), not {integ.method}")
         if integ.dt is not None:
-            raise source.error(("integrator", "dt"), "dt is for fixed steps; an adaptive run (rtol) chooses its own")
+            raise source.error(("integrator", "dt"), "dt is for fixed steps; an adaptive run (rtol) chooses its own (remove dt, or --set integrator.dt=null)")
         if out.every is None and out.dt is None:
             out.dt = 0.01
         if integ.atol is None:
