@@ -131,6 +131,19 @@ class ConsensusLaw(abc.ABC):
         hess_sum = self.kernel.to_receivers(self.psi.hessvec(pairs.g_rel, pairs.w))
         return target - gyro - self.gains.Kp * self.agents.apply_inverse(hess_sum)
 
+    def sigma_evaluation(self, state: State, acc: Array, pairs: PairErrors, sigma: Array, **diagnostics) -> Evaluation:
+        """The :class:`Evaluation` of a ``sigma``-based law (II, III), per-agent ``V2`` included."""
+        v2 = self.v2_per_agent(pairs, sigma)
+        return Evaluation(
+            acceleration=acc,
+            torque=self.agents.torque(state.v, acc),
+            lyapunov=np.sum(v2, axis=-1),
+            lyapunov_agent=v2,
+            disagreement=self.kernel.disagreement(pairs),
+            coupling_residual=diagnostics.pop("coupling_residual", None),
+            **diagnostics,
+        )
+
     def v2_per_agent(self, pairs: PairErrors, sigma: Array) -> Array:
         """``V2_i = Kp sum_j a_ij Psi(g_j^{-1} g_i) + 1/2 alpha_i sigma_i . I_i sigma_i``, ``(..., n)``."""
         potential = self.kernel.to_receivers(self.kernel.potential(pairs)[..., None])[..., 0]

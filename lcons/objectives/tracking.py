@@ -59,16 +59,7 @@ class ReferenceTracking(ConsensusLaw):
     def evaluate(self, t, state: State) -> Evaluation:
         acc, pairs, extra = self._solve(t, state)
         sigma, grad_sum = extra["sigma"], extra["grad_sum"]
-        v2 = self.v2_per_agent(pairs, sigma)
         # Theorem 3: dV2_i/dt = -Kp^2 grad . I^{-1} grad - sigma . R_diss sigma (in-degree 1)
         rate = -(self.gains.Kp**2) * np.sum(grad_sum * self.agents.apply_inverse(grad_sum), axis=-1)
         rate = rate - np.sum(sigma * self.gains.dissipate(sigma), axis=-1)
-        return Evaluation(
-            acceleration=acc,
-            torque=self.agents.torque(state.v, acc),
-            lyapunov=np.sum(v2, axis=-1),
-            lyapunov_agent=v2,
-            disagreement=self.kernel.disagreement(pairs),
-            coupling_residual=None,
-            lyapunov_rate=rate,
-        )
+        return self.sigma_evaluation(state, acc, pairs, sigma, lyapunov_rate=rate)

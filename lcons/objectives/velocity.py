@@ -43,12 +43,5 @@ class VelocityConsensus(ConsensusLaw):
 
     def evaluate(self, t, state: State) -> Evaluation:
         acc, pairs, extra = self._solve(t, state)
-        v2 = self.v2_per_agent(pairs, extra["sigma"])
-        return Evaluation(
-            acceleration=acc,
-            torque=self.agents.torque(state.v, acc),
-            lyapunov=np.sum(v2, axis=-1),
-            lyapunov_agent=v2,
-            disagreement=self.kernel.disagreement(pairs),
-            coupling_residual=self.coupling_residual(pairs, acc, extra["b"]),
-        )
+        residual = self.coupling_residual(pairs, acc, extra["b"])
+        return self.sigma_evaluation(state, acc, pairs, extra["sigma"], coupling_residual=residual)
