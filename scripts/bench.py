@@ -164,10 +164,15 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="paper cases and n = 10^4 only")
     ap.add_argument("--cases", nargs="*", help="run only these case names")
     ap.add_argument("--no-memory", action="store_true", help="skip the n = 10^5 peak-memory run")
+    ap.add_argument("--memory-only", action="store_true", help="only the n = 10^5 peak-memory run")
     args = ap.parse_args()
     print(f"# lcons bench — {platform.node()}, {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")
     summary = []
+    if args.memory_only:
+        rss, size = peak_memory_mb(100_000, 0.2)
+        print(f"peak memory of `lcons run` (objective II, n = 10^5, 0.2 s, streamed trace of {size:.0f} MiB): {rss:.0f} MiB")
+        return 0
     for case in cases(args.quick):
         if args.cases and case.name not in args.cases:
             continue
@@ -209,8 +214,10 @@ def main() -> int:
             line += f"; RKMK4 {per:.2f} us/agent-step"
         summary.append((case.name, line))
     if not args.no_memory and not args.quick and not args.cases:
-        rss, size = peak_memory_mb(100_000, 1.0)
-        print(f"\npeak memory of `lcons run` (objective II, n = 10^5, 1 s, streamed trace of {size:.0f} MiB): {rss:.0f} MiB")
+        # memory does not depend on the horizon (the trace is streamed): 0.2 s keeps this short
+        rss, size = peak_memory_mb(100_000, 0.2)
+        print(f"\npeak memory of `lcons run` (objective II, n = 10^5, 0.2 s, 1 ms steps, every 100th recorded, "
+              f"streamed trace of {size:.0f} MiB): {rss:.0f} MiB")
     print("\n## Summary\n")
     for name, line in summary:
         print(f"- {name}: {line}")
