@@ -159,6 +159,14 @@ def peak_memory_mb(n: int, t_final: float) -> tuple[float, float]:
         return (int(rss[0].split()[1]) / 1024 if rss else float("nan")), size / 2**20
 
 
+def report_memory() -> None:
+    """Peak memory of n = 10^5 runs at two horizons: with a streamed trace it must not grow."""
+    print("\n| horizon | records | trace size [MiB] | peak RSS [MiB] |\n| --- | --- | --- | --- |")
+    for t_final in (0.1, 0.2):
+        rss, size = peak_memory_mb(100_000, t_final)
+        print(f"| {t_final:g} s | {int(round(t_final / 0.1)) + 1} | {size:.0f} | {rss:.0f} |", flush=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="paper cases and n = 10^4 only")
@@ -170,8 +178,7 @@ def main() -> int:
           f"Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")
     summary = []
     if args.memory_only:
-        rss, size = peak_memory_mb(100_000, 0.2)
-        print(f"peak memory of `lcons run` (objective II, n = 10^5, 0.2 s, streamed trace of {size:.0f} MiB): {rss:.0f} MiB")
+        report_memory()
         return 0
     for case in cases(args.quick):
         if args.cases and case.name not in args.cases:
@@ -214,10 +221,7 @@ def main() -> int:
             line += f"; RKMK4 {per:.2f} us/agent-step"
         summary.append((case.name, line))
     if not args.no_memory and not args.quick and not args.cases:
-        # memory does not depend on the horizon (the trace is streamed): 0.2 s keeps this short
-        rss, size = peak_memory_mb(100_000, 0.2)
-        print(f"\npeak memory of `lcons run` (objective II, n = 10^5, 0.2 s, 1 ms steps, every 100th recorded, "
-              f"streamed trace of {size:.0f} MiB): {rss:.0f} MiB")
+        report_memory()
     print("\n## Summary\n")
     for name, line in summary:
         print(f"- {name}: {line}")
