@@ -71,12 +71,19 @@ def cases(quick: bool) -> list[Case]:
     for name in ("obj1", "obj2", "obj3"):
         p = load_scenario(ROOT / "configs" / f"{name}.yaml").problem
         out.append(Case(name, p, [5e-2, 2e-2, 1e-2, 5e-3], [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10]))
-    sizes = [(10_000, 10.0)] if quick else [(10_000, 10.0), (100_000, 1.0)]
-    for n, T in sizes:
-        for obj in (1, 2):
-            p = build(parse_source(random_tree_scenario(obj, n, T))).problem
-            dts = [2e-2, 1e-2] if n > 10_000 else [5e-2, 2e-2, 1e-2]
-            out.append(Case(f"obj{obj}-tree-n{n}", p, dts, [1e-4, 1e-6, 1e-8] if n > 10_000 else [1e-3, 1e-4, 1e-5, 1e-6, 1e-8]))
+    # Objective II on large random trees is stiff: its least-squares acceleration amplifies the
+    # part of D b outside the range of L by up to 1/lambda_2(L) (lambda_2 of this random tree on
+    # 10^4 nodes is 4.5e-6), so steps of ~1 ms are needed whatever the method. Its horizons are
+    # shortened so the bench finishes in about half an hour on 2 cores.
+    large = [
+        ("obj1-tree-n10000", 1, 10_000, 10.0, [5e-2, 2e-2, 1e-2], [1e-3, 1e-4, 1e-5, 1e-6, 1e-8]),
+        ("obj2-tree-n10000", 2, 10_000, 0.5, [1e-3], [1e-5, 1e-7]),
+        ("obj1-tree-n100000", 1, 100_000, 1.0, [2e-2, 1e-2], [1e-4, 1e-6]),
+        ("obj2-tree-n100000", 2, 100_000, 0.05, [1e-3], [1e-5]),
+    ]
+    for name, obj, n, T, dts, rtols in large[:1] if quick else large:
+        p = build(parse_source(random_tree_scenario(obj, n, T))).problem
+        out.append(Case(name, p, dts, rtols))
     return out
 
 
@@ -186,7 +193,8 @@ def main() -> int:
         p = case.problem
         n = p.law.agents.n
         print(f"\n## {case.name} (n = {n}, objective {p.law.objective}, t_final = {p.t_final:g} s)\n")
-        _, ref_state, _ = lcons_adaptive(p, "dop853", 1e-13)  # also warms caches up
+        # converged reference (also warms caches up); 1e-10 where 1e-13 would take an hour
+        _, ref_state, _ = lcons_adaptive(p, "dop853", 1e-10 if p.law.objective == 2 and n >= 10_000 else 1e-13)
         ref = (ref_state.g, ref_state.v)
         print("| run | setting | wall [s] | final error | rhs evals | constraint |")
         print("| --- | --- | --- | --- | --- | --- |")
@@ -214,7 +222,7 @@ def main() -> int:
         line = f"lcons / scipy DOP853 at error {MATCHED_ERROR:g}: " + (f"{ratio:.2f}" if ratio else "n/a (no bracketing runs)")
         print(f"\n{line}")
         if n >= 10_000:
-            wall, _, evals = lcons_fixed(p, 1e-2)
+            wall, _, evals = lcons_fixed(p, min(case.rk4_dts))
             steps = evals // 4
             per = wall / (steps * n) * 1e6
             print(f"fixed-step RKMK4 cost: {per:.2f} us per agent-step")
