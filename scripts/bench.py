@@ -43,7 +43,8 @@ from lcons.scenario import load_scenario, parse_source, build  # noqa: E402
 MATCHED_ERROR = 1e-8
 
 
-def random_tree_scenario(objective: int, n: int, t_final: float) -> str:
+def random_tree_scenario(objective: int, n: int, t_final: float, kind: str = "random_tree") -> str:
+    graph = "{kind: random_tree, seed: 11}" if kind == "random_tree" else f"{{kind: {kind}}}"
     return f"""
 name: bench-obj{objective}-n{n}
 group: SO3
@@ -52,7 +53,7 @@ agents:
   count: {n}
   inertia: [0.23, 0.28, 0.35]
   initial: {{random: {{seed: 7, max_angle_deg: 60, max_omega_deg_s: 5}}}}
-graph: {{kind: random_tree, seed: 11}}
+graph: {graph}
 controller: {{Kp: 1.0, KD: 2.0}}
 integrator: {{method: rkmk4, dt: 1.0e-3, t_final: {t_final}}}
 """
@@ -71,18 +72,21 @@ def cases(quick: bool) -> list[Case]:
     for name in ("obj1", "obj2", "obj3"):
         p = load_scenario(ROOT / "configs" / f"{name}.yaml").problem
         out.append(Case(name, p, [5e-2, 2e-2, 1e-2, 5e-3], [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10]))
-    # Objective II on large random trees is stiff: its least-squares acceleration amplifies the
-    # part of D b outside the range of L by up to 1/lambda_2(L) (lambda_2 of this random tree on
-    # 10^4 nodes is 4.5e-6), so steps of ~1 ms are needed whatever the method. Its horizons are
-    # shortened so the bench finishes in about half an hour on 2 cores.
+    # Objective II on large random trees is stiff and, from random states, extremely sensitive:
+    # its least-squares acceleration applies L^+ (norm 1/lambda_2, and lambda_2 of this random
+    # tree on 10^4 nodes is 4.5e-6) to a D b that is not Laplacian-structured away from
+    # consensus; max |v'| at t = 0 is 2e4 rad/s^2 (docs/errata.md). Its random-tree cases are
+    # kept short (they measure cost, not a meaningful accuracy race); a star (lambda_2 = 1)
+    # gives a well-conditioned large objective II case.
     large = [
-        ("obj1-tree-n10000", 1, 10_000, 10.0, [5e-2, 2e-2, 1e-2], [1e-3, 1e-4, 1e-5, 1e-6, 1e-8]),
-        ("obj2-tree-n10000", 2, 10_000, 0.5, [1e-3], [1e-5, 1e-7]),
-        ("obj1-tree-n100000", 1, 100_000, 1.0, [2e-2, 1e-2], [1e-4, 1e-6]),
-        ("obj2-tree-n100000", 2, 100_000, 0.05, [1e-3], [1e-5]),
+        ("obj1-tree-n10000", 1, "random_tree", 10_000, 10.0, [5e-2, 2e-2, 1e-2], [1e-3, 1e-4, 1e-5, 1e-6, 1e-8]),
+        ("obj2-star-n10000", 2, "star", 10_000, 1.0, [1e-2, 5e-3], [1e-4, 1e-6, 1e-8]),
+        ("obj2-tree-n10000", 2, "random_tree", 10_000, 0.05, [1e-4], [1e-6]),
+        ("obj1-tree-n100000", 1, "random_tree", 100_000, 1.0, [2e-2, 1e-2], [1e-4, 1e-6]),
+        ("obj2-tree-n100000", 2, "random_tree", 100_000, 0.005, [1e-4], [1e-6]),
     ]
-    for name, obj, n, T, dts, rtols in large[:1] if quick else large:
-        p = build(parse_source(random_tree_scenario(obj, n, T))).problem
+    for name, obj, kind, n, T, dts, rtols in large[:1] if quick else large:
+        p = build(parse_source(random_tree_scenario(obj, n, T, kind))).problem
         out.append(Case(name, p, dts, rtols))
     return out
 
