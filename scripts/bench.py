@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -82,7 +81,7 @@ def cases(quick: bool) -> list[Case]:
         ("obj1-tree-n10000", 1, "random_tree", 10_000, 10.0, [5e-2, 2e-2, 1e-2], [1e-3, 1e-4, 1e-5, 1e-6, 1e-8]),
         ("obj2-star-n10000", 2, "star", 10_000, 1.0, [1e-2, 5e-3], [1e-4, 1e-6, 1e-8]),
         ("obj2-tree-n10000", 2, "random_tree", 10_000, 0.05, [1e-4], [1e-6]),
-        ("obj1-tree-n100000", 1, "random_tree", 100_000, 1.0, [2e-2, 1e-2], [1e-4, 1e-6]),
+        ("obj1-tree-n100000", 1, "random_tree", 100_000, 1.0, [2e-2, 1e-2], [1e-4, 1e-6, 1e-8]),
         ("obj2-tree-n100000", 2, "random_tree", 100_000, 0.005, [1e-4], [1e-6]),
     ]
     for name, obj, kind, n, T, dts, rtols in large[:1] if quick else large:

@@ -7,7 +7,6 @@ traceback, and no trace file.
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import h5py
 import numpy as np

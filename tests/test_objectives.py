@@ -127,7 +127,7 @@ def dense_system(L, nodes_g, n):
 def b_by_hand(L, g, v, n):
     """b_i of SPEC section 2, from the definitions, with Python loops over agents and edges."""
     psi, Kp = L.psi, L.gains.Kp
-    I, Iinv, alpha = L.agents.inertia, L.agents.inertia_inv, L.agents.alpha
+    Iinv, alpha = L.agents.inertia_inv, L.agents.alpha
     b = np.zeros((n, 3))
     for i in range(n):
         grad = sigma = gyro = hess = np.zeros(3)

@@ -9,7 +9,7 @@ same stages, so that every stage sees a consistent reference.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import math
 

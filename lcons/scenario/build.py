@@ -25,7 +25,7 @@ from ..objectives import LAWS, Gains
 from ..reference import ConstantVelocity, Reference, SinusoidVelocity, VelocityProfile
 from ..simulate import Problem
 from .schema import Scenario, schema_has_path
-from .source import ScenarioError, Source, apply_override, load_source
+from .source import Source, apply_override, load_source
 
 
 @dataclass
