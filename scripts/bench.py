@@ -11,7 +11,7 @@ log-log interpolation of wall time against error; scipy is the baseline, run in 
 process. Also: fixed-step cost per agent-step, the group constraint, and the peak memory of a
 streamed n = 10^5 run (in a subprocess, from its maximum resident set size).
 
-    python scripts/bench.py                 # every case (about half an hour on 2 cores)
+    python scripts/bench.py                 # every case (about 45 minutes on 2 cores)
     python scripts/bench.py --quick         # the three paper cases and n = 10^4
     python scripts/bench.py --cases obj1    # named cases only
 """
@@ -154,10 +154,10 @@ def matched_time(rows, target=MATCHED_ERROR):
 
 
 def peak_memory_mb(n: int, t_final: float) -> tuple[float, float]:
-    """Max RSS of ``lcons run`` on an n-agent tree (streamed trace), and the trace's size."""
+    """Max RSS of ``lcons run`` (objective I) on an n-agent random tree, and the trace size."""
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "big.yaml"
-        cfg.write_text(random_tree_scenario(2, n, t_final) + "output: {every: 100}\n")
+        cfg.write_text(random_tree_scenario(1, n, t_final) + "output: {every: 10}\n")
         code = (
             "import resource, sys; from lcons.cli import entry; sys.argv = ['lcons', 'run', sys.argv[1], '-o', sys.argv[2]];\n"
             "try:\n entry()\nexcept SystemExit: pass\n"
@@ -166,6 +166,8 @@ def peak_memory_mb(n: int, t_final: float) -> tuple[float, float]:
         out = subprocess.run([sys.executable, "-c", code, str(cfg), tmp], capture_output=True, text=True, cwd=ROOT)
         rss = [line for line in out.stdout.splitlines() if line.startswith("MAXRSS")]
         size = (Path(tmp) / "trace.h5").stat().st_size if (Path(tmp) / "trace.h5").exists() else 0
+        if "completed" not in out.stdout:
+            raise RuntimeError(f"the memory run did not complete: {out.stdout[-300:]} {out.stderr[-300:]}")
         return (int(rss[0].split()[1]) / 1024 if rss else float("nan")), size / 2**20
 
 
@@ -174,7 +176,7 @@ def report_memory() -> None:
     print("\n| horizon | records | trace size [MiB] | peak RSS [MiB] |\n| --- | --- | --- | --- |")
     for t_final in (0.1, 0.2):
         rss, size = peak_memory_mb(100_000, t_final)
-        print(f"| {t_final:g} s | {int(round(t_final / 0.1)) + 1} | {size:.0f} | {rss:.0f} |", flush=True)
+        print(f"| {t_final:g} s | {int(round(t_final / 0.01)) + 1} | {size:.0f} | {rss:.0f} |", flush=True)
 
 
 def main() -> int:
