@@ -162,3 +162,14 @@ def test_fixed_step_only_tableaux_are_refused():
 
     with pytest.raises(ValueError, match="no embedded"):
         AdaptiveRKMK(SO3, RK4)
+
+
+@over_pairs
+def test_first_same_as_last_saves_an_evaluation_per_step(tableau):
+    # Both pairs end on their last stage: each attempted step costs stages - 1 evaluations,
+    # plus the first field and the starting-step probe (no dense output asked for).
+    integ = AdaptiveRKMK(SO3, tableau, rtol=1e-8, atol=1e-11)
+    list(integ.iterate(time_dependent_field, exact_state(0.0), 0.0, T, np.array([0.0, T]), driven_velocity=w_exact))
+    attempts = integ.stats.accepted + integ.stats.rejected
+    assert tableau.fsal
+    assert integ.stats.evaluations == 2 + (tableau.stages - 1) * attempts
