@@ -16,7 +16,7 @@ import typer
 
 from . import __version__
 
-EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_DIFFERENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_FAILED, EXIT_INPUT, EXIT_DIFFERENT, EXIT_INTERRUPTED = 1, 2, 3, 130
 
 app = typer.Typer(
     name="lcons",

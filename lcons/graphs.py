@@ -120,7 +120,17 @@ class CommunicationGraph:
         return G
 
     def check(self, objective: int) -> GraphCheck:
-        """Connectivity, tree structure, in-degrees and the covering theorem, for ``objective``."""
+        """Connectivity, tree structure, in-degrees and the covering theorem, for ``objective``.
+
+        Memoised: building a scenario and constructing its law both ask, and on 10^5 agents
+        the networkx checks take about a second.
+        """
+        cache = self.__dict__.setdefault("_checks", {})
+        if objective not in cache:
+            cache[objective] = self._check(objective)
+        return cache[objective]
+
+    def _check(self, objective: int) -> GraphCheck:
         G = self.to_networkx()
         problems: list[str] = []
         if self.directed:

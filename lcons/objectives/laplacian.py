@@ -42,10 +42,6 @@ class LaplacianPseudoInverse:
         """``x`` minus its mean over each connected component; ``x`` is ``(n, k)``."""
         return x - self._spread @ (self._mean @ x)
 
-    def component_means(self, x: Array) -> Array:
-        """Mean of ``x (n, k)`` over each component, ``(n_components, k)``."""
-        return self._mean @ x
-
     def solve(self, x: Array) -> Array:
         """``L^+ x`` for node vectors ``x (..., n, m)``, every batch entry and component at once."""
         moved = np.moveaxis(np.asarray(x, dtype=float), -2, 0)

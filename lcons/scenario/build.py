@@ -15,7 +15,7 @@ import yaml
 from pydantic import ValidationError
 
 from .. import graphs as gb
-from ..error_functions import QuadraticErrorRn, TraceErrorSO3
+from ..error_functions import default_error_function
 from ..graphs import CommunicationGraph
 from ..groups import SO3, Rn, matrix_from_euler_deg
 from ..groups.base import MatrixLieGroup
@@ -395,7 +395,7 @@ def build(source: Source) -> BuiltScenario:
     P = np.ones(m) if c.P is None else _vector(source, ("controller", "P"), c.P, m, "P")
     if np.any(P <= 0):
         raise source.error(("controller", "P"), "P must be positive")
-    psi = TraceErrorSO3(P) if s.group == "SO3" else QuadraticErrorRn(G, P)
+    psi = default_error_function(G, P)
     try:
         gains = Gains.build(m, c.Kp, c.KD, c.R_diss)
     except ValueError as exc:
