@@ -24,6 +24,8 @@ from .integrators.rkmk import RKMK, State, iterate, step_times
 from .integrators.tableau import get_tableau
 from .objectives.base import ConsensusLaw
 
+#: values of ``Problem.backend``
+BACKENDS = ("auto", "numpy", "compiled")
 #: constraint error above which a run is declared diverged (far above round-off, ~1e-14)
 CONSTRAINT_LIMIT = 1e-6
 
@@ -50,6 +52,8 @@ class Problem:
     rtol: float | None = None
     atol: float | None = None
     max_step: float = math.inf
+    #: "auto" (compiled kernels where the law has them, else numpy), "numpy" or "compiled"
+    backend: str = "auto"
 
     @property
     def adaptive(self) -> bool:
@@ -156,17 +160,50 @@ def _check_initial_state(law: ConsensusLaw, state: State) -> None:
         raise ValueError(f"initial element of {who} is not in {G.name} (constraint error > {CONSTRAINT_LIMIT:g})")
 
 
+def resolve_backend(law: ConsensusLaw, backend: str = "auto") -> str:
+    """``"compiled"`` or ``"numpy"``: what ``backend`` means for ``law``; raises ValueError when
+    ``"compiled"`` is asked for and cannot be had."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "numpy":
+        return "numpy"
+    from . import kernels
+
+    reason = "numba is not installed" if not kernels.available() else None
+    if reason is None:
+        from .kernels.law import unsupported
+
+        reason = unsupported(law)
+    if reason is None:
+        return "compiled"
+    if backend == "compiled":
+        raise ValueError(f"backend 'compiled' is not available: {reason}")
+    return "numpy"
+
+
+def stepper_for(law: ConsensusLaw, tableau, backend: str) -> tuple[RKMK, Callable]:
+    """The RKMK stepper and vector field of ``law`` on the resolved ``backend``."""
+    if backend == "compiled":
+        from .kernels.law import CompiledLaw
+        from .kernels.stepper import FusedRKMK
+
+        compiled = CompiledLaw(law)
+        return FusedRKMK(compiled, tableau), compiled.rhs
+    return RKMK(law.group, tableau), law.rhs
+
+
 def _trajectory(problem: Problem, state: State, stats: dict) -> Iterator[tuple[int, float, State]]:
     """The recorded states of the run: fixed-step or adaptive, as the problem says."""
     law = problem.law
     tableau = get_tableau(problem.method)
     driven_velocity = None if law.reference is None else law.reference.velocity.value
     outs = problem.output_times()
+    stepper, rhs = stepper_for(law, tableau, stats["backend"])
     if problem.adaptive:
         atol = 1e-3 * problem.rtol if problem.atol is None else problem.atol
-        integ = AdaptiveRKMK(law.group, tableau, rtol=problem.rtol, atol=atol, max_step=problem.max_step)
+        integ = AdaptiveRKMK(law.group, tableau, rtol=problem.rtol, atol=atol, max_step=problem.max_step, stepper=stepper)
         stats["integrator"] = integ
-        yield from integ.iterate(law.rhs, state, problem.t0, problem.t_final, outs, driven_velocity,
+        yield from integ.iterate(rhs, state, problem.t0, problem.t_final, outs, driven_velocity,
                                  every=None if outs is not None else problem.record_every)
         return
     every = problem.record_every
@@ -175,8 +212,7 @@ def _trajectory(problem: Problem, state: State, stats: dict) -> Iterator[tuple[i
         every = int(round(ratio))
         if every < 1 or abs(ratio - every) > 1e-9 * ratio:
             raise ValueError(f"output_dt ({problem.output_dt:g} s) must be a multiple of dt ({problem.dt:g} s)")
-    yield from iterate(RKMK(law.group, tableau), law.rhs, state, step_times(problem.t0, problem.t_final, problem.dt),
-                       every, driven_velocity)
+    yield from iterate(stepper, rhs, state, step_times(problem.t0, problem.t_final, problem.dt), every, driven_velocity)
 
 
 def simulate(
@@ -205,7 +241,7 @@ def simulate(
     sink: Recorder = MemoryRecorder() if memory else recorder
     sink.write_static("graph/edges", law.graph.edges().astype(np.int64))
     summary: dict[str, list] = {k: [] for k in _SUMMARY_KEYS if k in units}
-    stats: dict = {}
+    stats: dict = {"backend": resolve_backend(law, problem.backend)}
     start = _time.perf_counter()
     try:
         # Overflow on the way to divergence is reported as a status, not as numpy warnings.
@@ -226,6 +262,7 @@ def simulate(
         "integrator": f"rkmk-{tableau.name}",  # RKMK on the named tableau
         "theorem": law.graph_check.theorem or "none",
         "n_records": len(summary["time"]),
+        "backend": stats["backend"],
     }
     integ = stats.get("integrator")
     if integ is not None:

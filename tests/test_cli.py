@@ -101,7 +101,7 @@ def test_run_writes_a_complete_trace(tmp_path):
         for key in ("config", "lcons_version", "group", "objective", "integrator", "dt", "created", "wall_time_s", "numpy_version", "scipy_version", "host", "started_utc", "finished_utc"):
             assert key in f.attrs, key
         config = yaml.safe_load(f.attrs["config"])
-    assert config["integrator"] == {"method": "rkmk4", "dt": 0.01, "t_final": 0.5}
+    assert config["integrator"] == {"method": "rkmk4", "dt": 0.01, "t_final": 0.5, "backend": "auto"}
     assert not list(out.glob(".*partial*"))
 
 

@@ -6,12 +6,15 @@ beyond ~1e-12 relative over 10^4 steps; rtol = 1e-8 leaves four decades of margi
 catches any change to a formula (a 1e-4 change of Kp puts obj2 thousands of tolerances off).
 atol = 1e-10 covers quantities that sit at round-off (disagreement, residuals and Lyapunov
 values of ~1e-13 after convergence), whose relative differences mean nothing.
+The references were made by the numpy path; both backends must reproduce them (the compiled
+kernels change the order of floating-point operations only, see above).
 Rebuild the references with scripts/regen_references.py only when numbers are meant to change.
 """
 
 from pathlib import Path
 
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from lcons.cli import app
@@ -21,9 +24,19 @@ ROOT = Path(__file__).resolve().parent.parent
 RTOL, ATOL = 1e-8, 1e-10
 
 
+def _scenario(config: str) -> dict:
+    """The recorded scenario without the backend, which selects an implementation, not a run."""
+    s = yaml.safe_load(config)
+    s["integrator"].pop("backend", None)
+    return s
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
 @pytest.mark.parametrize("name", ["obj1", "obj2", "obj3"])
-def test_shipped_config_matches_its_reference_trace(name, tmp_path):
-    result = CliRunner().invoke(app, ["run", str(ROOT / "configs" / f"{name}.yaml"), "-o", str(tmp_path), "--set", "output.every=100"])
+def test_shipped_config_matches_its_reference_trace(name, backend, tmp_path):
+    args = ["run", str(ROOT / "configs" / f"{name}.yaml"), "-o", str(tmp_path), "--set", "output.every=100",
+            "--set", f"integrator.backend={backend}"]
+    result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.stderr
     trace = read_trace(tmp_path / "trace.h5")
     reference = read_trace(ROOT / "tests" / "reference" / f"{name}.h5")
@@ -31,4 +44,5 @@ def test_shipped_config_matches_its_reference_trace(name, tmp_path):
     assert len(comparisons) >= 10
     bad = [c for c in comparisons if not c.ok]
     assert not bad, "\n".join(f"{c.name}: {c.max_abs:.3g} at {c.where} {c.note}" for c in bad)
-    assert trace.attrs["config"] == reference.attrs["config"]
+    assert _scenario(trace.attrs["config"]) == _scenario(reference.attrs["config"])
+    assert trace.attrs["backend"] == backend

@@ -66,6 +66,7 @@ class AdaptiveRKMK:
         max_factor: float = 10.0,
         max_step: float = math.inf,
         first_step: float | None = None,
+        stepper: RKMK | None = None,
     ):
         if not tableau.is_embedded:
             raise ValueError(f"{tableau.name} has no embedded solution: adaptive steps need one (dopri5, dop853)")
@@ -73,7 +74,10 @@ class AdaptiveRKMK:
             raise ValueError("rtol must be positive and atol non-negative")
         self.group = group
         self.tableau = tableau
-        self.stepper = RKMK(group, tableau)
+        # the compiled backend passes its fused stepper (lcons.kernels.stepper.FusedRKMK)
+        self.stepper = RKMK(group, tableau) if stepper is None else stepper
+        if self.stepper.tableau is not tableau:
+            raise ValueError("the stepper must use the adaptive method's tableau")
         self.rtol, self.atol = float(rtol), float(atol)
         self.safety, self.min_factor, self.max_factor = safety, min_factor, max_factor
         self.max_step = max_step
@@ -103,6 +107,9 @@ class AdaptiveRKMK:
 
     def error_norm(self, h: float, start: State, end: State, st: Stages) -> float:
         """The scaled norm of the local error estimate (accept the step when it is <= 1)."""
+        compiled = getattr(self.stepper, "error_norm", None)
+        if compiled is not None:
+            return compiled(h, start, end, st, self.rtol, self.atol)
         scales = self._scales(start, end)
         vectors = self.tableau.error_vectors
         size = sum(s.size for s in scales)

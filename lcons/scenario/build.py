@@ -23,7 +23,7 @@ from ..integrators.tableau import get_tableau
 from ..mechanics import Agents
 from ..objectives import LAWS, Gains
 from ..reference import ConstantVelocity, Reference, SinusoidVelocity, VelocityProfile
-from ..simulate import Problem
+from ..simulate import Problem, resolve_backend
 from .schema import Scenario, schema_has_path
 from .source import Source, apply_override, load_source
 
@@ -376,6 +376,7 @@ def _run_settings(s: Scenario, source: Source) -> dict:
         rtol=integ.rtol,
         atol=integ.atol,
         max_step=integ.max_step if integ.max_step is not None else float("inf"),
+        backend=integ.backend,
     )
 
 
@@ -403,6 +404,10 @@ def build(source: Source) -> BuiltScenario:
     reference = _reference(s, source, G)
     run = _run_settings(s, source)
     law = LAWS[s.objective](agents, graph, psi, gains, reference)
+    try:
+        resolve_backend(law, run["backend"])
+    except ValueError as exc:
+        raise source.error(("integrator", "backend"), str(exc)) from None
     warnings = []
     if check.theorem is None:
         warnings.append(f"no theorem of the paper covers this case: {'; '.join(check.problems)}")

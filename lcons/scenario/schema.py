@@ -94,6 +94,7 @@ class IntegratorSpec(_Strict):
     rtol: float | None = Field(default=None, gt=0)  #: adaptive runs (embedded pairs)
     atol: float | None = Field(default=None, ge=0)  #: adaptive runs, default 1e-3 rtol
     max_step: float | None = Field(default=None, gt=0)  #: s, adaptive runs
+    backend: Literal["auto", "numpy", "compiled"] = "auto"  #: compiled kernels (numba) or numpy
 
 
 class OutputSpec(_Strict):

@@ -1,0 +1,140 @@
+"""A consensus law's data laid out for the compiled kernels, and the law as a compiled vector field.
+
+:class:`CompiledLaw` wraps a built :class:`~lcons.objectives.base.ConsensusLaw` (which stays
+the definition: diagnostics, torques and Lyapunov functions come from it) and evaluates its
+accelerations with ``closed_loops.acceleration``. :func:`unsupported` says why a law has no
+compiled form (then the numpy path is used).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..error_functions import TraceErrorSO3
+from ..groups.so3 import SO3Group
+from ..integrators.rkmk import State
+from ..objectives.base import ConsensusLaw
+from ..reference import ConstantVelocity, SinusoidVelocity
+from . import closed_loops
+
+
+def unsupported(law: ConsensusLaw) -> str | None:
+    """Why ``law`` cannot run compiled, or None if it can."""
+    if not isinstance(law.group, SO3Group):
+        return f"compiled kernels are for SO(3); {law.group.name} uses numpy"
+    if not isinstance(law.psi, TraceErrorSO3):
+        return f"compiled kernels know the trace error function only, not {law.psi!r}"
+    if law.reference is not None and not isinstance(law.reference.velocity, (ConstantVelocity, SinusoidVelocity)):
+        return "compiled kernels know constant and sinusoidal reference velocities only"
+    return None
+
+
+def _reference_parameters(law: ConsensusLaw) -> np.ndarray:
+    """``(4, 3)``: offset ``c``, amplitude ``A``, angular frequency ``omega``, phase."""
+    out = np.zeros((4, 3))
+    prof = None if law.reference is None else law.reference.velocity
+    if isinstance(prof, ConstantVelocity):
+        out[0] = prof.velocity
+    elif isinstance(prof, SinusoidVelocity):
+        out[1] = prof.amplitude
+        out[2] = 2 * np.pi * np.asarray(prof.frequency_hz)  # as SinusoidVelocity computes it
+        out[3] = prof.phase
+    return out
+
+
+def _csc_without_diagonal(M):
+    """``(indptr, indices, data, diagonal)`` of a square CSC matrix, diagonal held apart."""
+    M = M.tocsc()
+    M.sort_indices()
+    n = M.shape[0]
+    cols = np.repeat(np.arange(n), np.diff(M.indptr))
+    off = M.indices != cols
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[off], minlength=n))]).astype(np.int64)
+    return indptr, M.indices[off].astype(np.int64), M.data[off].astype(float), M.diagonal().astype(float)
+
+
+def _laplacian_factors(law: ConsensusLaw) -> tuple:
+    """Fields 11..23 of the parameter tuple: components and the grounded Laplacian's LU."""
+    n = law.agents.n
+    lap = getattr(law, "laplacian", None)
+    empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)
+    if lap is None:
+        return (np.zeros(n, dtype=np.int64), np.ones(1), empty_i, np.zeros(1, dtype=np.int64), empty_i, empty_f,
+                empty_f, np.zeros(1, dtype=np.int64), empty_i, empty_f, empty_f, empty_i, empty_i)
+    sizes = np.bincount(lap.labels, minlength=lap.n_components).astype(float)
+    keep = np.asarray(lap._keep, dtype=np.int64)
+    if lap._lu is None:
+        Lf = (np.zeros(1, dtype=np.int64), empty_i, empty_f, empty_f)
+        Uf, perm_r, perm_c = Lf, empty_i, empty_i
+    else:
+        Lf = _csc_without_diagonal(lap._lu.L)
+        Uf = _csc_without_diagonal(lap._lu.U)
+        perm_r = lap._lu.perm_r.astype(np.int64)
+        perm_c = lap._lu.perm_c.astype(np.int64)
+    return (lap.labels.astype(np.int64), 1.0 / sizes, keep, *Lf, *Uf, perm_r, perm_c)
+
+
+class CompiledLaw:
+    """``law`` evaluated by the compiled kernels: a :data:`~lcons.integrators.rkmk.VectorField`.
+
+    The parameter tuple ``params`` holds, in order: objective, ``Kp``, ``P`` (3,),
+    ``R_diss`` (3, 3), ``I^{-1}`` (n, 3, 3), ``alpha`` (n,), in-degree (n,), receiver offsets
+    (n + 1,) and senders (E,) of the receiver-sorted edge list, the solve order of the agents
+    (n,), the reference velocity (4, 3); then, for objective II, component labels, inverse
+    component sizes, grounded nodes and the grounded Laplacian's LU factors (CSC without
+    diagonal, diagonal, for L and U) and permutations.
+    """
+
+    def __init__(self, law: ConsensusLaw):
+        reason = unsupported(law)
+        if reason:
+            raise ValueError(reason)
+        self.law = law
+        self.group = law.group
+        self.objective = law.objective
+        graph, n = law.graph, law.agents.n
+        order = np.argsort(graph.receiver, kind="stable")
+        offsets = np.concatenate([[0], np.cumsum(np.bincount(graph.receiver, minlength=n))]).astype(np.int64)
+        if law.objective == 3:
+            solve_order = np.concatenate(graph.generations).astype(np.int64)
+            if solve_order.size != n:
+                raise ValueError("objective 3: some agent is not reachable from the reference")
+        else:
+            solve_order = np.arange(n, dtype=np.int64)
+        self.params = (
+            int(law.objective),
+            float(law.gains.Kp),
+            np.ascontiguousarray(law.psi.P, dtype=float),
+            np.ascontiguousarray(law.gains.R_diss, dtype=float),
+            np.ascontiguousarray(law.agents.inertia_inv, dtype=float),
+            np.ascontiguousarray(law.agents.alpha, dtype=float),
+            np.ascontiguousarray(graph.degree, dtype=float),
+            offsets,
+            np.ascontiguousarray(graph.sender[order], dtype=np.int64),
+            solve_order,
+            _reference_parameters(law),
+            *_laplacian_factors(law),
+        )
+        self._no_driven = np.eye(3)
+
+    @property
+    def driven_velocity(self):
+        return None if self.law.reference is None else self.law.reference.velocity.value
+
+    def acceleration(self, t: float, state: State) -> np.ndarray:
+        """Body accelerations ``(n, 3)`` at ``state`` (no leading batch axes)."""
+        g = np.ascontiguousarray(state.g, dtype=float)
+        v = np.ascontiguousarray(state.v, dtype=float)
+        if g.ndim != 3:
+            raise ValueError("compiled kernels take one scenario at a time: g must be (n, 3, 3)")
+        gd = self._no_driven if state.g_driven is None else np.ascontiguousarray(state.g_driven, dtype=float)
+        acc = np.empty_like(v)
+        closed_loops.acceleration(float(t), g, v, gd, self.params, acc)
+        return acc
+
+    def rhs(self, t: float, state: State) -> tuple[np.ndarray, np.ndarray]:
+        """RKMK vector field ``(v, v')``, as :meth:`ConsensusLaw.rhs`."""
+        return state.v, self.acceleration(t, state)
+
+    def __call__(self, t: float, state: State):
+        return self.rhs(t, state)

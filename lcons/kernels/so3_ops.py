@@ -1,0 +1,104 @@
+"""SO(3) and its trace error function, one element at a time, for the compiled kernels.
+
+Each function mirrors the batched numpy definition it is named after (``lcons.groups.so3``,
+``lcons.error_functions.TraceErrorSO3``) formula for formula, so the compiled and numpy paths
+agree to round-off; tests/test_kernels.py checks every pair. Outputs are written into
+caller-owned arrays: the kernels allocate nothing per agent.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+# Same series thresholds as the numpy definitions (lcons/groups/so3.py).
+_DEXPINV_SERIES_BELOW = 0.05
+
+
+@njit(cache=True, inline="always")
+def exp_compose(g, u, out):
+    """``out = g exp(hat(u))`` by Rodrigues, coefficients ``sin t / t`` and ``2 sin^2(t/2) / t^2``."""
+    t = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    if t == 0.0:
+        a = 1.0
+        b = 0.5
+    else:
+        a = math.sin(t) / t
+        s = math.sin(0.5 * t) / (0.5 * t)
+        b = 0.5 * s * s
+    x, y, z = u[0], u[1], u[2]
+    # E = I + a K + b K^2 with K = hat(u); K^2 = u u^T - t^2 I, diagonal written without cancellation
+    e00 = 1.0 - b * (y * y + z * z)
+    e11 = 1.0 - b * (x * x + z * z)
+    e22 = 1.0 - b * (x * x + y * y)
+    e01 = -a * z + b * x * y
+    e10 = a * z + b * x * y
+    e02 = a * y + b * x * z
+    e20 = -a * y + b * x * z
+    e12 = -a * x + b * y * z
+    e21 = a * x + b * y * z
+    for r in range(3):
+        g0, g1, g2 = g[r, 0], g[r, 1], g[r, 2]
+        out[r, 0] = g0 * e00 + g1 * e10 + g2 * e20
+        out[r, 1] = g0 * e01 + g1 * e11 + g2 * e21
+        out[r, 2] = g0 * e02 + g1 * e12 + g2 * e22
+
+
+@njit(cache=True, inline="always")
+def dexpinv(u, w, out):
+    """``out = w + 1/2 u x w + c(|u|) u x (u x w)``, ``c(t) = (1 - (t/2) cot(t/2)) / t^2``."""
+    t2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+    t = math.sqrt(t2)
+    if t < _DEXPINV_SERIES_BELOW:
+        c = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0
+    else:
+        c = (1.0 - 0.5 * t / math.tan(0.5 * t)) / t2
+    c0 = u[1] * w[2] - u[2] * w[1]
+    c1 = u[2] * w[0] - u[0] * w[2]
+    c2 = u[0] * w[1] - u[1] * w[0]
+    d0 = u[1] * c2 - u[2] * c1
+    d1 = u[2] * c0 - u[0] * c2
+    d2 = u[0] * c1 - u[1] * c0
+    out[0] = w[0] + 0.5 * c0 + c * d0
+    out[1] = w[1] + 0.5 * c1 + c * d1
+    out[2] = w[2] + 0.5 * c2 + c * d2
+
+
+@njit(cache=True, inline="always")
+def transpose_times(a, b, out):
+    """``out = a^T b`` (``between(b, a) = a^{-1} b`` on SO(3))."""
+    for r in range(3):
+        for c in range(3):
+            out[r, c] = a[0, r] * b[0, c] + a[1, r] * b[1, c] + a[2, r] * b[2, c]
+
+
+@njit(cache=True, inline="always")
+def act(g, x, out):
+    """``out = Ad(g) x = g x``."""
+    for r in range(3):
+        out[r] = g[r, 0] * x[0] + g[r, 1] * x[1] + g[r, 2] * x[2]
+
+
+@njit(cache=True, inline="always")
+def act_inverse(g, x, out):
+    """``out = Ad(g^{-1}) x = g^T x``."""
+    for r in range(3):
+        out[r] = g[0, r] * x[0] + g[1, r] * x[1] + g[2, r] * x[2]
+
+
+@njit(cache=True, inline="always")
+def trace_grad_add(P, R, out):
+    """``out += vee(skew(P R))``, the gradient of ``Psi(R) = 1/2 tr(P (I - R))``."""
+    out[0] += 0.5 * (P[2] * R[2, 1] - P[1] * R[1, 2])
+    out[1] += 0.5 * (P[0] * R[0, 2] - P[2] * R[2, 0])
+    out[2] += 0.5 * (P[1] * R[1, 0] - P[0] * R[0, 1])
+
+
+@njit(cache=True, inline="always")
+def trace_hessvec_add(P, R, w, out):
+    """``out += 1/2 (tr(P R) w - (P R)^T w)``, the derivative of the gradient along ``w``."""
+    tr = P[0] * R[0, 0] + P[1] * R[1, 1] + P[2] * R[2, 2]
+    for k in range(3):
+        atw = P[0] * R[0, k] * w[0] + P[1] * R[1, k] * w[1] + P[2] * R[2, k] * w[2]
+        out[k] += 0.5 * (tr * w[k] - atw)

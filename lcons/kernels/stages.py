@@ -1,0 +1,131 @@
+"""RKMK stages, combinations and error norms on SO(3), compiled and fused with the closed loop.
+
+One call evaluates a run of stages: for stage ``i``, ``u = h sum_j a_ij k_j``, the stage state
+``(g exp(u), v + h sum_j a_ij l_j)``, the law's accelerations there, and ``k_i = dexpinv(u, v)``
+-- the numpy ``RKMK.add_stage`` (lcons/integrators/rkmk.py) agent by agent, with no
+intermediate arrays per operation. The stepper in ``lcons.kernels.stepper`` drives them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .closed_loops import acceleration, reference_velocity
+from .so3_ops import dexpinv, exp_compose
+
+
+@njit(cache=True)
+def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
+    """Stages ``i0 .. i0 + len(rows) - 1``; stage ``i0 + q`` uses ``rows[q, :i0 + q]`` at ``times[q]``.
+
+    Writes ``K[i]`` (algebra slopes), ``L[i]`` (accelerations), ``KD[i]`` (driven element) and
+    the last stage's velocity into ``last_v`` (the field's ``xi`` there, for FSAL).
+    """
+    n = g0.shape[0]
+    Yg = np.empty_like(g0)
+    Yv = np.empty_like(v0)
+    u = np.empty((n, 3))
+    acc = np.empty((n, 3))
+    gd = gd0.copy()
+    ud = np.zeros(3)
+    vr = np.empty(3)
+    for q in range(rows.shape[0]):
+        i = i0 + q
+        for a in range(n):
+            for k in range(3):
+                su = 0.0
+                sv = 0.0
+                for j in range(i):
+                    c = rows[q, j]
+                    if c != 0.0:
+                        su += c * K[j, a, k]
+                        sv += c * L[j, a, k]
+                u[a, k] = h * su
+                Yv[a, k] = v0[a, k] + h * sv
+            exp_compose(g0[a], u[a], Yg[a])
+        if driven:
+            for k in range(3):
+                s = 0.0
+                for j in range(i):
+                    s += rows[q, j] * KD[j, k]
+                ud[k] = h * s
+            exp_compose(gd0, ud, gd)
+        acceleration(times[q], Yg, Yv, gd, law, acc)
+        for a in range(n):
+            dexpinv(u[a], Yv[a], K[i, a])
+            for k in range(3):
+                L[i, a, k] = acc[a, k]
+        if driven:
+            reference_velocity(law[10], times[q], vr)
+            dexpinv(ud, vr, KD[i])
+    last_v[:] = Yv
+
+
+@njit(cache=True)
+def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out):
+    """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` and the driven element likewise."""
+    n = g0.shape[0]
+    s = weights.size
+    u = np.empty(3)
+    for a in range(n):
+        for k in range(3):
+            su = 0.0
+            sv = 0.0
+            for j in range(s):
+                w = weights[j]
+                if w != 0.0:
+                    su += w * K[j, a, k]
+                    sv += w * L[j, a, k]
+            u[k] = h * su
+            v_out[a, k] = v0[a, k] + h * sv
+        exp_compose(g0[a], u, g_out[a])
+    if driven:
+        for k in range(3):
+            su = 0.0
+            for j in range(s):
+                su += weights[j] * KD[j, k]
+            u[k] = h * su
+        exp_compose(gd0, u, gd_out)
+
+
+@njit(cache=True)
+def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol):
+    """``sum (x / scale)^2`` of the combination ``e`` of the slopes (AdaptiveRKMK._scales)."""
+    n = v0.shape[0]
+    s = e.size
+    pos = atol + rtol  # coordinate scale of SO(3) is 1
+    total = 0.0
+    for a in range(n):
+        for k in range(3):
+            xk = 0.0
+            xl = 0.0
+            for j in range(s):
+                c = e[j]
+                if c != 0.0:
+                    xk += c * K[j, a, k]
+                    xl += c * L[j, a, k]
+            sc = atol + rtol * max(abs(v0[a, k]), abs(v1[a, k]))
+            total += (xk / pos) ** 2 + (xl / sc) ** 2
+    if driven:
+        for k in range(3):
+            xd = 0.0
+            for j in range(s):
+                xd += e[j] * KD[j, k]
+            total += (xd / pos) ** 2
+    return total
+
+
+@njit(cache=True)
+def error_norm(E, dop853, h, v0, v1, K, L, KD, driven, rtol, atol):
+    """The scaled local error norm, as ``AdaptiveRKMK.error_norm`` (rows of ``E``: ``b - b_hat``)."""
+    size = 6 * v0.shape[0] + (3 if driven else 0)
+    if not dop853:
+        return math.sqrt(h * h * _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol) / size)
+    e5 = _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol)
+    e3 = _scaled_square(E[1], K, L, KD, driven, v0, v1, rtol, atol)
+    if e5 == 0.0 and e3 == 0.0:
+        return 0.0
+    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * size)

@@ -1,0 +1,110 @@
+"""The RKMK stepper on compiled, fused stages: a drop-in :class:`~lcons.integrators.rkmk.RKMK`.
+
+:class:`FusedRKMK` keeps the stepper's interface (``stages``, ``add_stage``, ``combine``,
+``step``) and the :class:`~lcons.integrators.rkmk.Stages` record, so the fixed-step loop,
+step-size control and dense output of ``lcons.integrators`` drive it unchanged; only the
+arithmetic of a step runs compiled (``lcons.kernels.stages``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..integrators.rkmk import RKMK, Slopes, Stages, State
+from ..integrators.tableau import ButcherTableau
+from . import stages as kernels
+from .law import CompiledLaw
+
+
+def _slopes(buf: np.ndarray, count: int) -> Slopes:
+    s = Slopes(buf.shape[0])
+    s.buf, s.count = buf, count
+    return s
+
+
+class FusedRKMK(RKMK):
+    """RKMK on ``tableau`` whose stages evaluate ``law`` inside the compiled kernel.
+
+    Its vector field is fixed: ``rhs`` arguments must be ``law.rhs`` (they are checked, so a
+    caller cannot believe it is integrating another field).
+    """
+
+    def __init__(self, law: CompiledLaw, tableau: ButcherTableau):
+        super().__init__(law.group, tableau)
+        self.law = law
+        s = tableau.stages
+        extra = 0 if tableau.dense is None or tableau.dense.A_extra is None else len(tableau.dense.A_extra)
+        self.capacity = s + extra  # room for DOP853's dense-output stages
+        self._A = np.ascontiguousarray(tableau.A, dtype=float)
+        self._c = np.asarray(tableau.c, dtype=float)
+        self._E = np.array(tableau.error_vectors, dtype=float).reshape(-1, s) if tableau.is_embedded else np.zeros((1, s))
+        self._no_driven = np.eye(3)
+
+    def _field(self, rhs) -> None:
+        if rhs != self.law.rhs and rhs is not self.law:
+            raise TypeError("FusedRKMK integrates its own compiled law: pass law.rhs as the vector field")
+
+    def _driven(self, state: State) -> tuple[bool, np.ndarray]:
+        if state.g_driven is None:
+            return False, self._no_driven
+        return True, np.ascontiguousarray(state.g_driven, dtype=float)
+
+    def stages(self, rhs, t, h, state: State, driven_velocity=None, first=None) -> Stages:
+        self._field(rhs)
+        g0 = np.ascontiguousarray(state.g, dtype=float)
+        v0 = np.ascontiguousarray(state.v, dtype=float)
+        if g0.ndim != 3:
+            raise ValueError("compiled kernels take one scenario at a time: g must be (n, 3, 3)")
+        driven, gd0 = self._driven(state)
+        cap, n = self.capacity, v0.shape[0]
+        K, L, KD = np.empty((cap, n, 3)), np.empty((cap, n, 3)), np.zeros((cap, 3))
+        i0 = 0
+        if first is not None:
+            K[0], L[0] = first
+            if driven:
+                KD[0] = self.law.driven_velocity(t)
+            i0 = 1
+        s = self.tableau.stages
+        last_v = np.empty_like(v0)
+        kernels.stage_range(self._A[i0:], t + self._c[i0:] * h, i0, float(h), g0, v0, gd0, driven, K, L, KD,
+                            self.law.params, last_v)
+        st = Stages(driven=driven, capacity=cap, k=_slopes(K, s), l=_slopes(L, s), kd=_slopes(KD, s if driven else 0))
+        st.last = (last_v, L[s - 1])
+        st.evaluations = s - i0
+        return st
+
+    def add_stage(self, rhs, ti, h, state: State, row, st: Stages, driven_velocity=None, raw=None) -> None:
+        """One more stage (DOP853's dense-output stages), into ``st``'s buffers."""
+        self._field(rhs)
+        if raw is not None:
+            raise ValueError("FusedRKMK.add_stage evaluates the stage itself")
+        driven, gd0 = self._driven(state)
+        i = st.l.count
+        kd = st.kd.buf if st.kd.buf is not None else np.zeros_like(st.l.buf[:, 0, :])
+        last_v = np.empty_like(np.asarray(state.v, dtype=float))
+        kernels.stage_range(np.asarray(row, dtype=float)[None, :i], np.array([float(ti)]), i, float(h),
+                            np.ascontiguousarray(state.g, dtype=float), np.ascontiguousarray(state.v, dtype=float),
+                            gd0, driven, st.k.buf, st.l.buf, kd, self.law.params, last_v)
+        st.k.count = st.l.count = i + 1
+        if driven:
+            st.kd.count = i + 1
+        st.last = (last_v, st.l.buf[i])
+        st.evaluations += 1
+
+    def combine(self, state: State, h, weights, st: Stages) -> State:
+        driven, gd0 = self._driven(state)
+        g0 = np.ascontiguousarray(state.g, dtype=float)
+        v0 = np.ascontiguousarray(state.v, dtype=float)
+        g, v, gd = np.empty_like(g0), np.empty_like(v0), np.empty((3, 3))
+        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], 3))
+        kernels.combine(np.ascontiguousarray(weights, dtype=float), float(h), g0, v0, gd0, driven and bool(st.kd),
+                        st.k.buf, st.l.buf, kd, g, v, gd)
+        return State(g=g, v=v, g_driven=gd if driven and st.kd else state.g_driven)
+
+    def error_norm(self, h, start: State, end: State, st: Stages, rtol: float, atol: float) -> float:
+        """``AdaptiveRKMK.error_norm``, compiled."""
+        driven = start.g_driven is not None and end.g_driven is not None and bool(st.kd)
+        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], 3))
+        return float(kernels.error_norm(self._E, self.tableau.error_kind == "dop853", float(h),
+                                        np.ascontiguousarray(start.v), np.ascontiguousarray(end.v),
+                                        st.k.buf, st.l.buf, kd, driven, float(rtol), float(atol)))
