@@ -1,0 +1,237 @@
+"""The compiled backend against the numpy definition: primitives, closed loops, steps and runs.
+
+Both paths evaluate the same formulas and differ only in the order of floating-point operations,
+so single evaluations agree to a few ulps of the largest quantity involved (1e-13 relative is
+asserted: ~500 ulps, room for the sums over edges and stages). Whole runs agree to ~1e-11:
+round-off differences are amplified by the closed loop's sensitivity over thousands of steps
+(measured 2e-11 for obj2 over 10 s with DOP853; the tests use 2 s and allow 1e-10), and the
+step-size controllers must take exactly the same steps.
+"""
+
+import numpy as np
+import pytest
+
+from lcons import graphs
+from lcons.error_functions import TraceErrorSO3
+from lcons.graphs import CommunicationGraph
+from lcons.groups import SO3, Rn
+from lcons.integrators import AdaptiveRKMK, RKMK, State, get_tableau
+from lcons.kernels import so3_ops
+from lcons.kernels.law import CompiledLaw, unsupported
+from lcons.kernels.stepper import FusedRKMK
+from lcons.mechanics import Agents
+from lcons.objectives import Gains, PositionConsensus, ReferenceTracking, VelocityConsensus
+from lcons.reference import ConstantVelocity, Reference, sinusoid
+from lcons.simulate import Problem, resolve_backend, simulate
+
+REL = 1e-13
+#: algebra vectors across every branch: 0, tiny, both sides of dexpinv's series switch (0.05), pi
+NORMS = [0.0, 1e-12, 1e-6, 0.049, 0.0501, 0.7, 2.0, np.pi - 1e-7, np.pi, 3.3]
+J_FULL = np.array([[0.23, 0.01, -0.02], [0.01, 0.28, 0.015], [-0.02, 0.015, 0.35]])
+R_DISS = np.array([[2.0, 0.3, 0.0], [0.3, 1.5, -0.2], [0.0, -0.2, 1.0]])
+
+
+def close(a, b, rel=REL):
+    """``|a - b| <= rel * max|b|`` (the scale of the quantity, not each entry's)."""
+    a, b = np.asarray(a), np.asarray(b)
+    scale = max(float(np.max(np.abs(b))), 1e-300)
+    assert np.max(np.abs(a - b)) <= rel * scale, (np.max(np.abs(a - b)), scale)
+
+
+def vectors(rng, count=40):
+    d = rng.normal(size=(count, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d * np.resize(NORMS, count)[:, None]
+
+
+def test_exp_compose_and_dexpinv_match_the_group(rng):
+    us, ws = vectors(rng), rng.normal(size=(40, 3))
+    gs = SO3.exp(rng.normal(size=(40, 3)))
+    out_g, out_w = np.empty((3, 3)), np.empty(3)
+    for g, u, w in zip(gs, us, ws):
+        so3_ops.exp_compose(g, u, out_g)
+        # entries of rotations are bounded by 1: a few ulps of 1 (measured worst 4 ulps)
+        np.testing.assert_allclose(out_g, SO3.compose(g, SO3.exp(u)), rtol=0, atol=2e-15)
+        so3_ops.dexpinv(u, w, out_w)
+        close(out_w, SO3.dexpinv(u, w))
+
+
+def test_trace_error_gradient_and_hessvec_match(rng):
+    psi = TraceErrorSO3((0.5, 1.0, 2.0))
+    Rs, ws = SO3.exp(vectors(rng)), rng.normal(size=(40, 3))
+    for R, w in zip(Rs, ws):
+        g, h = np.zeros(3), np.zeros(3)
+        so3_ops.trace_grad_add(psi.P, R, g)
+        so3_ops.trace_hessvec_add(psi.P, R, w, h)
+        # the same products in the same order as numpy: equal to the last bit or nearly
+        np.testing.assert_allclose(g, psi.grad(R), rtol=0, atol=4e-16)
+        close(h, psi.hessvec(R, w))
+        so3_ops.trace_grad_add(psi.P, R, g)  # the kernels add into their output
+        np.testing.assert_allclose(g, 2 * psi.grad(R), rtol=0, atol=1e-15)
+
+
+# -- closed loops ------------------------------------------------------------------------------
+
+
+def dag(n):
+    """r -> 0, and every later agent fed by one or two earlier ones (in-degree 2 exercises delta)."""
+    arcs = [(n, 0), (0, 1)] + [(i - 1, i) for i in range(2, n)] + [(i - 2, i) for i in range(2, n, 2)]
+    return CommunicationGraph.directed_from_arcs(n, arcs)
+
+
+LAWS = {
+    "I path": (PositionConsensus, lambda n: graphs.path(n)),
+    "I complete": (PositionConsensus, lambda n: graphs.complete(n)),
+    "II path": (VelocityConsensus, lambda n: graphs.path(n)),
+    "II random tree": (VelocityConsensus, lambda n: graphs.random_tree(n, seed=3)),
+    "II complete (LU fill-in)": (VelocityConsensus, lambda n: graphs.complete(n)),
+    "III out-tree": (ReferenceTracking, lambda n: graphs.random_tree(n, seed=5, directed=True)),
+    "III in-degree 2": (ReferenceTracking, dag),
+}
+
+
+def make_law(cls, graph, n, rng, full_inertia=True, reference=None):
+    inertia = J_FULL if full_inertia else [0.23, 0.28, 0.35]
+    agents = Agents.build(SO3, n, inertia, rng.uniform(0.5, 2.0, size=n))
+    if cls is ReferenceTracking and reference is None:
+        reference = Reference(SO3.exp(rng.normal(size=3)), sinusoid([0.2, 0.1, 0.3], [0.125, 0.3, 0.2], [0.0, 1.5, 0.4]))
+    return cls(agents, graph, TraceErrorSO3((0.7, 1.0, 1.6)), Gains.build(3, 1.7, 2.0, R_DISS), reference)
+
+
+def random_state(law, n, rng):
+    g = SO3.exp(rng.normal(size=(n, 3)) * 1.2)
+    gd = None if law.reference is None else SO3.exp(rng.normal(size=3))
+    return State(g, rng.normal(size=(n, 3)), gd)
+
+
+@pytest.mark.parametrize("full_inertia", [True, False], ids=["full inertia", "diagonal inertia"])
+@pytest.mark.parametrize("name", LAWS)
+def test_compiled_accelerations_match_the_numpy_law(name, full_inertia, rng):
+    cls, graph = LAWS[name]
+    n = 9
+    law = make_law(cls, graph(n), n, rng, full_inertia)
+    compiled = CompiledLaw(law)
+    for t in (0.0, 0.37, 2.5):
+        state = random_state(law, n, rng)
+        close(compiled.acceleration(t, state), law.acceleration(t, state))
+
+
+def test_constant_reference_and_large_graphs(rng):
+    n = 3000  # the LU of a large random tree, and reduceat vs sparse sums on the numpy side
+    for cls, graph in ((VelocityConsensus, graphs.random_tree(n, seed=1)), (ReferenceTracking, graphs.star(n, directed=True))):
+        ref = Reference(np.eye(3), ConstantVelocity(np.array([0.1, -0.2, 0.05]))) if cls is ReferenceTracking else None
+        law = make_law(cls, graph, n, rng, full_inertia=False, reference=ref)
+        state = random_state(law, n, rng)
+        close(CompiledLaw(law).acceleration(0.5, state), law.acceleration(0.5, state), rel=1e-12)
+
+
+def test_only_supported_laws_compile(rng):
+    agents = Agents.build(Rn(2), 3, [1.0, 1.0])
+    from lcons.error_functions import QuadraticErrorRn
+
+    rn_law = PositionConsensus(agents, graphs.path(3), QuadraticErrorRn(Rn(2)), Gains.build(2, 1.0, 1.0))
+    assert "SO(3)" in unsupported(rn_law)
+    assert resolve_backend(rn_law, "auto") == "numpy"
+    with pytest.raises(ValueError, match="backend 'compiled' is not available"):
+        resolve_backend(rn_law, "compiled")
+    so3_law = make_law(PositionConsensus, graphs.path(3), 3, rng)
+    assert resolve_backend(so3_law, "auto") == "compiled" and resolve_backend(so3_law, "numpy") == "numpy"
+    with pytest.raises(ValueError, match="one scenario at a time"):
+        CompiledLaw(so3_law).acceleration(0.0, State(np.broadcast_to(np.eye(3), (2, 3, 3, 3)), np.zeros((2, 3, 3))))
+
+
+# -- steps and runs ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["lie-euler", "heun", "kutta3", "rk4", "dopri5", "dop853"])
+@pytest.mark.parametrize("name", ["II random tree", "III in-degree 2"])
+def test_one_fused_step_matches_the_numpy_step(name, method, rng):
+    cls, graph = LAWS[name]
+    n = 7
+    law = make_law(cls, graph(n), n, rng)
+    compiled = CompiledLaw(law)
+    tab = get_tableau(method)
+    state = random_state(law, n, rng)
+    driven = None if law.reference is None else law.reference.velocity.value
+    expected = RKMK(SO3, tab).step(law.rhs, 0.3, 0.02, state, driven)
+    got = FusedRKMK(compiled, tab).step(compiled.rhs, 0.3, 0.02, state, driven)
+    close(got.g, expected.g)
+    close(got.v, expected.v)
+    if law.reference is not None:
+        close(got.g_driven, expected.g_driven)
+    assert SO3.constraint_error(got.g).max() < 1e-14
+
+
+def test_fused_stepper_refuses_another_vector_field(rng):
+    law = make_law(PositionConsensus, graphs.path(3), 3, rng)
+    stepper = FusedRKMK(CompiledLaw(law), get_tableau("rk4"))
+    with pytest.raises(TypeError, match="its own compiled law"):
+        stepper.step(law.rhs, 0.0, 0.01, random_state(law, 3, rng))
+
+
+@pytest.mark.parametrize("method", ["dopri5", "dop853"])
+@pytest.mark.parametrize("name", ["I path", "II random tree", "III in-degree 2"])
+def test_adaptive_runs_take_the_same_steps_and_agree(name, method, rng):
+    """Step control, FSAL, the compiled error norm and dense output (DOP853's extra stages)."""
+    cls, graph = LAWS[name]
+    n = 6
+    law = make_law(cls, graph(n), n, rng)
+    compiled = CompiledLaw(law)
+    tab = get_tableau(method)
+    state = random_state(law, n, rng)
+    state = State(state.g, 0.3 * state.v, state.g_driven)
+    driven = None if law.reference is None else law.reference.velocity.value
+    outs = np.linspace(0.0, 2.0, 41)
+    runs = []
+    for stepper, rhs in ((None, law.rhs), (FusedRKMK(compiled, tab), compiled.rhs)):
+        integ = AdaptiveRKMK(SO3, tab, rtol=1e-7, atol=1e-10, stepper=stepper)
+        runs.append((list(integ.iterate(rhs, state, 0.0, 2.0, outs, driven)), integ.stats))
+    (numpy_run, numpy_stats), (fused_run, fused_stats) = runs
+    assert fused_stats == numpy_stats and numpy_stats.accepted > 5
+    for (k1, t1, s1), (k2, t2, s2) in zip(numpy_run, fused_run, strict=True):
+        assert (k1, t1) == (k2, t2)
+        close(s2.g, s1.g, rel=1e-10)
+        close(s2.v, s1.v, rel=1e-10)
+
+
+def test_simulate_records_the_backend_and_both_backends_agree(rng):
+    law = make_law(ReferenceTracking, dag(5), 5, rng)
+    s = random_state(law, 5, rng)
+    law = ReferenceTracking(law.agents, law.graph, law.psi, law.gains, Reference(s.g_driven, law.reference.velocity))
+    results = {}
+    for backend in ("numpy", "compiled"):
+        p = Problem(law, s.g, 0.2 * s.v, method="dop853", rtol=1e-8, t_final=1.0, output_dt=0.1, backend=backend)
+        results[backend] = simulate(p)
+        assert results[backend].attrs["backend"] == backend
+    for key in ("agents/g", "agents/v", "agents/u", "reference/g", "metrics/lyapunov"):
+        close(results["compiled"][key], results["numpy"][key], rel=1e-10)
+
+
+@pytest.mark.parametrize("driven", [False, True])
+@pytest.mark.parametrize("method", ["dopri5", "dop853"])
+def test_compiled_error_norm_matches(method, driven, rng):
+    """On random stage slopes (no cancellation, every part of the same size) the compiled norm
+    equals the numpy one: a part left out or scaled wrongly shows at ~1/(2n + 1)."""
+    n, tab = 3, get_tableau(method)
+    law = make_law(ReferenceTracking if driven else PositionConsensus, dag(n) if driven else graphs.path(n), n, rng)
+    fused = FusedRKMK(CompiledLaw(law), tab)
+    st = fused.stages(fused.law.rhs, 0.0, 0.01, random_state(law, n, rng))
+    for buf in (st.k.buf, st.l.buf, st.kd.buf):
+        buf[:] = rng.normal(size=buf.shape)
+    start, end = random_state(law, n, rng), random_state(law, n, rng)
+    numpy_integ = AdaptiveRKMK(SO3, tab, rtol=1e-3, atol=1e-2)
+    close(fused.error_norm(0.3, start, end, st, 1e-3, 1e-2), numpy_integ.error_norm(0.3, start, end, st))
+
+
+def test_error_norm_of_a_real_step_matches(rng):
+    law = make_law(ReferenceTracking, dag(4), 4, rng)
+    compiled = CompiledLaw(law)
+    tab = get_tableau("dop853")
+    state = random_state(law, 4, rng)
+    driven = law.reference.velocity.value
+    a = AdaptiveRKMK(SO3, tab, rtol=1e-6, atol=1e-8).attempt(law.rhs, 0.2, 0.05, state, driven)
+    b = AdaptiveRKMK(SO3, tab, rtol=1e-6, atol=1e-8, stepper=FusedRKMK(compiled, tab)).attempt(compiled.rhs, 0.2, 0.05, state, driven)
+    assert a.error > 1e-3
+    # the estimate cancels: sum (b_i - b^_i) h k_i is ~1e-8 of the slopes here, so its round-off
+    # is ~eps |h k| / |e| ~ 1e-9 relative, not eps
+    close(b.error, a.error, rel=1e-8)
