@@ -2,9 +2,12 @@
 """Benchmark lcons's integrators against scipy's solve_ivp on the same closed loops.
 
 For each case: wall time and final error of lcons (fixed RKMK4 at several steps, adaptive
-RKMK Dormand-Prince 5(4) and DOP853 at several tolerances) and of scipy ``solve_ivp`` (DOP853,
-RK45) on the flattened state ``(R as 9 numbers, w)`` whose right-hand side calls lcons's own
-acceleration function (so both integrate the same closed loop). Errors are measured at
+RKMK Dormand-Prince 5(4) and DOP853 at several tolerances, on the compiled backend; DOP853 on
+the numpy backend for comparison) and of scipy ``solve_ivp`` (DOP853, RK45) on the flattened
+state ``(R as 9 numbers, w)`` whose right-hand side calls lcons's own acceleration function, the
+compiled one (the strongest peer: both integrate the same closed loop at the same cost per
+evaluation); scipy DOP853 is also run on the numpy law, as a user without the compiled
+kernels would. Errors are measured at
 ``t_final`` against a converged lcons run (DOP853, rtol 1e-13) as the largest over agents of
 ``||R - R_ref||_F + ||w - w_ref||``. The ratio lcons/scipy is taken at matched error 1e-8 by
 log-log interpolation of wall time against error; scipy is the baseline, run in the same
@@ -36,8 +39,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from lcons.groups import SO3  # noqa: E402
-from lcons.integrators import RK4, AdaptiveRKMK, RKMK, State, get_tableau, iterate, step_times  # noqa: E402
+from lcons.integrators import RK4, AdaptiveRKMK, State, get_tableau, iterate, step_times  # noqa: E402
+from lcons.kernels.law import CompiledLaw  # noqa: E402
 from lcons.scenario import load_scenario, parse_source, build  # noqa: E402
+from lcons.simulate import stepper_for  # noqa: E402
 
 MATCHED_ERROR = 1e-8
 
@@ -64,6 +69,8 @@ class Case:
     problem: object
     rk4_dts: list[float]
     rtols: list[float]
+    #: also run the numpy backend and scipy on the numpy law (skipped where they take minutes)
+    numpy_peers: bool = True
 
 
 def cases(quick: bool) -> list[Case]:
@@ -86,7 +93,7 @@ def cases(quick: bool) -> list[Case]:
     ]
     for name, obj, kind, n, T, dts, rtols in large[:1] if quick else large:
         p = build(parse_source(random_tree_scenario(obj, n, T, kind))).problem
-        out.append(Case(name, p, dts, rtols))
+        out.append(Case(name, p, dts, rtols, numpy_peers=n <= 10_000 and not name.startswith("obj2-tree")))
     return out
 
 
@@ -100,29 +107,33 @@ def initial_state(p):
     return State(np.asarray(p.g0), np.asarray(p.v0), None if ref is None else np.asarray(ref.g0))
 
 
-def lcons_adaptive(p, method, rtol):
+def lcons_adaptive(p, method, rtol, backend="compiled"):
     law = p.law
     driven = None if law.reference is None else law.reference.velocity.value
-    integ = AdaptiveRKMK(law.group, get_tableau(method), rtol=rtol, atol=1e-3 * rtol)
+    tableau = get_tableau(method)
+    stepper, rhs = stepper_for(law, tableau, backend)
+    integ = AdaptiveRKMK(law.group, tableau, rtol=rtol, atol=1e-3 * rtol, stepper=stepper)
     t0 = time.perf_counter()
-    *_, (_, _, s) = integ.iterate(law.rhs, initial_state(p), 0.0, p.t_final, np.array([0.0, p.t_final]), driven)
+    *_, (_, _, s) = integ.iterate(rhs, initial_state(p), 0.0, p.t_final, np.array([0.0, p.t_final]), driven)
     return time.perf_counter() - t0, s, integ.stats.evaluations
 
 
-def lcons_fixed(p, dt):
+def lcons_fixed(p, dt, backend="compiled"):
     law = p.law
     driven = None if law.reference is None else law.reference.velocity.value
     times = step_times(0.0, p.t_final, dt)
+    stepper, rhs = stepper_for(law, RK4, backend)
     t0 = time.perf_counter()
-    *_, (_, _, s) = iterate(RKMK(law.group, RK4), law.rhs, initial_state(p), times, len(times), driven)
+    *_, (_, _, s) = iterate(stepper, rhs, initial_state(p), times, len(times), driven)
     return time.perf_counter() - t0, s, 4 * (len(times) - 1)
 
 
-def scipy_run(p, method, rtol):
-    """solve_ivp on (R_1..R_n as 9 numbers each, [R_r], w_1..w_n), lcons's acceleration inside."""
-    law = p.law
-    n = law.agents.n
-    ref = law.reference
+def scipy_run(p, method, rtol, compiled=True):
+    """solve_ivp on (R_1..R_n as 9 numbers each, [R_r], w_1..w_n), lcons's acceleration inside
+    (the compiled one, or with ``compiled=False`` the numpy law)."""
+    law = CompiledLaw(p.law) if compiled else p.law
+    n = p.law.agents.n
+    ref = p.law.reference
     nr = 0 if ref is None else 1
 
     def rhs(t, y):
@@ -203,7 +214,8 @@ def main() -> int:
         ref = (ref_state.g, ref_state.v)
         print("| run | setting | wall [s] | final error | rhs evals | constraint |")
         print("| --- | --- | --- | --- | --- | --- |")
-        rows = {"lcons dop853": [], "lcons dopri5": [], "scipy DOP853": [], "scipy RK45": [], "lcons rk4": []}
+        rows = {k: [] for k in ("lcons dop853", "lcons dopri5", "lcons rk4", "lcons numpy dop853",
+                                "scipy DOP853", "scipy RK45", "scipy DOP853 numpy law")}
 
         def report(label, setting, wall, s, evals):
             with np.errstate(all="ignore"):
@@ -221,17 +233,28 @@ def main() -> int:
         for method in ("DOP853", "RK45"):
             for rtol in case.rtols:
                 report(f"scipy {method}", f"rtol = {rtol:g}", *scipy_run(p, method, rtol))
+        if case.numpy_peers:
+            for rtol in case.rtols:
+                report("lcons numpy dop853", f"rtol = {rtol:g}", *lcons_adaptive(p, "dop853", rtol, backend="numpy"))
+            for rtol in case.rtols:
+                report("scipy DOP853 numpy law", f"rtol = {rtol:g}", *scipy_run(p, "DOP853", rtol, compiled=False))
         best = min((t for t in (matched_time(rows[k]) for k in ("lcons dop853", "lcons dopri5", "lcons rk4")) if t), default=None)
-        base = matched_time(rows["scipy DOP853"])
-        ratio = best / base if best and base else None
-        line = f"lcons / scipy DOP853 at error {MATCHED_ERROR:g}: " + (f"{ratio:.2f}" if ratio else "n/a (no bracketing runs)")
+
+        def ratio_to(peer):
+            base = matched_time(rows[peer])
+            return f"{best / base:.2f}" if best and base else "n/a (no bracketing runs)"
+
+        line = f"lcons / scipy DOP853 at error {MATCHED_ERROR:g}: {ratio_to('scipy DOP853')}"
+        if case.numpy_peers:
+            line += f" (scipy on the numpy law: {ratio_to('scipy DOP853 numpy law')})"
         print(f"\n{line}")
         if n >= 10_000:
-            wall, _, evals = lcons_fixed(p, min(case.rk4_dts))
-            steps = evals // 4
-            per = wall / (steps * n) * 1e6
-            print(f"fixed-step RKMK4 cost: {per:.2f} us per agent-step")
-            line += f"; RKMK4 {per:.2f} us/agent-step"
+            costs = []
+            for backend in ("compiled", "numpy"):
+                wall, _, evals = lcons_fixed(p, min(case.rk4_dts), backend)
+                costs.append(wall / (evals // 4 * n) * 1e6)
+            print(f"fixed-step RKMK4 cost: {costs[0]:.2f} us per agent-step (numpy backend: {costs[1]:.2f})")
+            line += f"; RKMK4 {costs[0]:.2f} us/agent-step (numpy {costs[1]:.2f})"
         summary.append((case.name, line))
     if not args.no_memory and not args.quick and not args.cases:
         report_memory()

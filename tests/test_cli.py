@@ -255,6 +255,7 @@ BAD = {
     "dt with rtol": (("method: rkmk4, dt: 0.01, t_final: 0.5}", "method: rkmk-dp54, dt: 0.01, t_final: 0.5, rtol: 1e-8}"), 14, "integrator.dt", "adaptive run"),
     "atol without rtol": (("t_final: 0.5}", "t_final: 0.5, atol: 1e-9}"), 14, "integrator.atol", "set integrator.rtol"),
     "every and dt": (("every: 5}", "every: 5, dt: 0.05}"), 15, "output", "not both"),
+    "unknown backend": (("t_final: 0.5}", "t_final: 0.5, backend: gpu}"), 14, "integrator.backend", "'auto', 'numpy' or 'compiled'"),
     "output.dt not a multiple": (("every: 5}", "dt: 0.015}"), 15, "output.dt", "multiple of integrator.dt"),
 }
 
@@ -288,6 +289,16 @@ def test_objective_3_without_reference(tmp_path):
 def test_objective_3_graph_not_reachable_from_reference(tmp_path):
     cfg = write(tmp_path, TRACKING.replace("[[r, 1], [1, 2]]", "[[r, 1], [2, 1]]"))
     assert_one_line_error(invoke("run", cfg, "-o", tmp_path / "o"), cfg, 9, "graph", "reachable from the reference")
+
+
+def test_compiled_backend_where_there_is_none(tmp_path):
+    text = BASE.replace("group: SO3", "group: Rn\ndimension: 3").replace("t_final: 0.5}", "t_final: 0.5, backend: compiled}")
+    text = text.replace("euler_deg", "position").replace("omega_deg_s", "velocity")
+    cfg = write(tmp_path, text)
+    assert_one_line_error(invoke("run", cfg, "-o", tmp_path / "o"), cfg, 15, "integrator.backend", "compiled kernels are for SO(3)")
+    assert invoke("run", write(tmp_path, text.replace("backend: compiled", "backend: auto"), "auto.yaml"), "-o", tmp_path / "o").exit_code == 0
+    with h5py.File(tmp_path / "o" / "trace.h5") as f:
+        assert f.attrs["backend"] == "numpy"
 
 
 def test_missing_file(tmp_path):
