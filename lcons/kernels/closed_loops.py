@@ -79,8 +79,7 @@ def sigma_rhs(t, g, v, gd, law, b):
             vj = v_ref if j == n else v[j]
             transpose_times(gj, g[i], rel)  # g_ij = g_j^{-1} g_i
             trace_grad_add(P, rel, grad)
-            act(gj, vj, tmp)
-            act_inverse(g[i], tmp, moved)  # Ad(g_i^{-1} g_j) v_j
+            act_inverse(rel, vj, moved)  # Ad(g_i^{-1} g_j) v_j = g_ij^T v_j
             for k in range(3):
                 w[k] = v[i, k] - moved[k]
                 wsum[k] += w[k]
