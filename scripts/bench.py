@@ -11,7 +11,8 @@ kernels would. Errors are measured at
 ``t_final`` against a converged lcons run (DOP853, rtol 1e-13) as the largest over agents of
 ``||R - R_ref||_F + ||w - w_ref||``. The ratio lcons/scipy is taken at matched error 1e-8 by
 log-log interpolation of wall time against error; scipy is the baseline, run in the same
-process. Also: fixed-step cost per agent-step, the group constraint, and the peak memory of a
+process. Each run is repeated, at most 3 times and while the repeats total under 2 s, and the
+fastest is kept. Also: fixed-step cost per agent-step, the group constraint, and the peak memory of a
 streamed n = 10^5 run (in a subprocess, from its maximum resident set size).
 
     python scripts/bench.py                 # every case (about 45 minutes on 2 cores)
@@ -154,6 +155,21 @@ def scipy_run(p, method, rtol, compiled=True):
     return wall, State(g, y[9 * (n + nr):].reshape(n, 3)), sol.nfev
 
 
+def best_of(run, *args, budget=2.0, repeats=3, **kwargs):
+    """``run(*args)`` repeated (up to ``repeats`` times while under ``budget`` seconds in all),
+    keeping the fastest: short runs are otherwise at the mercy of a busy second core."""
+    best = run(*args, **kwargs)
+    spent = best[0]
+    for _ in range(repeats - 1):
+        if spent > budget:
+            break
+        again = run(*args, **kwargs)
+        spent += again[0]
+        if again[0] < best[0]:
+            best = again
+    return best
+
+
 def matched_time(rows, target=MATCHED_ERROR):
     """Wall time at error ``target``, interpolated in log-log between the bracketing runs."""
     pts = sorted((e, w) for w, e in rows if e > 0 and np.isfinite(e))
@@ -226,18 +242,18 @@ def main() -> int:
             print(f"| {label} | {setting} | {wall:.3f} | {err:.2e} | {evals} | {cons:.1e} |", flush=True)
 
         for dt in case.rk4_dts:
-            report("lcons rk4", f"dt = {dt:g}", *lcons_fixed(p, dt))
+            report("lcons rk4", f"dt = {dt:g}", *best_of(lcons_fixed, p, dt))
         for method in ("dopri5", "dop853"):
             for rtol in case.rtols:
-                report(f"lcons {method}", f"rtol = {rtol:g}", *lcons_adaptive(p, method, rtol))
+                report(f"lcons {method}", f"rtol = {rtol:g}", *best_of(lcons_adaptive, p, method, rtol))
         for method in ("DOP853", "RK45"):
             for rtol in case.rtols:
-                report(f"scipy {method}", f"rtol = {rtol:g}", *scipy_run(p, method, rtol))
+                report(f"scipy {method}", f"rtol = {rtol:g}", *best_of(scipy_run, p, method, rtol))
         if case.numpy_peers:
             for rtol in case.rtols:
-                report("lcons numpy dop853", f"rtol = {rtol:g}", *lcons_adaptive(p, "dop853", rtol, backend="numpy"))
+                report("lcons numpy dop853", f"rtol = {rtol:g}", *best_of(lcons_adaptive, p, "dop853", rtol, backend="numpy"))
             for rtol in case.rtols:
-                report("scipy DOP853 numpy law", f"rtol = {rtol:g}", *scipy_run(p, "DOP853", rtol, compiled=False))
+                report("scipy DOP853 numpy law", f"rtol = {rtol:g}", *best_of(scipy_run, p, "DOP853", rtol, compiled=False))
         best = min((t for t in (matched_time(rows[k]) for k in ("lcons dop853", "lcons dopri5", "lcons rk4")) if t), default=None)
 
         def ratio_to(peer):
@@ -251,7 +267,7 @@ def main() -> int:
         if n >= 10_000:
             costs = []
             for backend in ("compiled", "numpy"):
-                wall, _, evals = lcons_fixed(p, min(case.rk4_dts), backend)
+                wall, _, evals = best_of(lcons_fixed, p, min(case.rk4_dts), backend)
                 costs.append(wall / (evals // 4 * n) * 1e6)
             print(f"fixed-step RKMK4 cost: {costs[0]:.2f} us per agent-step (numpy backend: {costs[1]:.2f})")
             line += f"; RKMK4 {costs[0]:.2f} us/agent-step (numpy {costs[1]:.2f})"

@@ -15,7 +15,7 @@ from lcons import graphs
 from lcons.error_functions import TraceErrorSO3
 from lcons.graphs import CommunicationGraph
 from lcons.groups import SO3, Rn
-from lcons.integrators import AdaptiveRKMK, RKMK, State, get_tableau
+from lcons.integrators import RKMK, AdaptiveRKMK, State, get_tableau
 from lcons.kernels import so3_ops
 from lcons.kernels.law import CompiledLaw, unsupported
 from lcons.kernels.stepper import FusedRKMK
