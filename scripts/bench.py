@@ -148,7 +148,8 @@ def scipy_run(p, method, rtol, compiled=True):
     s0 = initial_state(p)
     y0 = np.concatenate([s0.g.reshape(-1)] + ([s0.g_driven.reshape(-1)] if nr else []) + [s0.v.reshape(-1)])
     t0 = time.perf_counter()
-    sol = solve_ivp(rhs, (0.0, p.t_final), y0, method=method, rtol=rtol, atol=1e-3 * rtol)
+    # t_eval: keep the final state only (otherwise every step's y is held: GBs at n = 10^5)
+    sol = solve_ivp(rhs, (0.0, p.t_final), y0, method=method, rtol=rtol, atol=1e-3 * rtol, t_eval=[p.t_final])
     wall = time.perf_counter() - t0
     y = sol.y[:, -1]
     g = y[: 9 * n].reshape(n, 3, 3)
@@ -181,14 +182,17 @@ def matched_time(rows, target=MATCHED_ERROR):
 
 
 def peak_memory_mb(n: int, t_final: float) -> tuple[float, float]:
-    """Max RSS of ``lcons run`` (objective I) on an n-agent random tree, and the trace size."""
+    """Peak resident memory of ``lcons run`` (objective I) on an n-agent random tree, and the trace size."""
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "big.yaml"
         cfg.write_text(random_tree_scenario(1, n, t_final) + "output: {every: 10}\n")
+        # VmHWM is this process's own high-water mark; ru_maxrss is not: Linux carries the
+        # parent's peak across fork and exec (it read 10 GB here after the scipy runs at n = 10^5)
         code = (
-            "import resource, sys; from lcons.cli import entry; sys.argv = ['lcons', 'run', sys.argv[1], '-o', sys.argv[2]];\n"
+            "import sys; from lcons.cli import entry; sys.argv = ['lcons', 'run', sys.argv[1], '-o', sys.argv[2]];\n"
             "try:\n entry()\nexcept SystemExit: pass\n"
-            "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+            "hwm = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM:')]\n"
+            "print('MAXRSS', hwm[0])"
         )
         out = subprocess.run([sys.executable, "-c", code, str(cfg), tmp], capture_output=True, text=True, cwd=ROOT)
         rss = [line for line in out.stdout.splitlines() if line.startswith("MAXRSS")]

@@ -255,6 +255,7 @@ BAD = {
     "dt with rtol": (("method: rkmk4, dt: 0.01, t_final: 0.5}", "method: rkmk-dp54, dt: 0.01, t_final: 0.5, rtol: 1e-8}"), 14, "integrator.dt", "adaptive run"),
     "atol without rtol": (("t_final: 0.5}", "t_final: 0.5, atol: 1e-9}"), 14, "integrator.atol", "set integrator.rtol"),
     "every and dt": (("every: 5}", "every: 5, dt: 0.05}"), 15, "output", "not both"),
+    "atol zero": (("t_final: 0.5}", "t_final: 0.5, rtol: 1e-8, atol: 0}"), 14, "integrator.atol", "greater than 0"),
     "unknown backend": (("t_final: 0.5}", "t_final: 0.5, backend: gpu}"), 14, "integrator.backend", "'auto', 'numpy' or 'compiled'"),
     "output.dt not a multiple": (("every: 5}", "dt: 0.015}"), 15, "output.dt", "multiple of integrator.dt"),
 }

@@ -70,8 +70,9 @@ class AdaptiveRKMK:
     ):
         if not tableau.is_embedded:
             raise ValueError(f"{tableau.name} has no embedded solution: adaptive steps need one (dopri5, dop853)")
-        if not (rtol > 0 and atol >= 0):
-            raise ValueError("rtol must be positive and atol non-negative")
+        # atol = 0 would make the scale of a velocity at rest zero, and its error 0/0
+        if not (rtol > 0 and atol > 0):
+            raise ValueError("rtol and atol must be positive")
         self.group = group
         self.tableau = tableau
         # the compiled backend passes its fused stepper (lcons.kernels.stepper.FusedRKMK)

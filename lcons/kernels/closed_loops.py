@@ -11,32 +11,32 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .jit import inline_kernel, kernel
 from .so3_ops import act, act_inverse, trace_grad_add, trace_hessvec_add, transpose_times
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def reference_velocity(ref, t, out):
     """``v_r(t) = c + A sin(omega t + phase)`` per component (a constant has ``A = 0``)."""
     for k in range(3):
         out[k] = ref[0, k] + ref[1, k] * math.sin(ref[2, k] * t + ref[3, k])
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def reference_acceleration(ref, t, out):
     """``v_r'(t) = A omega cos(omega t + phase)``."""
     for k in range(3):
         out[k] = ref[1, k] * ref[2, k] * math.cos(ref[2, k] * t + ref[3, k])
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def _apply3(M, x, out):
     for r in range(3):
         out[r] = M[r, 0] * x[0] + M[r, 1] * x[1] + M[r, 2] * x[2]
 
 
-@njit(cache=True)
+@kernel
 def position_consensus(g, v, law, acc):
     """Objective I: ``v_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss v_i)``."""
     _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender = law[:9]
@@ -58,7 +58,7 @@ def position_consensus(g, v, law, acc):
             acc[i, k] = -damp[k] / alpha[i]
 
 
-@njit(cache=True)
+@kernel
 def sigma_rhs(t, g, v, gd, law, b):
     """``b_i`` of the sigma-based loops (II, III), SPEC section 2; node ``n`` is the reference."""
     _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender, _, ref = law[:11]
@@ -102,7 +102,7 @@ def sigma_rhs(t, g, v, gd, law, b):
         b[i, 2] = -tmp2[2] / alpha[i] - (vi[0] * moved_sum[1] - vi[1] * moved_sum[0]) - Kp * tmp[2]
 
 
-@njit(cache=True)
+@kernel
 def _center(x, labels, inv_size, sums):
     """``x`` minus its mean over each connected component (in place)."""
     sums[:] = 0.0
@@ -114,7 +114,7 @@ def _center(x, labels, inv_size, sums):
             x[a, k] -= sums[labels[a], k] * inv_size[labels[a]]
 
 
-@njit(cache=True)
+@kernel
 def laplacian_pinv(x, law, y):
     """``y = L^+ x`` from the grounded Laplacian's sparse LU (``lcons.objectives.laplacian``).
 
@@ -147,7 +147,7 @@ def laplacian_pinv(x, law, y):
     _center(y, labels, inv_size, sums)
 
 
-@njit(cache=True)
+@kernel
 def velocity_consensus(t, g, v, law, acc):
     """Objective II: spatial accelerations ``y = L^+ D b``, ``v_i' = g_i^{-1} y_i`` (errata 3)."""
     n = g.shape[0]
@@ -162,7 +162,7 @@ def velocity_consensus(t, g, v, law, acc):
         act_inverse(g[i], y[i], acc[i])
 
 
-@njit(cache=True)
+@kernel
 def reference_tracking(t, g, v, gd, law, acc):
     """Objective III: ``v_i' = (b_i + sum_j a_ij Ad(g_i^{-1} g_j) v_j') / delta_i`` in solve order."""
     degree, offsets, sender, order, ref = law[6], law[7], law[8], law[9], law[10]
@@ -187,7 +187,7 @@ def reference_tracking(t, g, v, gd, law, acc):
             acc[i, k] /= degree[i]
 
 
-@njit(cache=True)
+@kernel
 def acceleration(t, g, v, gd, law, acc):
     """Body accelerations ``acc (n, 3)`` of the law's objective (``law[0]``)."""
     objective = law[0]

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from .jit import inline_kernel
 
 # Same series thresholds as the numpy definitions (lcons/groups/so3.py).
 _DEXPINV_SERIES_BELOW = 0.05
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def exp_compose(g, u, out):
     """``out = g exp(hat(u))`` by Rodrigues, coefficients ``sin t / t`` and ``2 sin^2(t/2) / t^2``."""
     t = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
@@ -45,7 +45,7 @@ def exp_compose(g, u, out):
         out[r, 2] = g0 * e02 + g1 * e12 + g2 * e22
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def dexpinv(u, w, out):
     """``out = w + 1/2 u x w + c(|u|) u x (u x w)``, ``c(t) = (1 - (t/2) cot(t/2)) / t^2``."""
     t2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
@@ -65,7 +65,7 @@ def dexpinv(u, w, out):
     out[2] = w[2] + 0.5 * c2 + c * d2
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def transpose_times(a, b, out):
     """``out = a^T b`` (``between(b, a) = a^{-1} b`` on SO(3))."""
     for r in range(3):
@@ -73,21 +73,21 @@ def transpose_times(a, b, out):
             out[r, c] = a[0, r] * b[0, c] + a[1, r] * b[1, c] + a[2, r] * b[2, c]
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def act(g, x, out):
     """``out = Ad(g) x = g x``."""
     for r in range(3):
         out[r] = g[r, 0] * x[0] + g[r, 1] * x[1] + g[r, 2] * x[2]
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def act_inverse(g, x, out):
     """``out = Ad(g^{-1}) x = g^T x``."""
     for r in range(3):
         out[r] = g[0, r] * x[0] + g[1, r] * x[1] + g[2, r] * x[2]
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def trace_grad_add(P, R, out):
     """``out += vee(skew(P R))``, the gradient of ``Psi(R) = 1/2 tr(P (I - R))``."""
     out[0] += 0.5 * (P[2] * R[2, 1] - P[1] * R[1, 2])
@@ -95,7 +95,7 @@ def trace_grad_add(P, R, out):
     out[2] += 0.5 * (P[1] * R[1, 0] - P[0] * R[0, 1])
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def trace_hessvec_add(P, R, w, out):
     """``out += 1/2 (tr(P R) w - (P R)^T w)``, the derivative of the gradient along ``w``."""
     tr = P[0] * R[0, 0] + P[1] * R[1, 1] + P[2] * R[2, 2]

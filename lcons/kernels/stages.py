@@ -11,13 +11,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from .closed_loops import acceleration, reference_velocity
+from .jit import kernel
 from .so3_ops import dexpinv, exp_compose
 
 
-@njit(cache=True)
+@kernel
 def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     """Stages ``i0 .. i0 + len(rows) - 1``; stage ``i0 + q`` uses ``rows[q, :i0 + q]`` at ``times[q]``.
 
@@ -64,7 +64,7 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     last_v[:] = Yv
 
 
-@njit(cache=True)
+@kernel
 def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out):
     """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` and the driven element likewise."""
     n = g0.shape[0]
@@ -91,7 +91,7 @@ def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out):
         exp_compose(gd0, u, gd_out)
 
 
-@njit(cache=True)
+@kernel
 def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol):
     """``sum (x / scale)^2`` of the combination ``e`` of the slopes (AdaptiveRKMK._scales)."""
     n = v0.shape[0]
@@ -118,7 +118,7 @@ def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol):
     return total
 
 
-@njit(cache=True)
+@kernel
 def error_norm(E, dop853, h, v0, v1, K, L, KD, driven, rtol, atol):
     """The scaled local error norm, as ``AdaptiveRKMK.error_norm`` (rows of ``E``: ``b - b_hat``)."""
     size = 6 * v0.shape[0] + (3 if driven else 0)

@@ -92,7 +92,7 @@ class IntegratorSpec(_Strict):
     dt: float | None = Field(default=None, gt=0)  #: s, fixed-step runs (default 1e-3)
     t_final: float = Field(default=10.0, gt=0)  #: s
     rtol: float | None = Field(default=None, gt=0)  #: adaptive runs (embedded pairs)
-    atol: float | None = Field(default=None, ge=0)  #: adaptive runs, default 1e-3 rtol
+    atol: float | None = Field(default=None, gt=0)  #: adaptive runs, default 1e-3 rtol (0 would divide by zero at rest)
     max_step: float | None = Field(default=None, gt=0)  #: s, adaptive runs
     backend: Literal["auto", "numpy", "compiled"] = "auto"  #: compiled kernels (numba) or numpy
 
