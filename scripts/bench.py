@@ -15,7 +15,7 @@ process. Each run is repeated, at most 3 times and while the repeats total under
 fastest is kept. Also: fixed-step cost per agent-step, the group constraint, and the peak memory of a
 streamed n = 10^5 run (in a subprocess, from its maximum resident set size).
 
-    python scripts/bench.py                 # every case (about 45 minutes on 2 cores)
+    python scripts/bench.py                 # every case (about 20 minutes on 2 cores)
     python scripts/bench.py --quick         # the three paper cases and n = 10^4
     python scripts/bench.py --cases obj1    # named cases only
 """
@@ -173,7 +173,7 @@ def best_of(run, *args, budget=2.0, repeats=3, **kwargs):
 
 def matched_time(rows, target=MATCHED_ERROR):
     """Wall time at error ``target``, interpolated in log-log between the bracketing runs."""
-    pts = sorted((e, w) for w, e in rows if e > 0 and np.isfinite(e))
+    pts = sorted((e, w) for w, e, _ in rows if e > 0 and np.isfinite(e))
     for (e1, w1), (e2, w2) in zip(pts, pts[1:]):
         if e1 <= target <= e2:
             f = (np.log(target) - np.log(e1)) / (np.log(e2) - np.log(e1))
@@ -242,7 +242,7 @@ def main() -> int:
                 err = final_error(s.g, s.v, ref)
             err = err if np.isfinite(err) else float("inf")
             cons = float(np.max(np.linalg.norm(np.swapaxes(s.g, -1, -2) @ s.g - np.eye(3), axis=(-2, -1))))
-            rows[label].append((wall, err))
+            rows[label].append((wall, err, evals))
             print(f"| {label} | {setting} | {wall:.3f} | {err:.2e} | {evals} | {cons:.1e} |", flush=True)
 
         for dt in case.rk4_dts:
@@ -269,6 +269,17 @@ def main() -> int:
             line += f" (scipy on the numpy law: {ratio_to('scipy DOP853 numpy law')})"
         print(f"\n{line}")
         if n >= 10_000:
+            # Where the time goes: one evaluation of the (compiled) law, against the cost per
+            # evaluation of each integrator at its tightest tolerance (law + integrator overhead)
+            compiled, s0 = CompiledLaw(p.law), initial_state(p)
+            compiled.acceleration(0.0, s0)
+            t0 = time.perf_counter()
+            for _ in range(10):
+                compiled.acceleration(0.0, s0)
+            law_ms = (time.perf_counter() - t0) / 10 * 1e3
+            per = {k: rows[k][-1][0] / rows[k][-1][2] * 1e3 for k in ("lcons dop853", "scipy DOP853")}
+            print(f"per evaluation: compiled law {law_ms:.2f} ms; lcons DOP853 {per['lcons dop853']:.2f} ms, "
+                  f"scipy DOP853 {per['scipy DOP853']:.2f} ms (law included)")
             costs = []
             for backend in ("compiled", "numpy"):
                 wall, _, evals = best_of(lcons_fixed, p, min(case.rk4_dts), backend)
