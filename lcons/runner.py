@@ -62,6 +62,7 @@ class RunSummary:
     wall_time_s: float
     trace: Path
     angular: bool
+    backend: str = "numpy"  #: "compiled" or "numpy"
 
     def lines(self) -> list[str]:
         if self.angular:
@@ -73,7 +74,7 @@ class RunSummary:
         return [
             f"{self.status}: {self.message}",
             f"final disagreement {final}; {settle}",
-            f"integration {self.wall_time_s:.2f} s wall; trace {self.trace}",
+            f"integration {self.wall_time_s:.2f} s wall ({self.backend} backend); trace {self.trace}",
         ]
 
 
@@ -110,7 +111,11 @@ def run_record(built: BuiltScenario, result: SimulationResult, started: str, fin
         "status": result.status,
         "message": result.message,
     }
-    record.update(result.attrs)  # group, objective, integrator, dt, theorem, step counts
+    record.update(result.attrs)  # group, objective, integrator, backend, dt, theorem, step counts
+    if result.attrs.get("backend") == "compiled":
+        import numba
+
+        record["numba_version"] = numba.__version__
     return record
 
 
@@ -131,6 +136,7 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
         wall_time_s=result.wall_time_s,
         trace=path,
         angular=isinstance(law.group, SO3Group),
+        backend=str(result.attrs.get("backend", "numpy")),
     )
 
 

@@ -88,7 +88,7 @@ def test_run_writes_a_complete_trace(tmp_path):
     out = tmp_path / "out"
     result = invoke("run", cfg, "-o", out)
     assert result.exit_code == 0, result.stderr
-    assert "completed" in result.stdout and "final disagreement" in result.stdout and "wall" in result.stdout
+    assert "completed" in result.stdout and "final disagreement" in result.stdout and "wall (compiled backend)" in result.stdout
     with h5py.File(out / "trace.h5") as f:
         assert f.attrs["status"] == "completed"
         assert f["time"].shape == (11,) and f["time"][-1] == 0.5
@@ -98,8 +98,9 @@ def test_run_writes_a_complete_trace(tmp_path):
         assert f["agents/u"].attrs["units"] == "N m" and f["time"].attrs["units"] == "s"
         assert f["agents/v"].compression == "gzip" and f["agents/v"].chunks is not None
         assert f["agents/v"].dims[0][0].name == "/time"  # dimension scale on the time axis
-        for key in ("config", "lcons_version", "group", "objective", "integrator", "dt", "created", "wall_time_s", "numpy_version", "scipy_version", "host", "started_utc", "finished_utc"):
+        for key in ("config", "lcons_version", "group", "objective", "integrator", "dt", "created", "wall_time_s", "numpy_version", "scipy_version", "host", "started_utc", "finished_utc", "numba_version"):
             assert key in f.attrs, key
+        assert f.attrs["backend"] == "compiled"  # auto: SO(3) with the trace error function
         config = yaml.safe_load(f.attrs["config"])
     assert config["integrator"] == {"method": "rkmk4", "dt": 0.01, "t_final": 0.5, "backend": "auto"}
     assert not list(out.glob(".*partial*"))
