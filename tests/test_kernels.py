@@ -10,6 +10,8 @@ step-size controllers must take exactly the same steps.
 
 import numpy as np
 import pytest
+from harness import algebra, elements
+from hypothesis import given
 
 from lcons import graphs
 from lcons.error_functions import TraceErrorSO3
@@ -54,6 +56,22 @@ def test_exp_compose_and_dexpinv_match_the_group(rng):
         np.testing.assert_allclose(out_g, SO3.compose(g, SO3.exp(u)), rtol=0, atol=2e-15)
         so3_ops.dexpinv(u, w, out_w)
         close(out_w, SO3.dexpinv(u, w))
+
+
+@given(g=elements(SO3, shape=()), u=algebra(SO3, shape=(), max_norm=6.0), w=algebra(SO3, shape=(), max_norm=5.0))
+def test_stage_primitives_match_the_group_everywhere(g, u, w):
+    """Property form of the above: any element, any stage increment up to |u| = 6 rad (dexpinv's
+    poles are at 2 pi), any velocity."""
+    out_g, out_w = np.empty((3, 3)), np.empty(3)
+    so3_ops.exp_compose(g, u, out_g)
+    np.testing.assert_allclose(out_g, SO3.compose(g, SO3.exp(u)), rtol=0, atol=2e-15)
+    so3_ops.dexpinv(u, w, out_w)
+    expected = SO3.dexpinv(u, w)
+    # the terms are |w|, |u x w| and (t/2) |cot(t/2)| |w|, which grows towards t = 2 pi:
+    # compare at their size, not at the result's (max|w| rather than |w|: no underflow)
+    t = np.linalg.norm(u)
+    scale = np.max(np.abs(w)) * ((1 + t + t * abs(1 / np.tan(0.5 * t))) if t > 0 else 1.0)
+    assert np.max(np.abs(out_w - expected)) <= 1e-14 * scale
 
 
 def test_trace_error_gradient_and_hessvec_match(rng):
