@@ -169,7 +169,7 @@ def resolve_backend(law: ConsensusLaw, backend: str = "auto") -> str:
         return "numpy"
     from . import kernels
 
-    reason = "numba is not installed" if not kernels.available() else None
+    reason = kernels.unavailable_reason()
     if reason is None:
         from .kernels.law import unsupported
 

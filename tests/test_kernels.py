@@ -253,3 +253,28 @@ def test_error_norm_of_a_real_step_matches(rng):
     # the estimate cancels: sum (b_i - b^_i) h k_i is ~1e-8 of the slopes here, so its round-off
     # is ~eps |h k| / |e| ~ 1e-9 relative, not eps
     close(b.error, a.error, rel=1e-8)
+
+
+def test_without_numba_auto_falls_back_to_numpy():
+    """A missing or broken numba must not break lcons: auto runs numpy, compiled says why."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = """
+import sys
+sys.modules["numba"] = None  # as if it were not installed
+from lcons.scenario import load_scenario
+from lcons.simulate import resolve_backend, simulate
+p = load_scenario(sys.argv[1], overrides=["integrator.t_final=0.05"]).problem
+print(resolve_backend(p.law, "auto"), simulate(p).attrs["backend"])
+try:
+    resolve_backend(p.law, "compiled")
+except ValueError as exc:
+    print(exc)
+"""
+    config = Path(__file__).resolve().parent.parent / "configs" / "obj1.yaml"
+    out = subprocess.run([sys.executable, "-c", code, str(config)], capture_output=True, text=True, check=True)
+    lines = out.stdout.splitlines()
+    assert lines[0] == "numpy numpy"
+    assert lines[1].startswith("backend 'compiled' is not available: numba is not importable")

@@ -108,7 +108,7 @@ class AdaptiveRKMK:
 
     def error_norm(self, h: float, start: State, end: State, st: Stages) -> float:
         """The scaled norm of the local error estimate (accept the step when it is <= 1)."""
-        compiled = getattr(self.stepper, "error_norm", None)
+        compiled = getattr(self.stepper, "error_norm", None)  # a fused stepper brings its own
         if compiled is not None:
             return compiled(h, start, end, st, self.rtol, self.atol)
         scales = self._scales(start, end)

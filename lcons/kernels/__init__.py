@@ -2,8 +2,8 @@
 
 The numpy code in ``lcons.groups``/``lcons.objectives``/``lcons.integrators`` is the
 definition; these kernels compute the same formulas agent by agent, in one pass, and are
-tested against it (tests/test_kernels.py). ``available()`` is False when numba is missing;
-callers then use the numpy path.
+tested against it (tests/test_kernels.py). ``unavailable_reason()`` says why when numba is
+missing or broken; ``backend: auto`` then uses the numpy path.
 """
 
 from __future__ import annotations
@@ -16,6 +16,6 @@ except Exception as exc:  # pragma: no cover - exercised only without numba
     _IMPORT_ERROR = f"numba is not importable ({exc})"
 
 
-def available() -> bool:
-    """Whether the compiled kernels can be used."""
-    return _IMPORT_ERROR is None
+def unavailable_reason() -> str | None:
+    """Why the compiled kernels cannot be used, or None when they can."""
+    return _IMPORT_ERROR
