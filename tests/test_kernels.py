@@ -8,6 +8,10 @@ round-off differences are amplified by the closed loop's sensitivity over thousa
 step-size controllers must take exactly the same steps.
 """
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from harness import algebra, elements
@@ -257,10 +261,6 @@ def test_error_norm_of_a_real_step_matches(rng):
 
 def test_without_numba_auto_falls_back_to_numpy():
     """A missing or broken numba must not break lcons: auto runs numpy, compiled says why."""
-    import subprocess
-    import sys
-    from pathlib import Path
-
     code = """
 import sys
 sys.modules["numba"] = None  # as if it were not installed
