@@ -171,9 +171,12 @@ def resolve_backend(law: ConsensusLaw, backend: str = "auto") -> str:
 
     reason = kernels.unavailable_reason()
     if reason is None:
-        from .kernels.law import unsupported
-
-        reason = unsupported(law)
+        try:  # e.g. no writable cache directory for numba: fall back rather than fail
+            from .kernels.law import unsupported
+        except Exception as exc:  # noqa: BLE001
+            reason = f"the compiled kernels did not load ({type(exc).__name__}: {exc})"
+        else:
+            reason = unsupported(law)
     if reason is None:
         return "compiled"
     if backend == "compiled":
