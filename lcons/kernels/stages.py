@@ -13,8 +13,30 @@ import math
 import numpy as np
 
 from .closed_loops import acceleration, reference_velocity
-from .jit import kernel
+from .jit import inline_kernel, kernel
 from .so3_ops import dexpinv, exp_compose
+
+
+@inline_kernel
+def _combination(c, count, K, L, a, k):
+    """``(sum_j c_j K[j, a, k], sum_j c_j L[j, a, k])`` over ``j < count``, zero ``c_j`` skipped
+    (the zero pattern of a tableau is structural)."""
+    sk = 0.0
+    sl = 0.0
+    for j in range(count):
+        if c[j] != 0.0:
+            sk += c[j] * K[j, a, k]
+            sl += c[j] * L[j, a, k]
+    return sk, sl
+
+
+@inline_kernel
+def _driven_combination(c, count, KD, k):
+    """``sum_j c_j KD[j, k]`` over ``j < count``."""
+    s = 0.0
+    for j in range(count):
+        s += c[j] * KD[j, k]
+    return s
 
 
 @kernel
@@ -34,24 +56,16 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     vr = np.empty(3)
     for q in range(rows.shape[0]):
         i = i0 + q
+        row = rows[q]
         for a in range(n):
             for k in range(3):
-                su = 0.0
-                sv = 0.0
-                for j in range(i):
-                    c = rows[q, j]
-                    if c != 0.0:
-                        su += c * K[j, a, k]
-                        sv += c * L[j, a, k]
+                su, sv = _combination(row, i, K, L, a, k)
                 u[a, k] = h * su
                 Yv[a, k] = v0[a, k] + h * sv
             exp_compose(g0[a], u[a], Yg[a])
         if driven:
             for k in range(3):
-                s = 0.0
-                for j in range(i):
-                    s += rows[q, j] * KD[j, k]
-                ud[k] = h * s
+                ud[k] = h * _driven_combination(row, i, KD, k)
             exp_compose(gd0, ud, gd)
         acceleration(times[q], Yg, Yv, gd, law, acc)
         for a in range(n):
@@ -67,54 +81,34 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
 @kernel
 def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out):
     """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` and the driven element likewise."""
-    n = g0.shape[0]
     s = weights.size
     u = np.empty(3)
-    for a in range(n):
+    for a in range(g0.shape[0]):
         for k in range(3):
-            su = 0.0
-            sv = 0.0
-            for j in range(s):
-                w = weights[j]
-                if w != 0.0:
-                    su += w * K[j, a, k]
-                    sv += w * L[j, a, k]
+            su, sv = _combination(weights, s, K, L, a, k)
             u[k] = h * su
             v_out[a, k] = v0[a, k] + h * sv
         exp_compose(g0[a], u, g_out[a])
     if driven:
         for k in range(3):
-            su = 0.0
-            for j in range(s):
-                su += weights[j] * KD[j, k]
-            u[k] = h * su
+            u[k] = h * _driven_combination(weights, s, KD, k)
         exp_compose(gd0, u, gd_out)
 
 
 @kernel
 def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol):
     """``sum (x / scale)^2`` of the combination ``e`` of the slopes (AdaptiveRKMK._scales)."""
-    n = v0.shape[0]
     s = e.size
     pos = atol + rtol  # coordinate scale of SO(3) is 1
     total = 0.0
-    for a in range(n):
+    for a in range(v0.shape[0]):
         for k in range(3):
-            xk = 0.0
-            xl = 0.0
-            for j in range(s):
-                c = e[j]
-                if c != 0.0:
-                    xk += c * K[j, a, k]
-                    xl += c * L[j, a, k]
+            xk, xl = _combination(e, s, K, L, a, k)
             sc = atol + rtol * max(abs(v0[a, k]), abs(v1[a, k]))
             total += (xk / pos) ** 2 + (xl / sc) ** 2
     if driven:
         for k in range(3):
-            xd = 0.0
-            for j in range(s):
-                xd += e[j] * KD[j, k]
-            total += (xd / pos) ** 2
+            total += (_driven_combination(e, s, KD, k) / pos) ** 2
     return total
 
 
