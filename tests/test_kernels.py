@@ -165,16 +165,18 @@ def test_only_supported_laws_compile(rng):
 # -- steps and runs ------------------------------------------------------------------------------
 
 
+def stepping_case(name, n, method, rng):
+    """A law of ``LAWS[name]`` on ``n`` agents, its compiled form, the tableau, a state, the driven velocity."""
+    cls, graph = LAWS[name]
+    law = make_law(cls, graph(n), n, rng)
+    driven = None if law.reference is None else law.reference.velocity.value
+    return law, CompiledLaw(law), get_tableau(method), random_state(law, n, rng), driven
+
+
 @pytest.mark.parametrize("method", ["lie-euler", "heun", "kutta3", "rk4", "dopri5", "dop853"])
 @pytest.mark.parametrize("name", ["II random tree", "III in-degree 2"])
 def test_one_fused_step_matches_the_numpy_step(name, method, rng):
-    cls, graph = LAWS[name]
-    n = 7
-    law = make_law(cls, graph(n), n, rng)
-    compiled = CompiledLaw(law)
-    tab = get_tableau(method)
-    state = random_state(law, n, rng)
-    driven = None if law.reference is None else law.reference.velocity.value
+    law, compiled, tab, state, driven = stepping_case(name, 7, method, rng)
     expected = RKMK(SO3, tab).step(law.rhs, 0.3, 0.02, state, driven)
     got = FusedRKMK(compiled, tab).step(compiled.rhs, 0.3, 0.02, state, driven)
     close(got.g, expected.g)
@@ -195,14 +197,8 @@ def test_fused_stepper_refuses_another_vector_field(rng):
 @pytest.mark.parametrize("name", ["I path", "II random tree", "III in-degree 2"])
 def test_adaptive_runs_take_the_same_steps_and_agree(name, method, rng):
     """Step control, FSAL, the compiled error norm and dense output (DOP853's extra stages)."""
-    cls, graph = LAWS[name]
-    n = 6
-    law = make_law(cls, graph(n), n, rng)
-    compiled = CompiledLaw(law)
-    tab = get_tableau(method)
-    state = random_state(law, n, rng)
+    law, compiled, tab, state, driven = stepping_case(name, 6, method, rng)
     state = State(state.g, 0.3 * state.v, state.g_driven)
-    driven = None if law.reference is None else law.reference.velocity.value
     outs = np.linspace(0.0, 2.0, 41)
     runs = []
     for stepper, rhs in ((None, law.rhs), (FusedRKMK(compiled, tab), compiled.rhs)):
