@@ -61,17 +61,16 @@ def _laplacian_factors(law: ConsensusLaw) -> tuple:
     if lap is None:
         return (np.zeros(n, dtype=np.int64), np.ones(1), empty_i, np.zeros(1, dtype=np.int64), empty_i, empty_f,
                 empty_f, np.zeros(1, dtype=np.int64), empty_i, empty_f, empty_f, empty_i, empty_i)
-    sizes = np.bincount(lap.labels, minlength=lap.n_components).astype(float)
-    keep = np.asarray(lap._keep, dtype=np.int64)
-    if lap._lu is None:
+    keep = np.asarray(lap.kept, dtype=np.int64)
+    if lap.lu is None:
         Lf = (np.zeros(1, dtype=np.int64), empty_i, empty_f, empty_f)
         Uf, perm_r, perm_c = Lf, empty_i, empty_i
     else:
-        Lf = _csc_without_diagonal(lap._lu.L)
-        Uf = _csc_without_diagonal(lap._lu.U)
-        perm_r = lap._lu.perm_r.astype(np.int64)
-        perm_c = lap._lu.perm_c.astype(np.int64)
-    return (lap.labels.astype(np.int64), 1.0 / sizes, keep, *Lf, *Uf, perm_r, perm_c)
+        Lf = _csc_without_diagonal(lap.lu.L)
+        Uf = _csc_without_diagonal(lap.lu.U)
+        perm_r = lap.lu.perm_r.astype(np.int64)
+        perm_c = lap.lu.perm_c.astype(np.int64)
+    return (lap.labels.astype(np.int64), 1.0 / lap.sizes, keep, *Lf, *Uf, perm_r, perm_c)
 
 
 class CompiledLaw:

@@ -28,15 +28,18 @@ class LaplacianPseudoInverse:
         L = (sp.diags(graph.degree) - A).tocsc()
         self.n = n
         self.n_components, self.labels = csgraph.connected_components(A, directed=False)
-        sizes = np.bincount(self.labels, minlength=self.n_components).astype(float)
+        #: nodes per connected component
+        self.sizes = np.bincount(self.labels, minlength=self.n_components).astype(float)
         # (k, n) averaging operator over components
-        self._mean = sp.csr_matrix((1.0 / sizes[self.labels], (self.labels, np.arange(n))), shape=(self.n_components, n))
+        self._mean = sp.csr_matrix((1.0 / self.sizes[self.labels], (self.labels, np.arange(n))), shape=(self.n_components, n))
         self._spread = sp.csr_matrix((np.ones(n), (np.arange(n), self.labels)), shape=(n, self.n_components))
-        grounded = np.ones(n, dtype=bool)
+        keep = np.ones(n, dtype=bool)  # one node per component is grounded (dropped)
         _, first = np.unique(self.labels, return_index=True)
-        grounded[first] = False
-        self._keep = np.flatnonzero(grounded)
-        self._lu = spla.splu(L[self._keep][:, self._keep].tocsc()) if self._keep.size else None
+        keep[first] = False
+        #: the nodes of the grounded system, and its sparse LU (None when nothing is kept);
+        #: public because the compiled kernels reuse the factorisation (lcons.kernels.law)
+        self.kept = np.flatnonzero(keep)
+        self.lu = spla.splu(L[self.kept][:, self.kept].tocsc()) if self.kept.size else None
 
     def center(self, x: Array) -> Array:
         """``x`` minus its mean over each connected component; ``x`` is ``(n, k)``."""
@@ -48,7 +51,7 @@ class LaplacianPseudoInverse:
         flat = moved.reshape(self.n, -1)
         rhs = self.center(flat)
         y = np.zeros_like(flat)
-        if self._lu is not None:
-            y[self._keep] = self._lu.solve(np.ascontiguousarray(rhs[self._keep]))
+        if self.lu is not None:
+            y[self.kept] = self.lu.solve(np.ascontiguousarray(rhs[self.kept]))
         y = self.center(y)
         return np.moveaxis(y.reshape(moved.shape), 0, -2)
