@@ -1,8 +1,10 @@
 """The ``lcons`` command line: thin typer commands over the library API.
 
-Exit codes: 0 ok; 1 simulation failed (diverged; the trace is kept, marked so); 2 usage or
-input error (one line ``FILE:LINE: key.path: message``, nothing written); 3 ``check`` found a
-difference; 130 interrupted (the trace so far is kept, marked ``interrupted``).
+Exit codes: 0 ok; 1 the run failed (diverged: the trace is kept, marked so; or the trace could
+not be written: nothing is left); 2 usage or input error (one line ``FILE:LINE: key.path:
+message``, nothing written), a file that is not an lcons trace, or an output another run holds;
+3 ``check`` found a difference; 128 + N stopped by signal N (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP:
+the trace so far is kept, marked ``interrupted``).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import typer
 
 from . import __version__
 
-EXIT_FAILED, EXIT_INPUT, EXIT_DIFFERENT, EXIT_INTERRUPTED = 1, 2, 3, 130
+EXIT_FAILED, EXIT_INPUT, EXIT_DIFFERENT = 1, 2, 3
 
 app = typer.Typer(
     name="lcons",
@@ -64,13 +66,16 @@ def run(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing trace.h5 in the output directory."),
 ) -> None:
     """Run a scenario and write its HDF5 trace."""
-    from .runner import default_output_dir, run as run_scenario
+    import signal
 
+    from .interrupts import install_stop_handlers, signal_of
+    from .runner import default_output_dir, run as run_scenario
+    from .trace import OutputConflict, TraceWriteError
+
+    install_stop_handlers()
     built = _load(config, overrides)
     out_dir = output if output is not None else default_output_dir(built)
     target = out_dir / "trace.h5"
-    if target.exists() and not overwrite:
-        _fail(f"{target}: a trace is already there; pass --overwrite to replace it, or -o DIR")
     for warning in built.warnings:
         typer.echo(f"warning: {warning}", err=True)
     p = built.problem
@@ -82,17 +87,26 @@ def run(
     try:
         if progress is not None:
             with progress as (bar, task):
-                summary = run_scenario(built, out_dir, str(config), on_record=lambda t: bar.update(task, completed=t))
+                summary = run_scenario(built, out_dir, str(config), on_record=lambda t: bar.update(task, completed=t),
+                                       overwrite=overwrite)
         else:
-            summary = run_scenario(built, out_dir, str(config))
+            summary = run_scenario(built, out_dir, str(config), overwrite=overwrite)
+    except OutputConflict as exc:
+        _fail(str(exc))
+    except TraceWriteError as exc:
+        _fail(str(exc), EXIT_FAILED)
     except OSError as exc:
-        _fail(f"{target}: cannot write the trace: {exc.strerror or exc}")
+        _fail(f"{target}: cannot write the trace: {exc.strerror or exc}", EXIT_FAILED)
+    except KeyboardInterrupt as exc:
+        signum = signal_of(exc)
+        _fail(f"{target}: interrupted ({signal.Signals(signum).name}) before the first record; nothing written",
+              128 + signum)
     for line in summary.lines():
         typer.echo(line)
     if summary.status == "diverged":
         raise typer.Exit(EXIT_FAILED)
     if summary.status == "interrupted":
-        raise typer.Exit(EXIT_INTERRUPTED)
+        raise typer.Exit(128 + signal.Signals[summary.interrupt_signal or "SIGINT"])
 
 
 class _progress_bar:
@@ -131,12 +145,14 @@ def validate(
 
 
 def _read(path: Path):
-    from .trace import read_trace
+    from .trace import TraceFormatError, read_trace
 
-    if not path.exists():
-        _fail(f"{path}: no such file")
+    if not path.is_file():
+        _fail(f"{path}: no such file" if not path.exists() else f"{path}: not a file")
     try:
         return read_trace(path)
+    except TraceFormatError as exc:
+        _fail(str(exc))
     except OSError as exc:
         _fail(f"{path}: not a readable HDF5 trace ({exc})")
 

@@ -20,7 +20,7 @@ from . import __version__
 from .groups.so3 import SO3Group
 from .objectives import ConsensusLaw
 from .scenario import BuiltScenario
-from .simulate import SimulationResult, simulate, trace_units
+from .simulate import SimulationResult, simulate, trace_coordinates, trace_units
 from .trace import TraceWriter
 
 #: agreement threshold the run summary reports the settling time for
@@ -63,6 +63,7 @@ class RunSummary:
     trace: Path
     angular: bool
     backend: str = "numpy"  #: "compiled" or "numpy"
+    interrupt_signal: str | None = None  #: "SIGINT", "SIGTERM", ... when status is interrupted
 
     def lines(self) -> list[str]:
         if self.angular:
@@ -119,11 +120,17 @@ def run_record(built: BuiltScenario, result: SimulationResult, started: str, fin
     return record
 
 
-def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Callable[[float], None] | None = None) -> RunSummary:
-    """Simulate ``built``, streaming ``out_dir/trace.h5``; the trace is complete or absent."""
+def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Callable[[float], None] | None = None,
+        overwrite: bool = False) -> RunSummary:
+    """Simulate ``built``, streaming ``out_dir/trace.h5``; the trace is complete or absent.
+
+    Raises :class:`~lcons.trace.OutputConflict` before any work when the trace is taken (an
+    existing one without ``overwrite``, or a live run writing it), and OSError
+    (:class:`~lcons.trace.TraceWriteError`) when it cannot be written; nothing is left behind.
+    """
     law = built.problem.law
     started = _utc_now()
-    writer = TraceWriter(out_dir / "trace.h5", trace_units(law))
+    writer = TraceWriter(out_dir / "trace.h5", trace_units(law), trace_coordinates(law), overwrite=overwrite)
     with writer:
         result = simulate(built.problem, on_record=on_record, recorder=writer)
         path = writer.finish(run_record(built, result, started, _utc_now(), scenario_file))
@@ -137,6 +144,7 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
         trace=path,
         angular=isinstance(law.group, SO3Group),
         backend=str(result.attrs.get("backend", "numpy")),
+        interrupt_signal=result.attrs.get("interrupt_signal"),
     )
 
 

@@ -9,6 +9,7 @@ constraint error above ``1e-6``; what was recorded up to then is kept.
 from __future__ import annotations
 
 import math
+import signal
 import time as _time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ from .groups.so3 import SO3Group
 from .integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall
 from .integrators.rkmk import RKMK, State, iterate, step_times
 from .integrators.tableau import get_tableau
+from .interrupts import signal_of
 from .objectives.base import ConsensusLaw
 
 #: values of ``Problem.backend``
@@ -144,6 +146,11 @@ def trace_units(law: ConsensusLaw) -> dict[str, str]:
     return units
 
 
+def trace_coordinates(law: ConsensusLaw) -> dict[str, tuple[str, ...]]:
+    """Labels of the trace's named dimensions that are not plain indices (see lcons.trace.layout)."""
+    return {"component": law.group.component_names}
+
+
 def _check_initial_state(law: ConsensusLaw, state: State) -> None:
     n, G = law.agents.n, law.group
     if state.g.shape != (n, G.matrix_dim, G.matrix_dim) or state.v.shape != (n, G.dim):
@@ -250,10 +257,11 @@ def simulate(
         # Overflow on the way to divergence is reported as a status, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
             status, message = _run(law, _trajectory(problem, state, stats), sink, summary, on_record)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         if not summary["time"]:
             raise  # nothing recorded: nothing to save
-        status, message = "interrupted", f"interrupted after t = {summary['time'][-1]:.6g} s"
+        stats["interrupt_signal"] = signal.Signals(signal_of(exc)).name
+        status, message = "interrupted", f"interrupted ({stats['interrupt_signal']}) after t = {summary['time'][-1]:.6g} s"
     except (StepSizeTooSmall, FloatingPointError) as exc:
         status, message = "diverged", str(exc)
     wall = _time.perf_counter() - start
@@ -267,6 +275,8 @@ def simulate(
         "n_records": len(summary["time"]),
         "backend": stats["backend"],
     }
+    if "interrupt_signal" in stats:
+        attrs["interrupt_signal"] = stats["interrupt_signal"]
     integ = stats.get("integrator")
     if integ is not None:
         span = (summary["time"][-1] if summary["time"] else problem.t0) - problem.t0

@@ -5,6 +5,7 @@ traceback, and no trace file.
 """
 
 import re
+import shutil
 import subprocess
 import sys
 
@@ -97,7 +98,8 @@ def test_run_writes_a_complete_trace(tmp_path):
             assert "units" in f[name].attrs
         assert f["agents/u"].attrs["units"] == "N m" and f["time"].attrs["units"] == "s"
         assert f["agents/v"].compression == "gzip" and f["agents/v"].chunks is not None
-        assert f["agents/v"].dims[0][0].name == "/time"  # dimension scale on the time axis
+        assert [d.label for d in f["agents/v"].dims] == ["time", "agent", "component"]  # named dimensions
+        assert f["agents/v"].dims[0][0].name == "/agents/time" and f.attrs["layout_version"] == 2
         for key in ("config", "lcons_version", "group", "objective", "integrator", "dt", "created", "wall_time_s", "numpy_version", "scipy_version", "host", "started_utc", "finished_utc", "numba_version"):
             assert key in f.attrs, key
         assert f.attrs["backend"] == "compiled"  # auto: SO(3) with the trace error function
@@ -208,10 +210,11 @@ def test_check_missing_dataset_and_missing_file(tmp_path):
     cfg = write(tmp_path, BASE)
     assert invoke("run", cfg, "-o", tmp_path / "a").exit_code == 0
     small = tmp_path / "small.h5"
-    with h5py.File(tmp_path / "a" / "trace.h5") as src, h5py.File(small, "w") as dst:
-        dst["time"] = src["time"][()]
+    shutil.copyfile(tmp_path / "a" / "trace.h5", small)
+    with h5py.File(small, "a") as f:  # a trace without an optional dataset the reference has
+        del f["metrics/coupling_residual"]
     result = invoke("check", small, tmp_path / "a" / "trace.h5")
-    assert result.exit_code == 3 and "missing from the trace" in result.stdout
+    assert result.exit_code == 3 and re.search(r"DIFF metrics/coupling_residual\s+missing from the trace", result.stdout)
     result = invoke("check", tmp_path / "nope.h5", small)
     assert result.exit_code == 2 and result.stderr.strip() == f"{tmp_path / 'nope.h5'}: no such file"
 
@@ -360,3 +363,27 @@ def test_yaml_exponents_without_a_dot_are_numbers(tmp_path):
     assert invoke("run", cfg, "-o", out).exit_code == 0
     with h5py.File(out / "trace.h5") as f:
         assert f.attrs["dt"] == 0.01
+
+
+def test_check_and_plot_refuse_files_that_are_not_lcons_traces(tmp_path):
+    """A valid HDF5 file from elsewhere is neither a regression (exit 3) nor an internal error (exit 1)."""
+    cfg = write(tmp_path, BASE)
+    assert invoke("run", cfg, "-o", tmp_path / "a").exit_code == 0
+    trace = tmp_path / "a" / "trace.h5"
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["time"] = np.arange(3.0)
+        f["data/x"] = np.zeros((3, 2))
+    expected = f"{other}: not an lcons trace: it has no root attribute 'lcons_version', root attribute 'group', " \
+               "root attribute 'objective', root attribute 'status' and 8 more"
+    for args in (["check", other, trace], ["check", trace, other], ["plot", other]):
+        result = invoke(*args)
+        assert result.exit_code == 2, (args, result.stdout, result.stderr)
+        assert result.stderr.strip() == expected and result.stdout == ""
+    assert not list(tmp_path.glob("*.png"))
+    newer = tmp_path / "newer.h5"
+    shutil.copyfile(trace, newer)
+    with h5py.File(newer, "a") as f:
+        f.attrs["layout_version"] = 99
+    result = invoke("plot", newer)
+    assert result.exit_code == 2 and "trace layout 99 is newer than this lcons" in result.stderr

@@ -1,4 +1,10 @@
-"""Trace files: streamed writing equals whole-array writing, atomicity, interrupted runs."""
+"""Trace files: streamed writing equals whole-array writing, atomicity, exclusive placement, failed
+writes, checked reading (foreign files, layouts), and netCDF dimensions that xarray opens."""
+
+import errno
+import fcntl
+import os
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -11,14 +17,21 @@ from lcons.error_functions import TraceErrorSO3
 from lcons.groups import SO3
 from lcons.mechanics import Agents
 from lcons.objectives import Gains, VelocityConsensus
-from lcons.simulate import Problem, simulate, trace_units
-from lcons.trace import TraceWriter, compare_traces, read_trace, write_trace
+from lcons.simulate import Problem, simulate, trace_coordinates, trace_units
+from lcons.trace import (LAYOUT_VERSION, OutputConflict, TraceFormatError, TraceWriteError, TraceWriter, compare_traces,
+                         read_trace, write_trace)
 from lcons.trace import hdf5 as hdf5_module
+from lcons.trace import sink as sink_module
 
 
 def small_problem(rng, **kw):
     law = VelocityConsensus(Agents.build(SO3, 3, [0.23, 0.28, 0.35]), graphs.path(3), TraceErrorSO3(), Gains.build(3, 1.0, 2.0))
     return Problem(law, SO3.exp(0.5 * rng.normal(size=(3, 3))), 0.1 * rng.normal(size=(3, 3)), dt=0.01, t_final=1.0, record_every=2, **kw)
+
+
+def record(result) -> dict:
+    """The root attributes a reader requires (the runner writes many more)."""
+    return {"status": result.status, "lcons_version": "test", "group": "SO3", "objective": 2, "config": "name: t"}
 
 
 def test_streamed_trace_equals_the_in_memory_arrays(tmp_path, rng, monkeypatch):
@@ -27,8 +40,8 @@ def test_streamed_trace_equals_the_in_memory_arrays(tmp_path, rng, monkeypatch):
     in_memory = simulate(problem)
     writer = TraceWriter(tmp_path / "stream.h5", trace_units(problem.law))
     streamed_result = simulate(problem, recorder=writer)
-    writer.finish({"status": streamed_result.status})
-    write_trace(tmp_path / "whole.h5", in_memory.datasets, in_memory.units, {"status": in_memory.status})
+    writer.finish(record(streamed_result))
+    write_trace(tmp_path / "whole.h5", in_memory.datasets, in_memory.units, record(in_memory))
     streamed, whole = read_trace(tmp_path / "stream.h5"), read_trace(tmp_path / "whole.h5")
     assert set(streamed.datasets) == set(whole.datasets) == set(in_memory.datasets)
     assert all(c.ok and c.max_abs == 0 for c in compare_traces(streamed, whole, 0.0, 0.0))
@@ -37,8 +50,8 @@ def test_streamed_trace_equals_the_in_memory_arrays(tmp_path, rng, monkeypatch):
     assert "agents/g" not in streamed_result.datasets and "metrics/disagreement" in streamed_result.datasets
     with h5py.File(tmp_path / "stream.h5") as f:
         assert f["agents/g"].maxshape[0] is None and f["agents/g"].chunks[0] >= 1
-        assert f["agents/g"].dims[0][0].name == "/time"
-        assert f["graph/edges"].dims[0].label == ""  # no time axis
+        assert f["agents/g"].dims[0][0].name == "/agents/time"
+        assert [d.label for d in f["graph/edges"].dims] == ["edge", "end"]  # no time axis
 
 
 def test_an_aborted_writer_leaves_nothing(tmp_path):
@@ -65,7 +78,7 @@ def test_interrupted_simulation_keeps_complete_records(rng):
             raise KeyboardInterrupt
 
     result = simulate(small_problem(rng), on_record=interrupt_after_three)
-    assert result.status == "interrupted" and "interrupted after" in result.message
+    assert result.status == "interrupted" and "interrupted (SIGINT) after" in result.message
     lengths = {k: len(v) for k, v in result.datasets.items() if k != "graph/edges"}
     assert set(lengths.values()) == {3}
 
@@ -93,3 +106,187 @@ def test_interrupted_run_writes_a_trace_marked_interrupted_and_exits_130(tmp_pat
     with h5py.File(tmp_path / "o" / "trace.h5") as f:
         assert f.attrs["status"] == "interrupted"
         assert f["time"].shape == (4,) and f["agents/g"].shape == (4, 2, 3, 3)
+
+
+# -- exclusive placement, stale partial files ------------------------------------------------------
+
+
+def finished_trace(path, rng, **kw):
+    problem = small_problem(rng)
+    result = simulate(problem)
+    return write_trace(path, result.datasets, result.units, record(result), trace_coordinates(problem.law), **kw)
+
+
+def test_an_existing_trace_is_replaced_only_with_overwrite(tmp_path, rng):
+    path = finished_trace(tmp_path / "t.h5", rng)
+    before = path.read_bytes()
+    with pytest.raises(OutputConflict, match="a trace is already there") as caught:
+        TraceWriter(path, {"time": "s"})
+    assert caught.value.other == path and path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.h5"]  # the refused writer left nothing
+    finished_trace(path, rng, overwrite=True)
+    assert path.read_bytes() != before
+
+
+def test_stale_partial_files_are_removed_and_live_ones_kept(tmp_path):
+    dead = tmp_path / ".t.h5.partial-otherhost-1-abc"  # no process holds its lock
+    dead.write_bytes(b"half a trace")
+    old_style = tmp_path / ".t.h5.partial-12345"  # the name lcons used before locks
+    old_style.write_bytes(b"half a trace")
+    live = tmp_path / ".t.h5.partial-otherhost-2-def"
+    live.write_bytes(b"being written")
+    fd = os.open(live, os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # a live run holds its partial file's lock
+    try:
+        with pytest.raises(OutputConflict, match="another run is writing it") as caught:
+            TraceWriter(tmp_path / "t.h5", {"time": "s"})
+        assert caught.value.other == live
+        assert not dead.exists() and not old_style.exists() and live.read_bytes() == b"being written"
+        writer = TraceWriter(tmp_path / "t.h5", {"time": "s"}, overwrite=True)  # allowed: the last to finish wins
+        assert live.exists() and writer.partial.exists()
+        writer.abort()
+    finally:
+        os.close(fd)
+    TraceWriter(tmp_path / "t.h5", {"time": "s"}).abort()  # the lock released: the partial file is stale now
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_trace_placed_during_the_run_is_not_replaced_and_this_one_is_kept(tmp_path, rng):
+    path = tmp_path / "t.h5"
+    problem = small_problem(rng)
+    result = simulate(problem)
+    writer = TraceWriter(path, result.units)
+    writer.append_block({k: v for k, v in result.datasets.items() if k != "graph/edges"})
+    writer.write_static("graph/edges", result["graph/edges"])
+    finished_trace(path, rng, overwrite=True)  # another run, with --overwrite, finishes first
+    theirs = path.read_bytes()
+    with pytest.raises(OutputConflict, match="this run's complete trace is kept as") as caught:
+        writer.finish(record(result))
+    assert path.read_bytes() == theirs
+    kept = caught.value.other
+    assert kept.name.startswith("t.conflict-") and read_trace(kept).attrs["status"] == "completed"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["t.h5", kept.name])
+
+
+# -- write failures ---------------------------------------------------------------------------------
+
+
+def test_a_failed_write_raises_once_leaves_nothing_and_hdf5_stays_usable(tmp_path, rng, monkeypatch):
+    real_pwrite, written = os.pwrite, [0]
+
+    def pwrite_until_full(fd, data, offset):
+        if written[0] > 20_000:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        written[0] += len(data)
+        return real_pwrite(fd, data, offset)
+
+    problem = small_problem(rng)
+    result = simulate(problem)
+    monkeypatch.setattr(sink_module.os, "pwrite", pwrite_until_full)
+    with pytest.raises(TraceWriteError) as caught:
+        write_trace(tmp_path / "t.h5", result.datasets, result.units, record(result))
+    assert str(caught.value) == f"{tmp_path / 't.h5'}: cannot write the trace: No space left on device"
+    assert caught.value.errno == errno.ENOSPC
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(sink_module.os, "pwrite", real_pwrite)
+    finished_trace(tmp_path / "again.h5", rng)  # the library is in a sane state afterwards
+    assert read_trace(tmp_path / "again.h5").attrs["status"] == "completed"
+
+
+def test_sink_serves_unwritten_bytes_back_and_zeros_for_gaps(tmp_path):
+    fd = os.open(tmp_path / "f", os.O_RDWR | os.O_CREAT)
+    sink = sink_module.FileSink(fd)
+    sink.write(b"abcdef")
+    sink.error = OSError(errno.ENOSPC, "full")  # from now on writes stay in memory
+    sink.seek(4)
+    sink.write(b"XY")
+    sink.seek(10)
+    sink.write(b"Z")
+    sink.seek(0)
+    assert sink.read(11) == b"abcdXY\0\0\0\0Z"
+    assert sink.seek(0, os.SEEK_END) == 11 and (tmp_path / "f").read_bytes() == b"abcdef"
+    os.close(fd)
+
+
+# -- readers check what they read ----------------------------------------------------------------------
+
+
+def test_foreign_files_are_refused_with_what_they_miss(tmp_path):
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["time"] = np.arange(3.0)
+        f.attrs["group"] = "SO3"
+    with pytest.raises(TraceFormatError) as caught:
+        read_trace(other)
+    assert str(caught.value) == (f"{other}: not an lcons trace: it has no root attribute 'lcons_version', root attribute "
+                                 "'objective', root attribute 'status', root attribute 'config' and 8 more")
+    text = tmp_path / "notes.h5"
+    text.write_text("not hdf5")
+    with pytest.raises(TraceFormatError, match="not an HDF5 file"):
+        read_trace(text)
+
+
+def test_layouts_newer_are_refused_older_are_read(tmp_path, rng):
+    path = finished_trace(tmp_path / "t.h5", rng)
+    assert read_trace(path).layout_version == LAYOUT_VERSION == 2
+    with h5py.File(path, "a") as f:
+        f.attrs["layout_version"] = LAYOUT_VERSION + 1
+    with pytest.raises(TraceFormatError, match=r"trace layout 3 is newer than this lcons test reads \(up to 2\); upgrade lcons"):
+        read_trace(path)
+    # layout 1: traces written before the attribute existed, such as the shipped references
+    ref = read_trace(Path(__file__).parent / "reference" / "obj3.h5")
+    assert ref.layout_version == 1 and ref.coordinates == {} and ref["agents/g"].shape == (101, 4, 3, 3)
+
+
+def test_a_trace_with_inconsistent_records_is_refused(tmp_path, rng):
+    path = finished_trace(tmp_path / "t.h5", rng)
+    with h5py.File(path, "a") as f:
+        data = f["metrics/disagreement"][()]
+        del f["metrics/disagreement"]
+        f["metrics/disagreement"] = data[:-1]
+    with pytest.raises(TraceFormatError, match=r"dataset 'metrics/disagreement' has \(\d+,\) records, 'time' has \d+"):
+        read_trace(path)
+
+
+# -- netCDF dimensions ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("objective", [2, 3])
+def test_xarray_opens_every_group_with_coordinates_and_units(tmp_path, objective):
+    import xarray as xr  # the test extra has xarray and h5netcdf: a missing one is a failure, not a skip
+    from typer.testing import CliRunner
+
+    from lcons.cli import app
+
+    config = Path(__file__).parent.parent / "configs" / f"obj{objective}.yaml"
+    result = CliRunner().invoke(app, ["run", str(config), "-o", str(tmp_path), "--set", "integrator.t_final=0.2"])
+    assert result.exit_code == 0, result.stderr
+    path = tmp_path / "trace.h5"
+    trace = read_trace(path)
+    T, n = trace["agents/v"].shape[:2]
+    groups = {None: {"time"}, "agents": {"time", "agent", "row", "col", "component", "euler_angle"},
+              "metrics": {"time", "agent"}, "graph": {"edge", "end"}}
+    if objective == 3:
+        groups["reference"] = {"time", "row", "col", "component", "euler_angle"}
+    for group, coords in groups.items():
+        with xr.open_dataset(path, engine="h5netcdf", group=group) as ds:
+            assert set(ds.coords) == coords, group
+            for name, var in ds.data_vars.items():
+                key = f"{group}/{name}"
+                np.testing.assert_array_equal(var.values, trace[key])
+                assert var.attrs["units"] == trace.units[key]
+                assert not any(d.startswith("phony_dim") for d in var.dims), (key, var.dims)
+            if "time" in ds.coords:
+                np.testing.assert_array_equal(ds["time"].values, trace["time"])
+                assert ds["time"].attrs["units"] == "s"
+    with xr.open_dataset(path, engine="h5netcdf", group="agents") as ds:
+        assert ds["v"].dims == ("time", "agent", "component") and ds["g"].dims == ("time", "agent", "row", "col")
+        assert list(ds["component"].values) == ["x", "y", "z"] and list(ds["euler_angle"].values) == ["phi", "theta", "psi"]
+        assert list(ds["agent"].values) == list(range(n))
+        # a selection by name, as a user would write it
+        np.testing.assert_array_equal(ds["euler_deg"].sel(euler_angle="psi", agent=0).values, trace["agents/euler_deg"][:, 0, 2])
+    with xr.open_dataset(path, engine="h5netcdf") as root:
+        assert root.attrs["status"] == "completed" and root.attrs["layout_version"] == 2
+    with xr.open_dataset(path, engine="h5netcdf", group="graph") as ds:
+        assert list(ds["end"].values) == ["receiver", "sender"]
+        np.testing.assert_array_equal(ds["edges"].values, trace["graph/edges"])

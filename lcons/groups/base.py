@@ -36,6 +36,11 @@ class MatrixLieGroup(abc.ABC):
     #: radius of the ball in algebra coordinates on which ``exp`` is injective (``log`` inverts it)
     injectivity_radius: float = np.inf
 
+    @property
+    def component_names(self) -> tuple[str, ...]:
+        """Names of the algebra coordinates, in order (the ``component`` coordinate of a trace)."""
+        return tuple(f"e{k + 1}" for k in range(self.dim))
+
     # -- algebra ------------------------------------------------------------------------------
     @abc.abstractmethod
     def hat(self, xi: ArrayLike) -> Array:

@@ -28,6 +28,10 @@ class RnGroup(MatrixLieGroup):
     def __repr__(self) -> str:
         return f"RnGroup({self.dim})"
 
+    @property
+    def component_names(self) -> tuple[str, ...]:
+        return tuple(f"x{k + 1}" for k in range(self.dim))
+
     def hat(self, xi: ArrayLike) -> Array:
         xi = np.asarray(xi, dtype=float)
         X = np.zeros(xi.shape[:-1] + (self.matrix_dim, self.matrix_dim))

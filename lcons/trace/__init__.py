@@ -1,6 +1,11 @@
-"""HDF5 traces: the layout of SPEC section 6, atomic writes, reading back, comparison."""
+"""HDF5 traces: the layout of SPEC section 6, crash-safe exclusive writes, checked reading, comparison."""
 
 from .compare import DatasetComparison, compare_traces
-from .hdf5 import Trace, TraceWriter, read_trace, write_trace
+from .hdf5 import Trace, TraceWriteError, TraceWriter, open_checked, read_trace, write_trace
+from .layout import LAYOUT_VERSION, TraceFormatError
+from .placement import OutputConflict
 
-__all__ = ["DatasetComparison", "Trace", "TraceWriter", "compare_traces", "read_trace", "write_trace"]
+__all__ = [
+    "DatasetComparison", "LAYOUT_VERSION", "OutputConflict", "Trace", "TraceFormatError", "TraceWriteError",
+    "TraceWriter", "compare_traces", "open_checked", "read_trace", "write_trace",
+]

@@ -1,20 +1,25 @@
-"""Writing and reading traces: the HDF5 layout of SPEC section 6, streamed and written atomically.
+"""Writing and reading traces: the HDF5 layout of SPEC section 6, streamed, placed atomically, checked on reading.
 
 :class:`TraceWriter` appends records as a run produces them (buffered, resizable chunked
-datasets), so memory does not grow with the horizon. It writes to a hidden temporary file
-beside its destination and renames it into place only in :meth:`TraceWriter.finish`, so a crash
-never leaves a file that looks complete. Every dataset is gzip-compressed, chunked along time,
-carries a ``units`` attribute, and has ``/time`` attached as the dimension scale of its first axis.
+datasets), so memory does not grow with the horizon. It writes through a :class:`FileSink` into
+a locked partial file (:class:`~lcons.trace.placement.Claim`) and places it only in
+:meth:`TraceWriter.finish`, after naming every dimension, so a crash, a signal or a full disk never
+leaves a file that looks complete. Every dataset is gzip-compressed, chunked along time and carries
+a ``units`` attribute. :func:`read_trace` refuses files that are not lcons traces.
 """
 
 from __future__ import annotations
 
-import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
+
+from ..interrupts import deferred
+from .layout import COORDINATE_DESCRIPTIONS, COORDINATE_LABELS, LAYOUT_VERSION, TraceFormatError, check_trace, dimensions
+from .placement import Claim
+from .sink import FileSink
 
 #: datasets that do not run along the time axis
 TIMELESS = frozenset({"graph/edges"})
@@ -24,25 +29,62 @@ _CHUNK_BYTES = 1 << 20
 _BUFFER_BYTES = 1 << 26
 
 
-class TraceWriter:
-    """Stream records into ``path`` (via a temporary file); :meth:`finish` makes it visible."""
+class TraceWriteError(OSError):
+    """The trace could not be written (disk full, quota, file size limit, directory removed)."""
 
-    def __init__(self, path: str | Path, units: dict[str, str]):
+    def __init__(self, path: Path, cause: OSError):
+        super().__init__(cause.errno, f"{path}: cannot write the trace: {cause.strerror or cause}")
+        self.path = path
+        self.cause = cause
+
+    def __str__(self) -> str:
+        return self.strerror
+
+
+class TraceWriter:
+    """Stream records towards ``path``; :meth:`finish` makes the complete file appear there.
+
+    ``coordinates`` gives labels of named dimensions (e.g. ``{"component": ["x", "y", "z"]}``);
+    unlabelled ones are 0-based indices. Without ``overwrite`` an existing file or a live run
+    writing ``path`` raises :class:`~lcons.trace.placement.OutputConflict` here, before any work.
+    """
+
+    def __init__(self, path: str | Path, units: dict[str, str], coordinates: dict[str, list] | None = None,
+                 overwrite: bool = False):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = self.path.with_name(f".{self.path.name}.partial-{os.getpid()}")
         self.units = units
-        self._file = h5py.File(self.tmp, "w")
+        self.coordinates = dict(coordinates or {})
         self._buffer: dict[str, list[np.ndarray]] = {}
         self._buffered_bytes = 0
         self.n_records = 0
+        self._file: h5py.File | None = None
+        self.claim = Claim(self.path, overwrite)
+        self.sink = FileSink(self.claim.fd)
+        try:
+            with deferred():
+                self._file = h5py.File(self.sink, "w")
+            self._check()
+        except BaseException:
+            self.abort()
+            raise
+
+    @property
+    def partial(self) -> Path:
+        """The hidden file being written (gone once the trace is placed or dropped)."""
+        return self.claim.partial
+
+    def _check(self) -> None:
+        if self.sink.error is not None:
+            raise TraceWriteError(self.path, self.sink.error)
 
     # -- writing --------------------------------------------------------------------------------
     def write_static(self, key: str, value: np.ndarray) -> None:
         """A dataset with no time axis (``/graph/edges``)."""
         arr = np.asarray(value)
-        ds = self._file.create_dataset(key, data=arr)
-        ds.attrs["units"] = self.units.get(key, "1")
+        with deferred():
+            ds = self._file.create_dataset(key, data=arr)
+            ds.attrs["units"] = self.units.get(key, "1")
+        self._check()
 
     def append(self, record: dict[str, np.ndarray]) -> None:
         """One record: a value per time-indexed dataset (``time`` a scalar)."""
@@ -70,65 +112,106 @@ class TraceWriter:
         self._buffered_bytes = 0
 
     def _write(self, key: str, block: np.ndarray) -> None:
-        if key not in self._file:
-            row = block.shape[1:]
-            per_row = max(block.dtype.itemsize * int(np.prod(row, dtype=np.int64)), 1)
-            chunk_rows = int(max(1, min(4096, _CHUNK_BYTES // per_row)))
-            ds = self._file.create_dataset(
-                key, shape=(0,) + row, maxshape=(None,) + row, dtype=block.dtype,
-                chunks=(chunk_rows,) + row, compression="gzip", compression_opts=4, shuffle=True,
-            )
-            ds.attrs["units"] = self.units.get(key, "1")
-        ds = self._file[key]
-        start = ds.shape[0]
-        ds.resize(start + block.shape[0], axis=0)
-        ds[start:] = block
+        with deferred():
+            if key not in self._file:
+                row = block.shape[1:]
+                per_row = max(block.dtype.itemsize * int(np.prod(row, dtype=np.int64)), 1)
+                chunk_rows = int(max(1, min(4096, _CHUNK_BYTES // per_row)))
+                ds = self._file.create_dataset(
+                    key, shape=(0,) + row, maxshape=(None,) + row, dtype=block.dtype,
+                    chunks=(chunk_rows,) + row, compression="gzip", compression_opts=4, shuffle=True,
+                )
+                ds.attrs["units"] = self.units.get(key, "1")
+            ds = self._file[key]
+            start = ds.shape[0]
+            ds.resize(start + block.shape[0], axis=0)
+            ds[start:] = block
+        self._check()
 
     # -- closing --------------------------------------------------------------------------------
     def finish(self, attrs: dict[str, object]) -> Path:
-        """Flush, attach the time scale, write root attributes, and rename into place."""
+        """Flush, name the dimensions, write root attributes, close, sync, and place the file."""
         try:
             # an interrupt can land inside append(): keep only the records that are whole
             for key, rows in self._buffer.items():
                 written = self._file[key].shape[0] if key in self._file else 0
                 del rows[max(self.n_records - written, 0):]
             self.flush()
-            f = self._file
-            if "time" in f:
-                f["time"].make_scale("time")
-                def attach(name, obj):
-                    if isinstance(obj, h5py.Dataset) and name != "time" and name not in TIMELESS and obj.ndim >= 1:
-                        obj.dims[0].attach_scale(f["time"])
-                        obj.dims[0].label = "time"
-                f.visititems(attach)
-            for key, value in attrs.items():
-                if value is not None:
-                    f.attrs[key] = value
-            f.close()
-            os.replace(self.tmp, self.path)
+            with deferred():
+                self._name_dimensions()
+                for key, value in attrs.items():
+                    if value is not None:
+                        self._file.attrs[key] = value
+                self._file.attrs["layout_version"] = LAYOUT_VERSION
+                self._file.close()
+                self._file = None
+            self._check()
+            self.sink.sync()
+            self._check()
+            return self.claim.place()
         except BaseException:
             self.abort()
             raise
-        return self.path
+
+    def _name_dimensions(self) -> None:
+        """Coordinate variables in every group and a named dimension scale on every axis (netCDF-4 style)."""
+        f = self._file
+        datasets: list[tuple[str, h5py.Dataset]] = []
+        f.visititems(lambda name, obj: datasets.append((name, obj)) if isinstance(obj, h5py.Dataset) else None)
+        sizes: dict[tuple[str, str], int] = {}
+        for key, ds in datasets:
+            group = key.rpartition("/")[0]
+            for name, size in zip(dimensions(key, ds.ndim), ds.shape):
+                if sizes.setdefault((group, name), size) != size:
+                    raise ValueError(f"dimension {name!r} of {key} has length {size}, elsewhere in /{group} {sizes[group, name]}")
+        for (group, name), size in sizes.items():
+            path = f"{group}/{name}" if group else name
+            if path not in f:
+                scale = f.create_dataset(path, data=self._coordinate(name, size))
+                scale.attrs["units"] = self.units.get("time", "s") if name == "time" else "1"
+            scale = f[path]
+            scale.make_scale(name)
+            scale.attrs["description"] = COORDINATE_DESCRIPTIONS.get(name, f"axis {name}")
+        for key, ds in datasets:
+            group = key.rpartition("/")[0]
+            for axis, name in enumerate(dimensions(key, ds.ndim)):
+                scale = f[f"{group}/{name}" if group else name]
+                if scale != ds:
+                    ds.dims[axis].attach_scale(scale)
+                    ds.dims[axis].label = name
+
+    def _coordinate(self, name: str, size: int) -> np.ndarray:
+        if name == "time":
+            return self._file["time"][()]
+        labels = self.coordinates.get(name, COORDINATE_LABELS.get(name))
+        if labels is not None and len(labels) == size:
+            return np.array([str(x) for x in labels], dtype=h5py.string_dtype())
+        return np.arange(size, dtype=np.int64)
 
     def abort(self) -> None:
-        """Drop the temporary file: nothing that looks like a trace is left."""
-        try:
-            self._file.close()
-        finally:
-            self.tmp.unlink(missing_ok=True)
+        """Drop the partial file: nothing that looks like a trace is left."""
+        if self._file is not None:
+            try:
+                with deferred():
+                    self._file.close()  # writes after a failure go to memory: this cannot fail on I/O
+            except Exception:  # noqa: BLE001 - cleanup must not mask the error being handled
+                pass
+            self._file = None
+        self.sink.release()
+        self.claim.discard()
 
     def __enter__(self) -> "TraceWriter":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is not None and self.tmp.exists():
+        if exc_type is not None and self.claim.fd >= 0:
             self.abort()
 
 
-def write_trace(path: str | Path, datasets: dict[str, np.ndarray], units: dict[str, str], attrs: dict[str, object]) -> Path:
+def write_trace(path: str | Path, datasets: dict[str, np.ndarray], units: dict[str, str], attrs: dict[str, object],
+                coordinates: dict[str, list] | None = None, overwrite: bool = False) -> Path:
     """Write whole arrays (keys are HDF5 paths) with ``units`` and root ``attrs`` to ``path``."""
-    writer = TraceWriter(path, units)
+    writer = TraceWriter(path, units, coordinates, overwrite)
     try:
         for key in TIMELESS & datasets.keys():
             writer.write_static(key, datasets[key])
@@ -141,12 +224,15 @@ def write_trace(path: str | Path, datasets: dict[str, np.ndarray], units: dict[s
 
 @dataclass
 class Trace:
-    """A trace read back: datasets by path, their units, and the root attributes."""
+    """A trace read back: datasets by path (coordinates apart), their units, and the root attributes."""
 
     path: Path
     datasets: dict[str, np.ndarray]
     units: dict[str, str]
     attrs: dict[str, object]
+    #: coordinate variables other than ``/time``, by path (``agents/agent``, ``graph/end``, ...)
+    coordinates: dict[str, np.ndarray] = field(default_factory=dict)
+    layout_version: int = LAYOUT_VERSION
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.datasets[key]
@@ -163,18 +249,45 @@ def _attr(value):
     return value
 
 
+def open_checked(path: str | Path) -> h5py.File:
+    """Open ``path`` read-only after checking it is an lcons trace this lcons reads.
+
+    Raises :class:`TraceFormatError` (not HDF5, not a trace, newer layout) or ``FileNotFoundError``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "no such file", str(path))
+    try:
+        is_hdf5 = h5py.is_hdf5(path)
+    except OSError:
+        is_hdf5 = False
+    if not is_hdf5:
+        raise TraceFormatError(path, "not an lcons trace: not an HDF5 file")
+    f = h5py.File(path, "r")
+    try:
+        check_trace(f, path)
+    except BaseException:
+        f.close()
+        raise
+    return f
+
+
 def read_trace(path: str | Path) -> Trace:
-    """Read every dataset of a trace into memory."""
+    """Read every dataset of a checked trace into memory."""
     path = Path(path)
     datasets: dict[str, np.ndarray] = {}
+    coordinates: dict[str, np.ndarray] = {}
     units: dict[str, str] = {}
-    with h5py.File(path, "r") as f:
+    with open_checked(path) as f:
 
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset):
-                datasets[name] = obj[()]
-                units[name] = _attr(obj.attrs.get("units", "1"))
+                value = obj.asstr()[()] if h5py.check_string_dtype(obj.dtype) else obj[()]
+                (coordinates if obj.is_scale and name != "time" else datasets)[name] = value
+                if name in datasets:
+                    units[name] = _attr(obj.attrs.get("units", "1"))
 
         f.visititems(visit)
         attrs = {k: _attr(v) for k, v in f.attrs.items()}
-    return Trace(path=path, datasets=datasets, units=units, attrs=attrs)
+        version = check_trace(f, path)
+    return Trace(path=path, datasets=datasets, units=units, attrs=attrs, coordinates=coordinates, layout_version=version)

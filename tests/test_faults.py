@@ -1,0 +1,212 @@
+"""Faults, reproduced as they happen: real processes, real signals, a real file size limit.
+
+Each test starts ``python -m lcons run`` in a subprocess on a numpy-backend scenario (no kernel
+compilation, so timings are a few seconds at most) and checks what a user sees: the exit code,
+exactly one line on stderr and no traceback, and what is left in the output directory.
+"""
+
+import resource
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from lcons.trace import read_trace
+
+#: objective I, three rigid bodies, numpy backend: ~0.4 ms per RK4 step here, so t_final = 1000 s
+#: runs for minutes (the tests stop it) and the dt below sets the length of the shorter runs
+SCENARIO = """\
+name: fault
+group: SO3
+objective: 1
+agents:
+  inertia: [0.23, 0.28, 0.35]
+  initial:
+    - {euler_deg: [20, 20, 20]}
+    - {euler_deg: [30, 30, 30]}
+    - {euler_deg: [50, 50, 50]}
+graph: {kind: path}
+controller: {Kp: 1.0, KD: 2.0}
+integrator: {method: rkmk4, dt: 0.001, t_final: T_FINAL, backend: numpy}
+output: {every: 10}
+"""
+WAIT_S = 60.0
+
+
+def scenario(tmp_path: Path, t_final: float) -> Path:
+    path = tmp_path / f"fault-{t_final:g}.yaml"
+    path.write_text(SCENARIO.replace("T_FINAL", repr(float(t_final))))
+    return path
+
+
+def start(cfg: Path, out: Path, *extra: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "lcons", "run", str(cfg), "-o", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def partials(out: Path) -> list[Path]:
+    return sorted(out.glob(".trace.h5.partial-*")) if out.exists() else []
+
+
+def wait_for_partial(proc: subprocess.Popen, out: Path) -> Path:
+    """The run's partial file, once it exists (the run is then integrating)."""
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        found = partials(out)
+        if found:
+            return found[0]
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.01)
+    raise AssertionError("no partial file appeared")
+
+
+def finish(proc: subprocess.Popen) -> tuple[int, str, str]:
+    out, err = proc.communicate(timeout=WAIT_S)
+    return proc.returncode, out, err
+
+
+def one_line(err: str) -> str:
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err.strip()
+
+
+@pytest.fixture
+def procs():
+    """Processes a test started; killed if the test leaves any running."""
+    started: list[subprocess.Popen] = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def test_kill_9_leaves_a_partial_file_that_the_next_run_removes(tmp_path, procs):
+    out = tmp_path / "out"
+    procs.append(proc := start(scenario(tmp_path, 1000), out))
+    partial = wait_for_partial(proc, out)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert partials(out) == [partial]  # nothing can clean up after SIGKILL ...
+    code, _, err = finish(start(scenario(tmp_path, 0.05), out))
+    assert code == 0, err
+    assert partials(out) == []  # ... so the next run into the directory does
+    assert sorted(p.name for p in out.iterdir()) == ["trace.h5"]
+    assert read_trace(out / "trace.h5").attrs["status"] == "completed"
+
+
+def test_a_live_run_is_never_touched_and_sigterm_keeps_its_trace(tmp_path, procs):
+    out = tmp_path / "out"
+    procs.append(first := start(scenario(tmp_path, 1000), out))
+    partial = wait_for_partial(first, out)
+    code, _, err = finish(start(scenario(tmp_path, 0.05), out))
+    assert code == 2
+    assert one_line(err) == f"{out / 'trace.h5'}: another run is writing it ({partial}); wait for it, " \
+                            "or pass -o DIR (or --overwrite: the last to finish wins)"
+    assert partials(out) == [partial] and first.poll() is None
+    time.sleep(0.3)  # a few records more
+    first.send_signal(signal.SIGTERM)
+    code, stdout, err = finish(first)
+    assert code == 128 + signal.SIGTERM, err
+    assert "interrupted (SIGTERM) after t = " in stdout and err == ""
+    trace = read_trace(out / "trace.h5")
+    assert trace.attrs["status"] == "interrupted" and trace.attrs["interrupt_signal"] == "SIGTERM"
+    assert len(trace["time"]) >= 2 and trace["agents/g"].shape[0] == len(trace["time"])
+    assert sorted(p.name for p in out.iterdir()) == ["trace.h5"]
+
+
+def test_two_runs_into_one_directory_one_wins_the_other_exits_2(tmp_path, procs):
+    out = tmp_path / "out"
+    cfg = scenario(tmp_path, 1.0)
+    procs.extend([start(cfg, out), start(cfg, out)])
+    results = [finish(p) for p in procs]
+    codes = sorted(code for code, _, _ in results)
+    assert codes == [0, 2], results
+    loser = next(err for code, _, err in results if code == 2)
+    line = one_line(loser)
+    # the loser names the other run's file: its partial file, or the trace if it had finished
+    assert line.startswith(f"{out / 'trace.h5'}: ") and ("another run is writing it (" in line or "a trace is already there" in line)
+    assert sorted(p.name for p in out.iterdir()) == ["trace.h5"]
+    assert read_trace(out / "trace.h5").attrs["status"] == "completed"
+
+
+def test_concurrent_overwrites_last_wins_and_readers_never_see_a_partial_file(tmp_path, procs):
+    out = tmp_path / "out"
+    cfg = scenario(tmp_path, 0.3)
+    assert finish(start(cfg, out))[0] == 0
+    seen, problems, stop = [], [], threading.Event()
+
+    def reader():
+        while not stop.is_set():
+            try:
+                trace = read_trace(out / "trace.h5")
+                seen.append(trace.attrs["finished_utc"])
+                assert trace.attrs["status"] == "completed" and len(trace["time"]) == 31
+            except Exception as exc:  # noqa: BLE001 - every failure is a finding
+                problems.append(repr(exc))
+
+    thread = threading.Thread(target=reader)
+    thread.start()
+    try:
+        for _ in range(2):
+            batch = [start(cfg, out, "--overwrite") for _ in range(3)]
+            procs.extend(batch)
+            assert [finish(p)[0] for p in batch] == [0, 0, 0]
+    finally:
+        stop.set()
+        thread.join()
+    assert not problems, problems[:3]
+    assert len(seen) > 10
+    assert sorted(p.name for p in out.iterdir()) == ["trace.h5"]
+
+
+def _limit_file_size():
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # write() then fails with EFBIG, as on a full disk
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_a_full_disk_is_one_line_exit_1_and_leaves_nothing(tmp_path, backend):
+    out = tmp_path / "out"
+    cfg = scenario(tmp_path, 10.0)
+    proc = start(cfg, out, "--set", f"integrator.backend={backend}", "--set", "output.every=1", preexec_fn=_limit_file_size)
+    code, stdout, err = finish(proc)
+    assert code == 1, (code, err[-2000:])
+    assert one_line(err) == f"{out / 'trace.h5'}: cannot write the trace: File too large"
+    assert stdout == ""
+    assert list(out.iterdir()) == []
+
+
+def test_output_directory_removed_mid_run(tmp_path, procs):
+    out = tmp_path / "out"
+    procs.append(proc := start(scenario(tmp_path, 8.0), out))
+    wait_for_partial(proc, out)
+    for p in out.iterdir():
+        p.unlink()
+    out.rmdir()
+    code, stdout, err = finish(proc)
+    assert code == 1, err
+    assert one_line(err) == f"{out / 'trace.h5'}: cannot write the trace: No such file or directory"
+    assert not out.exists()
+
+
+def test_ctrl_c_before_the_first_record_leaves_nothing(tmp_path, monkeypatch):
+    """An interrupt while the run starts (the partial file exists, nothing is recorded yet)."""
+    import lcons.runner
+    from typer.testing import CliRunner
+
+    from lcons.cli import app
+
+    def interrupted(problem, on_record=None, recorder=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(lcons.runner, "simulate", interrupted)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["run", str(scenario(tmp_path, 1.0)), "-o", str(out)])
+    assert result.exit_code == 130
+    assert one_line(result.stderr) == f"{out / 'trace.h5'}: interrupted (SIGINT) before the first record; nothing written"
+    assert list(out.iterdir()) == []
