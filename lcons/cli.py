@@ -81,6 +81,9 @@ def run(
     p = built.problem
     # a rough count of agent-steps: fixed steps, or (adaptive) ~10 stages per record
     steps = p.t_final / p.output_dt * 10 if p.adaptive and p.output_dt else (1e3 if p.adaptive else p.t_final / p.dt)
+    def notice(message: str) -> None:
+        typer.echo(f"lcons: {message}", err=True)
+
     progress = None
     if sys.stdout.isatty() and steps * p.law.agents.n > 2e5:
         progress = _progress_bar(built.problem.t_final)
@@ -88,9 +91,9 @@ def run(
         if progress is not None:
             with progress as (bar, task):
                 summary = run_scenario(built, out_dir, str(config), on_record=lambda t: bar.update(task, completed=t),
-                                       overwrite=overwrite)
+                                       overwrite=overwrite, notify=notice)
         else:
-            summary = run_scenario(built, out_dir, str(config), overwrite=overwrite)
+            summary = run_scenario(built, out_dir, str(config), overwrite=overwrite, notify=notice)
     except OutputConflict as exc:
         _fail(str(exc))
     except TraceWriteError as exc:

@@ -64,6 +64,7 @@ class RunSummary:
     angular: bool
     backend: str = "numpy"  #: "compiled" or "numpy"
     interrupt_signal: str | None = None  #: "SIGINT", "SIGTERM", ... when status is interrupted
+    kernel_load_s: float = 0.0  #: loading (or compiling) the compiled kernels, outside wall_time_s
 
     def lines(self) -> list[str]:
         if self.angular:
@@ -75,7 +76,8 @@ class RunSummary:
         return [
             f"{self.status}: {self.message}",
             f"final disagreement {final}; {settle}",
-            f"integration {self.wall_time_s:.2f} s wall ({self.backend} backend); trace {self.trace}",
+            f"integration {self.wall_time_s:.2f} s wall ({self.backend} backend"
+            + (f", kernels loaded in {self.kernel_load_s:.2f} s" if self.backend == "compiled" else "") + f"); trace {self.trace}",
         ]
 
 
@@ -121,7 +123,7 @@ def run_record(built: BuiltScenario, result: SimulationResult, started: str, fin
 
 
 def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Callable[[float], None] | None = None,
-        overwrite: bool = False) -> RunSummary:
+        overwrite: bool = False, notify: Callable[[str], None] | None = None) -> RunSummary:
     """Simulate ``built``, streaming ``out_dir/trace.h5``; the trace is complete or absent.
 
     Raises :class:`~lcons.trace.OutputConflict` before any work when the trace is taken (an
@@ -132,7 +134,7 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
     started = _utc_now()
     writer = TraceWriter(out_dir / "trace.h5", trace_units(law), trace_coordinates(law), overwrite=overwrite)
     with writer:
-        result = simulate(built.problem, on_record=on_record, recorder=writer)
+        result = simulate(built.problem, on_record=on_record, recorder=writer, notify=notify)
         path = writer.finish(run_record(built, result, started, _utc_now(), scenario_file))
     d = result["metrics/disagreement"]
     return RunSummary(
@@ -145,6 +147,7 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
         angular=isinstance(law.group, SO3Group),
         backend=str(result.attrs.get("backend", "numpy")),
         interrupt_signal=result.attrs.get("interrupt_signal"),
+        kernel_load_s=float(result.attrs.get("kernel_load_s", 0.0)),
     )
 
 

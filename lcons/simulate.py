@@ -167,6 +167,62 @@ def _check_initial_state(law: ConsensusLaw, state: State) -> None:
         raise ValueError(f"initial element of {who} is not in {G.name} (constraint error > {CONSTRAINT_LIMIT:g})")
 
 
+#: ``backend: auto`` runs numpy when the numpy integration is estimated to take less than this (s):
+#: loading the compiled kernels costs about 0.6 s per process (importing numba and the kernels,
+#: reading numba's cache), more than they save on so short a run (docs/benchmarks.md, "Small runs")
+SMALL_RUN_S = 0.5
+
+
+def _adaptive_integrator(problem: Problem, tableau, stepper=None) -> AdaptiveRKMK:
+    atol = 1e-3 * problem.rtol if problem.atol is None else problem.atol
+    return AdaptiveRKMK(problem.law.group, tableau, rtol=problem.rtol, atol=atol, max_step=problem.max_step, stepper=stepper)
+
+
+#: accepted steps of the numpy pilot that estimates an adaptive run's length, and the most agents
+#: it is run for (beyond, ~0.5 s of numpy is too few steps to be worth a pilot)
+PILOT_STEPS, PILOT_MAX_AGENTS = 20, 100
+
+
+def numpy_seconds_estimate(problem: Problem, state: State) -> float:
+    """What the numpy path would take: stage evaluations x (100 us + 1 us per agent).
+
+    The per-stage cost is the smallest measured (objective I; II and III cost 2-3x more). Fixed
+    steps count their evaluations exactly; an adaptive run is extrapolated from a numpy pilot of
+    its first ``PILOT_STEPS`` steps (counted, not timed, so the choice is the same every run),
+    whose steps are shorter than the later ones. Both err towards the compiled path, which never
+    costs more than its loading.
+    """
+    law, tableau = problem.law, get_tableau(problem.method)
+    per_stage = 1e-4 + 1e-6 * law.agents.n
+    span = problem.t_final - problem.t0
+    if not problem.adaptive:
+        return span / problem.dt * tableau.stages * per_stage
+    if law.agents.n > PILOT_MAX_AGENTS:
+        return math.inf
+    integ = _adaptive_integrator(problem, tableau)
+    driven = None if law.reference is None else law.reference.velocity.value
+    t = problem.t0
+    try:
+        with np.errstate(all="ignore"):
+            for _, t, _ in integ.iterate(law.rhs, state, problem.t0, problem.t_final, None, driven, every=1):
+                if integ.stats.accepted >= PILOT_STEPS:
+                    break
+    except (StepSizeTooSmall, FloatingPointError):
+        return math.inf  # the run will say what is wrong; do not guess its length
+    if t <= problem.t0:
+        return math.inf
+    return integ.stats.evaluations * span / (t - problem.t0) * per_stage
+
+
+def choose_backend(problem: Problem, state: State) -> tuple[str, str]:
+    """The backend ``problem`` runs on, and why when ``auto`` took numpy for a short run."""
+    if problem.backend == "auto":
+        estimate = numpy_seconds_estimate(problem, state)
+        if estimate < SMALL_RUN_S:
+            return "numpy", f"auto: a short run (about {estimate:.2g} s on numpy, less than loading the compiled kernels)"
+    return resolve_backend(problem.law, problem.backend), ""
+
+
 def resolve_backend(law: ConsensusLaw, backend: str = "auto") -> str:
     """``"compiled"`` or ``"numpy"``: what ``backend`` means for ``law``; raises ValueError when
     ``"compiled"`` is asked for and cannot be had."""
@@ -202,16 +258,31 @@ def stepper_for(law: ConsensusLaw, tableau, backend: str) -> tuple[RKMK, Callabl
     return RKMK(law.group, tableau), law.rhs
 
 
-def _trajectory(problem: Problem, state: State, stats: dict) -> Iterator[tuple[int, float, State]]:
+def load_stepper(problem: Problem, state: State, backend: str, notify: Callable[[str], None] | None = None):
+    """The stepper and vector field, with compiled kernels loaded (compiled first if need be).
+
+    Loading is kept out of the integration's wall time: it is a per-process cost (about 0.1 s
+    from numba's cache, 10-20 s to compile once), not a cost of the run.
+    """
+    tableau = get_tableau(problem.method)
+    stepper, rhs = stepper_for(problem.law, tableau, backend)
+    if backend == "compiled":
+        from .kernels import cache_is_warm
+
+        if notify is not None and cache_is_warm(problem.adaptive) is False:
+            notify("compiling kernels, once, about 15 s (cached for later runs)")
+        stepper.warm_up(state, problem.adaptive)
+    return stepper, rhs
+
+
+def _trajectory(problem: Problem, state: State, stats: dict, stepper, rhs) -> Iterator[tuple[int, float, State]]:
     """The recorded states of the run: fixed-step or adaptive, as the problem says."""
     law = problem.law
     tableau = get_tableau(problem.method)
     driven_velocity = None if law.reference is None else law.reference.velocity.value
     outs = problem.output_times()
-    stepper, rhs = stepper_for(law, tableau, stats["backend"])
     if problem.adaptive:
-        atol = 1e-3 * problem.rtol if problem.atol is None else problem.atol
-        integ = AdaptiveRKMK(law.group, tableau, rtol=problem.rtol, atol=atol, max_step=problem.max_step, stepper=stepper)
+        integ = _adaptive_integrator(problem, tableau, stepper)
         stats["integrator"] = integ
         yield from integ.iterate(rhs, state, problem.t0, problem.t_final, outs, driven_velocity,
                                  every=None if outs is not None else problem.record_every)
@@ -229,11 +300,14 @@ def simulate(
     problem: Problem,
     on_record: Callable[[float], None] | None = None,
     recorder: Recorder | None = None,
+    notify: Callable[[str], None] | None = None,
 ) -> SimulationResult:
     """Run ``problem``; ``on_record(t)`` is called at each recorded time (for progress bars).
 
     Records go to ``recorder`` (default: memory, returned in the result's ``datasets``); a
-    streaming recorder keeps memory flat in the horizon.
+    streaming recorder keeps memory flat in the horizon. ``notify(message)`` hears of slow
+    one-off work before it starts (compiling the kernels). ``wall_time_s`` is the integration
+    only; loading the kernels is ``attrs["kernel_load_s"]``.
     """
     law = problem.law
     tableau = get_tableau(problem.method)
@@ -251,12 +325,17 @@ def simulate(
     sink: Recorder = MemoryRecorder() if memory else recorder
     sink.write_static("graph/edges", law.graph.edges().astype(np.int64))
     summary: dict[str, list] = {k: [] for k in _SUMMARY_KEYS if k in units}
-    stats: dict = {"backend": resolve_backend(law, problem.backend)}
-    start = _time.perf_counter()
+    backend, why = choose_backend(problem, state)
+    stats: dict = {"backend": backend}
+    start, kernel_load = _time.perf_counter(), 0.0
     try:
+        stepper, rhs = load_stepper(problem, state, stats["backend"], notify)
+        if backend == "compiled":
+            kernel_load = _time.perf_counter() - start
+        start = _time.perf_counter()
         # Overflow on the way to divergence is reported as a status, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
-            status, message = _run(law, _trajectory(problem, state, stats), sink, summary, on_record)
+            status, message = _run(law, _trajectory(problem, state, stats, stepper, rhs), sink, summary, on_record)
     except KeyboardInterrupt as exc:
         if not summary["time"]:
             raise  # nothing recorded: nothing to save
@@ -274,7 +353,10 @@ def simulate(
         "theorem": law.graph_check.theorem or "none",
         "n_records": len(summary["time"]),
         "backend": stats["backend"],
+        "kernel_load_s": float(kernel_load),
     }
+    if why:
+        attrs["backend_choice"] = why
     if "interrupt_signal" in stats:
         attrs["interrupt_signal"] = stats["interrupt_signal"]
     integ = stats.get("integrator")

@@ -85,11 +85,12 @@ def test_console_script_is_installed_and_answers():
 
 
 def test_run_writes_a_complete_trace(tmp_path):
-    cfg = write(tmp_path, BASE)
+    cfg = write(tmp_path, BASE.replace("t_final: 0.5}", "t_final: 0.5, backend: compiled}"))
     out = tmp_path / "out"
     result = invoke("run", cfg, "-o", out)
     assert result.exit_code == 0, result.stderr
-    assert "completed" in result.stdout and "final disagreement" in result.stdout and "wall (compiled backend)" in result.stdout
+    assert "completed" in result.stdout and "final disagreement" in result.stdout
+    assert re.search(r"wall \(compiled backend, kernels loaded in \d+\.\d\d s\)", result.stdout)
     with h5py.File(out / "trace.h5") as f:
         assert f.attrs["status"] == "completed"
         assert f["time"].shape == (11,) and f["time"][-1] == 0.5
@@ -102,10 +103,26 @@ def test_run_writes_a_complete_trace(tmp_path):
         assert f["agents/v"].dims[0][0].name == "/agents/time" and f.attrs["layout_version"] == 2
         for key in ("config", "lcons_version", "group", "objective", "integrator", "dt", "created", "wall_time_s", "numpy_version", "scipy_version", "host", "started_utc", "finished_utc", "numba_version"):
             assert key in f.attrs, key
-        assert f.attrs["backend"] == "compiled"  # auto: SO(3) with the trace error function
+        assert f.attrs["backend"] == "compiled" and 0 < f.attrs["kernel_load_s"] and "backend_choice" not in f.attrs
         config = yaml.safe_load(f.attrs["config"])
-    assert config["integrator"] == {"method": "rkmk4", "dt": 0.01, "t_final": 0.5, "backend": "auto"}
+    assert config["integrator"] == {"method": "rkmk4", "dt": 0.01, "t_final": 0.5, "backend": "compiled"}
     assert not list(out.glob(".*partial*"))
+
+
+def test_auto_backend_runs_short_runs_on_numpy_and_long_ones_compiled(tmp_path):
+    """Loading the kernels costs ~0.6 s a process: auto spends it only where it is won back."""
+    short = write(tmp_path, BASE, "short.yaml")  # 50 RK4 steps: ~0.02 s on numpy
+    assert invoke("run", short, "-o", tmp_path / "s").exit_code == 0
+    long = write(tmp_path, BASE.replace("dt: 0.01, t_final: 0.5", "dt: 0.001, t_final: 2.0"), "long.yaml")  # ~0.8 s
+    assert invoke("run", long, "-o", tmp_path / "l").exit_code == 0
+    adaptive = write(tmp_path, BASE.replace("method: rkmk4, dt: 0.01", "method: rkmk-dop853, rtol: 1e-8"), "adaptive.yaml")
+    assert invoke("run", adaptive, "-o", tmp_path / "a").exit_code == 0
+    with h5py.File(tmp_path / "s" / "trace.h5") as s, h5py.File(tmp_path / "l" / "trace.h5") as l, \
+            h5py.File(tmp_path / "a" / "trace.h5") as a:
+        assert s.attrs["backend"] == "numpy" and s.attrs["backend_choice"].startswith("auto: a short run (about 0.021 s on numpy")
+        assert s.attrs["kernel_load_s"] == 0.0
+        assert l.attrs["backend"] == "compiled" and "backend_choice" not in l.attrs
+        assert a.attrs["backend"] == "numpy" and "short run" in a.attrs["backend_choice"]  # from a 20-step pilot
 
 
 def test_resolved_config_reproduces_the_run(tmp_path):
@@ -387,3 +404,16 @@ def test_check_and_plot_refuse_files_that_are_not_lcons_traces(tmp_path):
         f.attrs["layout_version"] = 99
     result = invoke("plot", newer)
     assert result.exit_code == 2 and "trace layout 99 is newer than this lcons" in result.stderr
+
+
+def test_a_cold_kernel_cache_is_announced_before_compiling(tmp_path, monkeypatch):
+    import lcons.kernels
+
+    monkeypatch.setattr(lcons.kernels, "cache_is_warm", lambda adaptive: False)
+    cfg = write(tmp_path, BASE.replace("t_final: 0.5}", "t_final: 0.5, backend: compiled}"))
+    result = invoke("run", cfg, "-o", tmp_path / "o")
+    assert result.exit_code == 0
+    assert result.stderr.splitlines()[0] == "lcons: compiling kernels, once, about 15 s (cached for later runs)"
+    monkeypatch.setattr(lcons.kernels, "cache_is_warm", lambda adaptive: True)
+    result = invoke("run", cfg, "-o", tmp_path / "o2")
+    assert result.exit_code == 0 and "compiling" not in result.stderr

@@ -201,7 +201,7 @@ def test_ctrl_c_before_the_first_record_leaves_nothing(tmp_path, monkeypatch):
 
     from lcons.cli import app
 
-    def interrupted(problem, on_record=None, recorder=None):
+    def interrupted(problem, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(lcons.runner, "simulate", interrupted)

@@ -40,6 +40,14 @@ class FusedRKMK(RKMK):
         self._E = np.array(tableau.error_vectors, dtype=float).reshape(-1, s) if tableau.is_embedded else np.zeros((1, s))
         self._no_driven = np.eye(3)
 
+    def warm_up(self, state: State, adaptive: bool) -> None:
+        """Load (or compile) every kernel a run calls, on ``state``; nothing is kept."""
+        h = 1e-9
+        st = self.stages(self.law.rhs, 0.0, h, state)
+        end = self.combine(state, h, self.tableau.b, st)
+        if adaptive:
+            self.error_norm(h, state, end, st, 1e-6, 1e-9)
+
     def _field(self, rhs) -> None:
         if rhs != self.law.rhs and rhs is not self.law:
             raise TypeError("FusedRKMK integrates its own compiled law: pass law.rhs as the vector field")
