@@ -60,7 +60,7 @@ class RunSummary:
     final_disagreement: float  #: rad (SO(3)) or the group's unit
     settle_time: float | None  #: first time after which disagreement stays below AGREEMENT_DEG
     wall_time_s: float
-    trace: Path
+    trace: Path | None  #: None when nothing was recorded (and so nothing written)
     angular: bool
     backend: str = "numpy"  #: "compiled" or "numpy"
     interrupt_signal: str | None = None  #: "SIGINT", "SIGTERM", ... when status is interrupted
@@ -77,7 +77,8 @@ class RunSummary:
             f"{self.status}: {self.message}",
             f"final disagreement {final}; {settle}",
             f"integration {self.wall_time_s:.2f} s wall ({self.backend} backend"
-            + (f", kernels loaded in {self.kernel_load_s:.2f} s" if self.backend == "compiled" else "") + f"); trace {self.trace}",
+            + (f", kernels loaded in {self.kernel_load_s:.2f} s" if self.backend == "compiled" else "") + "); "
+            + (f"trace {self.trace}" if self.trace is not None else "no trace written: nothing was recorded"),
         ]
 
 
@@ -135,13 +136,17 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
     writer = TraceWriter(out_dir / "trace.h5", trace_units(law), trace_coordinates(law), overwrite=overwrite)
     with writer:
         result = simulate(built.problem, on_record=on_record, recorder=writer, notify=notify)
-        path = writer.finish(run_record(built, result, started, _utc_now(), scenario_file))
+        if len(result["time"]):
+            path = writer.finish(run_record(built, result, started, _utc_now(), scenario_file))
+        else:  # diverged evaluating the initial state: a trace without records would be no trace
+            writer.abort()
+            path = None
     d = result["metrics/disagreement"]
     return RunSummary(
         status=result.status,
         message=result.message,
-        final_disagreement=float(d[-1]),
-        settle_time=settle_time(result["time"], d, np.deg2rad(AGREEMENT_DEG)),
+        final_disagreement=float(d[-1]) if len(d) else float("nan"),
+        settle_time=settle_time(result["time"], d, np.deg2rad(AGREEMENT_DEG)) if len(d) else None,
         wall_time_s=result.wall_time_s,
         trace=path,
         angular=isinstance(law.group, SO3Group),

@@ -207,7 +207,7 @@ def numpy_seconds_estimate(problem: Problem, state: State) -> float:
             for _, t, _ in integ.iterate(law.rhs, state, problem.t0, problem.t_final, None, driven, every=1):
                 if integ.stats.accepted >= PILOT_STEPS:
                     break
-    except (StepSizeTooSmall, FloatingPointError):
+    except (StepSizeTooSmall, FloatingPointError, OverflowError):
         return math.inf  # the run will say what is wrong; do not guess its length
     if t <= problem.t0:
         return math.inf
@@ -343,6 +343,9 @@ def simulate(
         status, message = "interrupted", f"interrupted ({stats['interrupt_signal']}) after t = {summary['time'][-1]:.6g} s"
     except (StepSizeTooSmall, FloatingPointError) as exc:
         status, message = "diverged", str(exc)
+    except OverflowError as exc:  # Python float arithmetic (x ** 2 of a huge gain) raises where numpy gives inf
+        t_last = f" after t = {summary['time'][-1]:.6g} s" if summary["time"] else " at the start"
+        status, message = "diverged", f"numerical overflow{t_last} ({exc.args[-1] if exc.args else exc})"
     wall = _time.perf_counter() - start
 
     datasets = sink.arrays() if memory else {k: np.asarray(v, dtype=float) for k, v in summary.items()}

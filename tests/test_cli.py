@@ -279,6 +279,13 @@ BAD = {
     "atol zero": (("t_final: 0.5}", "t_final: 0.5, rtol: 1e-8, atol: 0}"), 14, "integrator.atol", "greater than 0"),
     "unknown backend": (("t_final: 0.5}", "t_final: 0.5, backend: gpu}"), 14, "integrator.backend", "'auto', 'numpy' or 'compiled'"),
     "output.dt not a multiple": (("every: 5}", "dt: 0.015}"), 15, "output.dt", "multiple of integrator.dt"),
+    # found by tests/test_fuzz.py: each was a MemoryError, an endless run or a traceback before
+    "count past the cap": (("count: 3", "count: 1000000000000"), 5, "agents.count", "less than or equal to 10000000"),
+    "infinite gain": (("Kp: 1.0", "Kp: .inf"), 13, "controller.Kp", "finite number"),
+    "nan in a vector": (("[0.23, 0.28, 0.35]", "[0.23, .nan, 0.35]"), 6, "agents.inertia", "finite"),
+    "absurdly many steps": (("dt: 0.01", "dt: 1e-300"), 14, "integrator.dt", "makes 5e+299 steps over t_final = 0.5 s; at most 1e+12"),
+    "negative seed": (("  kind: path", "  kind: random_tree\n  seed: -1"), 13, "graph.seed", "greater than or equal to 0"),
+    "line break in a key": (("  kind: path", '  kind: path\n  "a\\nb": 1'), 13, "graph.a\\nb", "unknown key"),
 }
 
 
@@ -417,3 +424,20 @@ def test_a_cold_kernel_cache_is_announced_before_compiling(tmp_path, monkeypatch
     monkeypatch.setattr(lcons.kernels, "cache_is_warm", lambda adaptive: True)
     result = invoke("run", cfg, "-o", tmp_path / "o2")
     assert result.exit_code == 0 and "compiling" not in result.stderr
+
+
+def test_one_agent_is_refused_for_consensus_but_tracks_a_reference(tmp_path):
+    one = BASE.replace("count: 3", "count: 1").replace(
+        "    - {euler_deg: [30, 30, 30], omega_deg_s: [2, 2, 2]}\n    - {euler_deg: [50, 50, 50], omega_deg_s: [2, 2, 2]}\n", "")
+    cfg = write(tmp_path, one)
+    assert_one_line_error(invoke("run", cfg, "-o", tmp_path / "o"), cfg, 4, "agents", "objective 2 needs at least 2 agents")
+    tracking = write(tmp_path, TRACKING.replace("    - {euler_deg: [30, 30, 30]}\n", "").replace("[[r, 1], [1, 2]]", "[[r, 1]]"), "t.yaml")
+    assert invoke("run", tracking, "-o", tmp_path / "t").exit_code == 0
+
+
+def test_overflow_at_the_start_is_diverged_and_writes_nothing(tmp_path):
+    cfg = write(tmp_path, TRACKING.replace("Kp: 20.0", "Kp: 1.0e+300"))
+    result = invoke("run", cfg, "-o", tmp_path / "o", "--set", "integrator.backend=numpy")
+    assert result.exit_code == 1
+    assert "diverged: numerical overflow at the start" in result.stdout and "no trace written" in result.stdout
+    assert not (tmp_path / "o").exists()

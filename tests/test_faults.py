@@ -178,7 +178,7 @@ def test_a_full_disk_is_one_line_exit_1_and_leaves_nothing(tmp_path, backend):
     assert code == 1, (code, err[-2000:])
     assert one_line(err) == f"{out / 'trace.h5'}: cannot write the trace: File too large"
     assert stdout == ""
-    assert list(out.iterdir()) == []
+    assert not out.exists()  # the run made the directory, and removed it again
 
 
 def test_output_directory_removed_mid_run(tmp_path, procs):
@@ -209,4 +209,4 @@ def test_ctrl_c_before_the_first_record_leaves_nothing(tmp_path, monkeypatch):
     result = CliRunner().invoke(app, ["run", str(scenario(tmp_path, 1.0)), "-o", str(out)])
     assert result.exit_code == 130
     assert one_line(result.stderr) == f"{out / 'trace.h5'}: interrupted (SIGINT) before the first record; nothing written"
-    assert list(out.iterdir()) == []
+    assert not out.exists()

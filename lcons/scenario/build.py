@@ -332,6 +332,10 @@ def _reference(s: Scenario, source: Source, G: MatrixLieGroup) -> Reference | No
     return Reference(G.exp(x), _profile(source, ("reference", "velocity"), r.velocity, G.dim, False))
 
 
+#: beyond these a scenario is a typo, not a study (10^12 steps of 4 agents: ~3 months compiled)
+MAX_STEPS, MAX_RECORDS = 1e12, 1e9
+
+
 def _run_settings(s: Scenario, source: Source) -> dict:
     """Integrator and output settings, with the defaults resolved into the scenario itself."""
     integ, out = s.integrator, s.output
@@ -359,6 +363,9 @@ def _run_settings(s: Scenario, source: Source) -> dict:
             integ.dt = 1e-3
         if integ.t_final < integ.dt:
             raise source.error(("integrator", "t_final"), f"t_final ({integ.t_final:g} s) is shorter than dt ({integ.dt:g} s)")
+        if integ.t_final / integ.dt > MAX_STEPS:
+            raise source.error(("integrator", "dt"), f"dt = {integ.dt:g} s makes {integ.t_final / integ.dt:.3g} steps over "
+                                                     f"t_final = {integ.t_final:g} s; at most {MAX_STEPS:.0e}")
         if out.every is None and out.dt is None:
             out.every = 10
         if out.dt is not None:
@@ -367,6 +374,8 @@ def _run_settings(s: Scenario, source: Source) -> dict:
                 raise source.error(("output", "dt"), f"output.dt must be a multiple of integrator.dt ({integ.dt:g} s) for fixed steps")
     if out.dt is not None and out.dt > integ.t_final:
         raise source.error(("output", "dt"), f"output.dt ({out.dt:g} s) is longer than t_final ({integ.t_final:g} s)")
+    if out.dt is not None and integ.t_final / out.dt > MAX_RECORDS:
+        raise source.error(("output", "dt"), f"output.dt = {out.dt:g} s makes {integ.t_final / out.dt:.3g} records; at most {MAX_RECORDS:.0e}")
     return dict(
         method=tableau.name,
         dt=integ.dt if integ.dt is not None else 0.0,
@@ -386,6 +395,8 @@ def build(source: Source) -> BuiltScenario:
     G = _group(s, source)
     m = G.dim
     n = _agent_count(s, source)
+    if n < 2 and s.objective != 3:
+        raise source.error(("agents",), f"objective {s.objective} needs at least 2 agents (one has nobody to agree with)")
     agents = Agents.build(G, n, _inertia(s, source, n, m), _alpha(s, source, n))
     g0, v0 = _initial_states(s, source, G, n)
     graph = _graph(s, source, n)

@@ -13,8 +13,14 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field
 
 
+#: agents and R^n dimensions beyond which the arrays alone would not fit a workstation's memory
+#: (one (n, 3, 3) state of 10^7 agents is 720 MB; R^n elements are (n + 1)^2 numbers each)
+MAX_AGENTS, MAX_DIMENSION = 10_000_000, 1000
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+    #: inf and nan are never a valid setting (YAML spells them .inf and .nan)
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
 class InitialState(_Strict):
@@ -29,7 +35,7 @@ class InitialState(_Strict):
 class RandomInitial(_Strict):
     """Random initial states: rotations by up to ``max_angle_deg`` about uniform axes, etc."""
 
-    seed: int
+    seed: int = Field(ge=0)
     max_angle_deg: float | None = Field(default=None, ge=0, le=180)  #: SO(3), default 60
     max_omega_deg_s: float = Field(default=0.0, ge=0)  #: SO(3)
     max_position: float | None = Field(default=None, ge=0)  #: R^n, default 1
@@ -41,7 +47,7 @@ class RandomInitialSpec(_Strict):
 
 
 class AgentsSpec(_Strict):
-    count: int | None = Field(default=None, ge=1)
+    count: int | None = Field(default=None, ge=1, le=MAX_AGENTS)
     #: diagonal (m,), full (m, m), or one of those per agent; kg m^2 on SO(3). Shapes are
     #: checked while building (a nested m x m list is read as one full matrix).
     inertia: list[Any]
@@ -54,7 +60,7 @@ class GraphSpec(_Strict):
     #: kind edges: pairs of agents 1..n ("r" is the reference); directed: [a, b] means b receives from a
     edges: list[list[Union[int, str]]] | None = None
     directed: bool | None = None  #: default: true for objective 3, false otherwise
-    seed: int | None = None  #: random_tree
+    seed: int | None = Field(default=None, ge=0)  #: random_tree
     center: int = Field(default=1, ge=1)  #: star
 
 
@@ -106,7 +112,7 @@ class Scenario(_Strict):
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=100)
     description: str = ""
     group: Literal["SO3", "Rn"]
-    dimension: int | None = Field(default=None, ge=1)  #: n of R^n
+    dimension: int | None = Field(default=None, ge=1, le=MAX_DIMENSION)  #: n of R^n
     objective: Literal[1, 2, 3]
     agents: AgentsSpec
     graph: GraphSpec

@@ -7,9 +7,9 @@ command line can print it as it is and exit 2.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
-import re
 from typing import Any
 
 import yaml
@@ -38,9 +38,18 @@ class ScenarioError(Exception):
 
     def __str__(self) -> str:
         if self.from_override:
-            return f"{self.file}: --set {self.path}: {self.message}"
+            return _one_line(f"{self.file}: --set {self.path}: {self.message}")
         where = f"{self.file}:{self.line}" if self.line is not None else self.file
-        return f"{where}: {self.message}" if self.path is None else f"{where}: {self.path}: {self.message}"
+        return _one_line(f"{where}: {self.message}" if self.path is None else f"{where}: {self.path}: {self.message}")
+
+
+#: line breaks and other control characters, which a key or value quoted in a message may contain
+_CONTROL = re.compile(r"[\x00-\x1f\x7f\x85\u2028\u2029]")
+
+
+def _one_line(text: str) -> str:
+    """The message with control characters escaped (``\\n``), so it stays one line."""
+    return _CONTROL.sub(lambda m: repr(m.group())[1:-1], text)
 
 
 @dataclass

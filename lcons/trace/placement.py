@@ -131,6 +131,7 @@ class Claim:
     def __init__(self, path: Path, overwrite: bool):
         self.path = Path(path)
         self.overwrite = overwrite
+        self._made_directory = not self.path.parent.exists()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.partial = self.path.with_name(f"{partial_prefix(self.path)}{_host()}-{os.getpid()}-{secrets.token_hex(3)}")
         with directory_lock(self.path):
@@ -183,6 +184,8 @@ class Claim:
         try:
             with directory_lock(self.path):
                 pass  # tidies the lock file if this was the last run
+            if self._made_directory:
+                self.path.parent.rmdir()  # only if still empty: another run may be using it
         except (OSError, OutputConflict):
             pass
 
