@@ -441,3 +441,18 @@ def test_overflow_at_the_start_is_diverged_and_writes_nothing(tmp_path):
     assert result.exit_code == 1
     assert "diverged: numerical overflow at the start" in result.stdout and "no trace written" in result.stdout
     assert not (tmp_path / "o").exists()
+
+
+def test_haar_initial_states_from_a_scenario(tmp_path):
+    text = BASE.replace("""  initial:
+    - {euler_deg: [20, 20, 20], omega_deg_s: [1, 1, 1]}
+    - {euler_deg: [30, 30, 30], omega_deg_s: [2, 2, 2]}
+    - {euler_deg: [50, 50, 50], omega_deg_s: [2, 2, 2]}
+""", "  initial: {random: {seed: 3, max_angle_deg: 90, distribution: haar}}\n")
+    cfg = write(tmp_path, text)
+    assert invoke("run", cfg, "-o", tmp_path / "o").exit_code == 0
+    with h5py.File(tmp_path / "o" / "trace.h5") as f:
+        assert yaml.safe_load(f.attrs["config"])["agents"]["initial"]["random"]["distribution"] == "haar"
+    rn = text.replace("group: SO3", "group: Rn\ndimension: 3").replace("max_angle_deg: 90, ", "")
+    assert_one_line_error(invoke("run", write(tmp_path, rn, "rn.yaml")), tmp_path / "rn.yaml", 8,
+                          "agents.initial.random.distribution", "distribution is for SO3 rotations")

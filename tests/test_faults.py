@@ -173,6 +173,11 @@ def _limit_file_size():
 def test_a_full_disk_is_one_line_exit_1_and_leaves_nothing(tmp_path, backend):
     out = tmp_path / "out"
     cfg = scenario(tmp_path, 10.0)
+    if backend == "compiled":  # the kernels must be in numba's cache already: under the limit it cannot be written
+        from lcons.scenario import load_scenario
+        from lcons.simulate import simulate
+
+        simulate(load_scenario(cfg, ["integrator.backend=compiled", "integrator.t_final=0.01"]).problem)
     proc = start(cfg, out, "--set", f"integrator.backend={backend}", "--set", "output.every=1", preexec_fn=_limit_file_size)
     code, stdout, err = finish(proc)
     assert code == 1, (code, err[-2000:])

@@ -23,6 +23,7 @@ from ..integrators.tableau import get_tableau
 from ..mechanics import Agents
 from ..objectives import LAWS, Gains
 from ..reference import ConstantVelocity, Reference, SinusoidVelocity, VelocityProfile
+from ..sampling import random_states
 from ..simulate import Problem, resolve_backend
 from .schema import Scenario, schema_has_path
 from .source import Source, apply_override, load_source
@@ -192,6 +193,15 @@ def _alpha(s: Scenario, source: Source, n: int) -> np.ndarray:
     return arr
 
 
+def random_settings(r) -> dict:
+    """Keyword arguments of :func:`lcons.sampling.random_states` for a ``random:`` spec, defaults resolved."""
+    return dict(
+        max_angle_deg=60.0 if r.max_angle_deg is None else r.max_angle_deg, max_omega_deg_s=r.max_omega_deg_s,
+        max_position=1.0 if r.max_position is None else r.max_position, max_velocity=r.max_velocity,
+        distribution=r.distribution or "uniform_angle",
+    )
+
+
 def _initial_states(s: Scenario, source: Source, G: MatrixLieGroup, n: int):
     init = s.agents.initial
     m = G.dim
@@ -203,14 +213,9 @@ def _initial_states(s: Scenario, source: Source, G: MatrixLieGroup, n: int):
             raise source.error(where, "SO3 takes max_angle_deg and max_omega_deg_s")
         if not so3 and (r.max_angle_deg is not None or r.max_omega_deg_s):
             raise source.error(where, "Rn takes max_position and max_velocity")
-        rng = np.random.default_rng(r.seed)
-        if so3:  # uniform axes, angles uniform in [0, max_angle_deg]
-            axes = rng.normal(size=(n, m))
-            axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-            angles = np.deg2rad(60.0 if r.max_angle_deg is None else r.max_angle_deg) * rng.uniform(0, 1, n)
-            return SO3.exp(axes * angles[:, None]), np.deg2rad(r.max_omega_deg_s) * rng.uniform(-1, 1, (n, m))
-        x = (1.0 if r.max_position is None else r.max_position) * rng.uniform(-1, 1, (n, m))
-        return G.exp(x), r.max_velocity * rng.uniform(-1, 1, (n, m))
+        if not so3 and r.distribution is not None:
+            raise source.error(where + ("distribution",), "distribution is for SO3 rotations")
+        return random_states(G, n, r.seed, **random_settings(r))
     gs, vs = [], []
     for k, st in enumerate(init):
         loc = ("agents", "initial", k)

@@ -36,6 +36,9 @@ class RandomInitial(_Strict):
     """Random initial states: rotations by up to ``max_angle_deg`` about uniform axes, etc."""
 
     seed: int = Field(ge=0)
+    #: SO(3): "uniform_angle" (angle uniform in [0, max]: not uniform on SO(3)) or "haar" (Haar measure
+    #: restricted to angles <= max); default uniform_angle, what lcons drew before haar existed
+    distribution: Literal["uniform_angle", "haar"] | None = None
     max_angle_deg: float | None = Field(default=None, ge=0, le=180)  #: SO(3), default 60
     max_omega_deg_s: float = Field(default=0.0, ge=0)  #: SO(3)
     max_position: float | None = Field(default=None, ge=0)  #: R^n, default 1

@@ -1,0 +1,60 @@
+"""Random initial states, as scenarios (``agents.initial: {random: ...}``) and sweeps draw them.
+
+Two distributions of rotations: ``uniform_angle`` (uniform axis, angle uniform in
+``[0, max_angle]``: *not* uniform on SO(3), it crowds small rotations) and ``haar`` (the Haar
+measure of SO(3) restricted to rotations of at most ``max_angle``: uniform axis, angle density
+``(1 - cos t) / pi``, drawn by inverting its CDF ``(t - sin t) / pi``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .groups import SO3
+from .groups.base import Array, MatrixLieGroup
+
+DISTRIBUTIONS = ("uniform_angle", "haar")
+
+
+def haar_angles(rng: np.random.Generator, count: int, max_angle: float) -> Array:
+    """Rotation angles of Haar-distributed rotations conditioned on ``angle <= max_angle`` (rad)."""
+    if not 0 <= max_angle <= np.pi:
+        raise ValueError(f"max_angle must be in [0, pi], got {max_angle}")
+    target = rng.uniform(0.0, 1.0, count) * (max_angle - np.sin(max_angle))
+    lo, hi = np.zeros(count), np.full(count, float(max_angle))
+    for _ in range(60):  # bisection: t - sin t is increasing; 60 halvings of [0, pi] reach 3e-18
+        mid = 0.5 * (lo + hi)
+        below = mid - np.sin(mid) < target
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def random_rotations(rng: np.random.Generator, count: int, max_angle: float, distribution: str) -> Array:
+    """``count`` rotations ``(count, 3, 3)`` of angle at most ``max_angle`` (rad)."""
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"distribution must be one of {', '.join(DISTRIBUTIONS)}, got {distribution!r}")
+    axes = rng.normal(size=(count, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    if distribution == "haar":
+        angles = haar_angles(rng, count, max_angle)
+    else:
+        angles = max_angle * rng.uniform(0, 1, count)
+    return SO3.exp(axes * angles[:, None])
+
+
+def random_states(group: MatrixLieGroup, count: int, seed: int, *, max_angle_deg: float = 60.0,
+                  max_omega_deg_s: float = 0.0, max_position: float = 1.0, max_velocity: float = 0.0,
+                  distribution: str = "uniform_angle") -> tuple[Array, Array]:
+    """Initial ``(g, v)`` of ``count`` agents from ``seed``: what a scenario's ``random:`` key means.
+
+    SO(3): rotations by ``distribution`` up to ``max_angle_deg``, body velocities uniform in
+    ``[-max_omega_deg_s, max_omega_deg_s]`` per axis (rad/s out). R^n: positions and velocities
+    uniform in the boxes ``max_position`` and ``max_velocity``.
+    """
+    rng = np.random.default_rng(seed)
+    m = group.dim
+    if group.name == "SO3":
+        g = random_rotations(rng, count, np.deg2rad(max_angle_deg), distribution)
+        return g, np.deg2rad(max_omega_deg_s) * rng.uniform(-1, 1, (count, m))
+    x = max_position * rng.uniform(-1, 1, (count, m))
+    return group.exp(x), max_velocity * rng.uniform(-1, 1, (count, m))
