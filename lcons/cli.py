@@ -129,14 +129,45 @@ class _progress_bar:
         return self.bar.__exit__(*exc)
 
 
+def _is_sweep(config: Path) -> bool:
+    from .scenario import ScenarioError, load_source
+    from .sweep import is_sweep_file
+
+    try:
+        return is_sweep_file(load_source(config))
+    except ScenarioError:
+        return False  # the scenario reader reports it
+
+
+def _load_plan(config: Path, overrides: list[str]):
+    from .scenario import ScenarioError
+    from .sweep import load_plan
+
+    try:
+        return load_plan(config, overrides)
+    except ScenarioError as exc:
+        _fail(str(exc))
+
+
 @app.command()
 def validate(
-    config: Path = typer.Argument(..., help="Scenario file (YAML)."),
+    config: Path = typer.Argument(..., help="Scenario or sweep file (YAML)."),
     overrides: List[str] = typer.Option([], "--set", help="Override a key, as for run."),
 ) -> None:
-    """Check a scenario, then show which theorem covers it and whether it starts in the certified set."""
+    """Check a scenario, then show which theorem covers it and whether it starts in the certified set.
+
+    For a sweep file: check every member, then show the member count and the axes."""
     from .runner import validation_rows
 
+    if _is_sweep(config):
+        from .sweep import describe
+
+        rows = describe(_load_plan(config, overrides))
+        width = max(len(k) for k, _ in rows)
+        typer.echo(f"{config}: valid")
+        for key, value in rows:
+            typer.echo(f"  {key:<{width}}  {value}")
+        return
     built = _load(config, overrides)
     rows = validation_rows(built)
     width = max(len(k) for k, _ in rows)
@@ -145,6 +176,88 @@ def validate(
         typer.echo(f"  {key:<{width}}  {value}")
     for warning in built.warnings:
         typer.echo(f"warning: {warning}", err=True)
+
+
+@app.command()
+def sweep(
+    config: Path = typer.Argument(..., help="Sweep file (YAML)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Directory [default: results/sweeps/<name>/]."),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1, help="Local worker processes [default: the cores]."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="A Dask scheduler (tcp://host:8786) [default: $DASK_SCHEDULER_ADDRESS, else a local cluster]."),
+    resume: bool = typer.Option(False, "--resume", help="Run only the members without a result row."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Discard the directory's results and start again."),
+    overrides: List[str] = typer.Option([], "--set", help="Override a key: a sweep key (monte_carlo.count=10) or a scenario key (integrator.t_final=5)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="List the members and exit."),
+) -> None:
+    """Run every member of a sweep on Dask; one Parquet row per member in DIR/results/."""
+    import signal
+
+    from .interrupts import install_stop_handlers
+    from .sweep.engine import run_sweep
+    from .sweep.results import SweepDirectory, SweepDirectoryError
+
+    install_stop_handlers()
+    if resume and overwrite:
+        _fail("--resume and --overwrite: choose one")
+    plan = _load_plan(config, overrides)
+    if dry_run:
+        typer.echo("\t".join(["member", "uid", *plan.axes, "seed"]))
+        for m in plan.members():
+            uid = plan.uid(m, plan.build_point(m.point))
+            typer.echo("\t".join(str(x) for x in [m.index, uid, *(m.values[k] for k in plan.axes), m.seed if m.seed is not None else ""]))
+        return
+    out_dir = output if output is not None else Path("results") / "sweeps" / plan.spec.name
+    try:
+        directory = SweepDirectory(out_dir, plan, resume=resume, overwrite=overwrite)
+    except SweepDirectoryError as exc:
+        _fail(str(exc))
+    bar = _SweepBar(len(plan))
+    try:
+        try:
+            counts = run_sweep(plan, directory, workers, scheduler, on_start=bar.start, on_progress=bar.update)
+        except SweepDirectoryError as exc:
+            _fail(str(exc))
+        except OSError as exc:
+            _fail(f"{out_dir}: {exc.strerror or exc}", EXIT_FAILED)
+    finally:
+        bar.stop()
+        directory.close()
+    typer.echo(f"{counts.done} of {counts.total} members have rows ({counts.already} before this run): "
+               f"{counts.completed} completed, {counts.diverged} diverged, {counts.failed} failed; results {directory.results}")
+    if counts.interrupted:
+        typer.echo("interrupted: finished members are kept; lcons sweep --resume runs the rest", err=True)
+        raise typer.Exit(128 + signal.SIGINT)
+    if counts.failed:
+        raise typer.Exit(EXIT_FAILED)
+
+
+class _SweepBar:
+    """Progress of a sweep on stderr: members done, with counts of completed, diverged and failed."""
+
+    def __init__(self, total: int):
+        self.total = total
+        self.progress = None
+        self.task = None
+
+    def start(self, counts) -> None:
+        typer.echo(f"lcons: {counts.total - counts.already} members on {counts.workers} workers; dashboard {counts.dashboard}", err=True)
+        if sys.stderr.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.progress = Progress(BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"), TimeRemainingColumn(),
+                                     console=Console(stderr=True))
+            self.progress.start()
+            self.task = self.progress.add_task("", total=counts.total, completed=counts.already)
+
+    def update(self, counts) -> None:
+        if self.progress is not None:
+            self.progress.update(self.task, completed=counts.done,
+                                 description=f"{counts.completed} completed, {counts.diverged} diverged, {counts.failed} failed")
+
+    def stop(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
 
 
 def _read(path: Path):

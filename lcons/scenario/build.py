@@ -94,8 +94,13 @@ def _message(err: dict) -> str:
 
 def validate(source: Source) -> Scenario:
     """Schema validation, errors mapped to file lines."""
+    return validate_model(source, Scenario)
+
+
+def validate_model(source: Source, model):
+    """``model.model_validate(source.data)``; the most specific error as one :class:`ScenarioError`."""
     try:
-        return Scenario.model_validate(source.data)
+        return model.model_validate(source.data)
     except ValidationError as exc:
         errors = exc.errors()
         # Report the most specific error: the one with the deepest real location.

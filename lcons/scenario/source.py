@@ -161,6 +161,11 @@ def _parse_key_path(text: str) -> Loc:
     return tuple(parts)
 
 
+def parse_value(raw: str):
+    """A value written as YAML (``--set`` values), read as scenario files are; raises yaml.YAMLError."""
+    return yaml.load(raw, Loader=_UniqueKeyLoader)
+
+
 def apply_override(source: Source, assignment: str, is_known: "callable") -> None:
     """Apply ``key.path=value`` (value parsed as YAML) to ``source``.
 
@@ -179,6 +184,12 @@ def apply_override(source: Source, assignment: str, is_known: "callable") -> Non
         value = yaml.load(raw, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as exc:
         raise ScenarioError(source.file, None, key, f"value is not valid YAML ({getattr(exc, 'problem', exc)})", from_override=True) from None
+    set_value(source, loc, value, is_known)
+
+
+def set_value(source: Source, loc: Loc, value, is_known: "callable") -> None:
+    """Set key path ``loc`` of ``source`` to ``value``, creating mappings on the way; recorded as an override."""
+    key = ".".join(str(p) for p in loc)
     if not is_known(loc):
         raise ScenarioError(source.file, None, key, "no such key in the scenario schema", from_override=True)
     node: Any = source.data

@@ -47,7 +47,8 @@ def _lock_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.lock")
 
 
-def _same_file(fd: int, path: Path) -> bool:
+def same_file(fd: int, path: Path) -> bool:
+    """Whether descriptor ``fd`` is the file ``path`` names now (a lock file may have been replaced)."""
     try:
         st = os.stat(path)
     except FileNotFoundError:
@@ -77,7 +78,7 @@ def directory_lock(path: Path) -> Iterator[None]:
         if not _flock_within(fd, deadline):
             os.close(fd)
             raise OutputConflict(path, f"{lock} has been held by another process for {LOCK_TIMEOUT_S:g} s", lock)
-        if _same_file(fd, lock):  # its last holder may have removed it while we waited
+        if same_file(fd, lock):  # its last holder may have removed it while we waited
             break
         os.close(fd)
     try:
@@ -109,7 +110,7 @@ def _is_stale(candidate: Path) -> bool:
     except OSError:
         return False
     else:
-        if _same_file(fd, candidate):
+        if same_file(fd, candidate):
             candidate.unlink(missing_ok=True)
         return True
     finally:

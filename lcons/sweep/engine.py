@@ -1,0 +1,128 @@
+"""Mapping a sweep's members over a Dask cluster: an embedded ``LocalCluster`` or a scheduler's address.
+
+The science is :func:`lcons.sweep.members.run_members`, a plain function of (plan, member ids);
+this module only packs members into tasks of about ``TASK_SECONDS`` (Dask costs ~1 ms a task),
+keeps every worker busy, writes each finished task's rows as a Parquet part, and stops cleanly on
+Ctrl-C (cancelling what is queued, keeping what finished).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable
+
+from .members import COLUMNS, base_row, run_members
+from .plan import Plan
+from .results import SweepDirectory
+
+#: seconds of work to pack into one task, and the bounds of a task's member count
+TASK_SECONDS, FIRST_TASK_MEMBERS, MAX_TASK_MEMBERS = 1.0, 2, 4096
+
+
+@dataclass
+class SweepCounts:
+    total: int
+    already: int = 0  #: rows from an earlier run (--resume)
+    completed: int = 0
+    diverged: int = 0
+    failed: int = 0
+    interrupted: bool = False
+    dashboard: str | None = None
+    workers: int = 0
+    parts: list = field(default_factory=list)
+
+    @property
+    def done(self) -> int:
+        return self.already + self.completed + self.diverged + self.failed
+
+
+def connect(workers: int | None, scheduler: str | None):
+    """A Dask client: to ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``), else to a new local cluster
+    of ``workers`` single-threaded processes (default: one per core). Returns ``(client, cluster)``."""
+    from distributed import Client, LocalCluster
+
+    address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
+    if address:
+        return Client(address, timeout="30s"), None
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                           dashboard_address=":0", silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None, scheduler: str | None = None,
+              on_start: Callable[[SweepCounts], None] | None = None,
+              on_progress: Callable[[SweepCounts], None] | None = None) -> SweepCounts:
+    """Run every member of ``plan`` without a row in ``directory``; rows are written as tasks finish."""
+    done = directory.check_resumable(plan, lambda m: plan.uid(plan.member(m), plan.build_point(plan.member(m).point)))
+    todo = deque(i for i in range(len(plan)) if i not in done)
+    counts = SweepCounts(total=len(plan), already=len(done))
+    if not todo:
+        return counts
+    from distributed import as_completed
+
+    client, cluster = connect(workers, scheduler)
+    pending: dict = {}
+    try:
+        counts.dashboard = client.dashboard_link
+        counts.workers = len(client.scheduler_info().get("workers", {})) or 1
+        if on_start is not None:
+            on_start(counts)
+        plan_future = client.scatter(plan, broadcast=True, hash=False)
+        traces = str(directory.traces) if plan.spec.keep_traces else None
+        token = secrets.token_hex(4)
+        per_member = None  #: mean seconds per member so far
+        queue = as_completed()
+
+        def submit() -> None:
+            size = FIRST_TASK_MEMBERS if per_member is None else int(min(MAX_TASK_MEMBERS, max(1, TASK_SECONDS / max(per_member, 1e-6))))
+            ids = [todo.popleft() for _ in range(min(size, len(todo)))]
+            # pure=False and the member ids in the key: identical-looking tasks must not be merged
+            future = client.submit(run_members, plan_future, ids, traces, key=f"lcons-members-{ids[0]}-{ids[-1]}-{token}", pure=False)
+            pending[future.key] = (future, ids)
+            queue.add(future)
+
+        for _ in range(2 * counts.workers):
+            if todo:
+                submit()
+        spent, members_timed = 0.0, 0
+        for future in queue:
+            _, ids = pending.pop(future.key)
+            try:
+                rows = future.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. a worker killed twice: its members are failure rows
+                rows = [failure_row(plan, i, f"task failed: {type(exc).__name__}: {exc}") for i in ids]
+            counts.parts.append(directory.write_part(rows))
+            for row in rows:
+                status = row["status"] if row["status"] in ("completed", "diverged") else "failed"
+                setattr(counts, status, getattr(counts, status) + 1)
+                spent += row.get("wall_time_s") or 0.0
+            members_timed += len(rows)
+            per_member = spent / max(members_timed, 1)
+            if on_progress is not None:
+                on_progress(counts)
+            if todo:
+                submit()
+    except KeyboardInterrupt:
+        counts.interrupted = True
+        client.cancel([f for f, _ in pending.values()], force=True)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return counts
+
+
+def failure_row(plan: Plan, index: int, message: str) -> dict:
+    member = plan.member(index)
+    row = base_row(plan, member)
+    try:
+        row["uid"] = plan.uid(member, plan.build_point(member.point))
+    except Exception:  # noqa: BLE001 - the row says what failed; its uid is then unknown
+        pass
+    row.update(status="failed", message=message, converged=False)
+    return {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}

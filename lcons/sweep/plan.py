@@ -1,0 +1,213 @@
+"""A sweep expanded into members: grid points (the product of the grid axes, times the zip rows),
+each with ``monte_carlo.count`` random initial states, and how a member becomes a runnable problem.
+
+Members are numbered in expansion order: grid axes in file order (the last varies fastest), then
+the zip rows, then the Monte Carlo replicate. A grid point is built once (YAML, schema, graph
+checks); its Monte Carlo members only draw their initial states (``lcons.sampling``) and replace
+them in the built problem, so building costs per point, not per member. Replicate ``r`` draws
+from the same seed at every grid point (common random numbers: points compare on the same
+initial conditions).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..scenario.build import BuiltScenario, _CompactDumper, build
+from ..scenario.schema import schema_has_path
+from ..scenario.source import ScenarioError, Source, load_source, set_value
+from ..sampling import random_states
+from ..simulate import Problem, resolve_backend
+from .spec import SweepSpec, axis_values, base_path
+
+#: grid keys under this prefix vary the Monte Carlo distribution, not a scenario key
+MC_PREFIX = "monte_carlo.initial."
+
+
+@dataclass(frozen=True)
+class Member:
+    index: int  #: 0-based, expansion order
+    point: int  #: grid point
+    replicate: int  #: Monte Carlo replicate (0 without Monte Carlo)
+    values: dict[str, Any]  #: swept key -> value at this member
+    seed: int | None  #: the initial states' seed (Monte Carlo members)
+
+
+def replicate_seed(seed: int, replicate: int) -> int:
+    """The initial-state seed of Monte Carlo replicate ``replicate`` (a 32-bit integer)."""
+    return int(np.random.SeedSequence([seed, replicate]).generate_state(1, np.uint32)[0])
+
+
+def _key_loc(key: str) -> tuple:
+    return tuple(int(p) if p.isdigit() else p for p in key.split("."))
+
+
+class Plan:
+    """The expanded sweep: members, their scenarios, and the problems they run."""
+
+    def __init__(self, spec: SweepSpec, source: Source):
+        self.spec = spec
+        self.sweep_file = source.file
+        self.sweep_lines = source.lines
+        self.base_file = str(base_path(spec, source))
+        try:
+            base = load_source(self.base_file)
+        except ScenarioError as exc:
+            raise source.error(("base",), f"{self.base_file}: {exc.message}") from None
+        self.base_data, self.base_lines = base.data, base.lines
+        self.grid_axes = [(key, axis_values(axis)) for key, axis in spec.grid.items()]
+        self.zip_keys = list(spec.zip)
+        rows = list(zip(*spec.zip.values())) if spec.zip else [()]
+        self.points: list[dict[str, Any]] = []
+        for combo in itertools.product(*(values for _, values in self.grid_axes)):
+            for row in rows:
+                point = dict(zip([k for k, _ in self.grid_axes], combo))
+                point.update(zip(self.zip_keys, row))
+                self.points.append(point)
+        self.count = spec.monte_carlo.count if spec.monte_carlo is not None else 1
+        self.axes = [k for k, _ in self.grid_axes] + self.zip_keys
+
+    def __len__(self) -> int:
+        return len(self.points) * self.count
+
+    def member(self, index: int) -> Member:
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        point, replicate = divmod(index, self.count)
+        mc = self.spec.monte_carlo
+        return Member(index, point, replicate, dict(self.points[point]),
+                      None if mc is None else replicate_seed(mc.seed, replicate))
+
+    def members(self):
+        return (self.member(i) for i in range(len(self)))
+
+    # -- scenarios -----------------------------------------------------------------------------
+    def _initial_spec(self, point: dict, seed: int, group: str) -> dict:
+        mc = self.spec.monte_carlo.initial.model_dump()
+        for key, value in point.items():
+            if key.startswith(MC_PREFIX):
+                mc[key[len(MC_PREFIX):]] = value
+        if group == "SO3":
+            keep = ("distribution", "max_angle_deg", "max_omega_deg_s")
+        else:
+            keep = ("max_position", "max_velocity")
+        return {"random": {"seed": seed, **{k: mc[k] for k in keep}}}
+
+    def point_source(self, point_index: int) -> Source:
+        """The base scenario with the point's overrides (replicate 0's initial states for Monte Carlo)."""
+        source = Source(file=self.base_file, data=copy.deepcopy(self.base_data), lines=self.base_lines)
+        point = self.points[point_index]
+        for key, value in list(self.spec.set.items()) + [(k, v) for k, v in point.items() if not k.startswith(MC_PREFIX)]:
+            set_value(source, _key_loc(key), copy.deepcopy(value), schema_has_path)
+        if self.spec.monte_carlo is not None:
+            agents = source.data.get("agents") if isinstance(source.data.get("agents"), dict) else {}
+            initial = agents.get("initial")
+            count = agents.get("count") or (len(initial) if isinstance(initial, list) else None)
+            set_value(source, ("agents", "count"), count, schema_has_path)
+            group = source.data.get("group")
+            set_value(source, ("agents", "initial"), self._initial_spec(point, replicate_seed(self.spec.monte_carlo.seed, 0), group),
+                      schema_has_path)
+        return source
+
+    def build_point(self, point_index: int) -> BuiltScenario:
+        """Build grid point ``point_index`` (once per process); a :class:`ScenarioError` names the
+        sweep key and the values."""
+        cache = self.__dict__.setdefault("_built", {})
+        if point_index not in cache:
+            try:
+                cache[point_index] = build(self.point_source(point_index))
+            except ScenarioError as exc:
+                raise self._member_error(point_index, exc) from None
+        return cache[point_index]
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_built", None)  # built problems stay in their process; workers build their own
+        return state
+
+    def _member_error(self, point_index: int, exc: ScenarioError) -> ScenarioError:
+        point = self.points[point_index]
+        member = point_index * self.count
+        values = ", ".join(f"{k} = {v!r}" for k, v in point.items())
+        where = f"member {member}" + (f" ({values})" if values else "")
+        path = exc.path if isinstance(exc.path, str) else None
+        for section in ("grid", "zip", "set"):
+            for key in getattr(self.spec, section):
+                if path is not None and (path == key or path.startswith(key + ".") or path.startswith(key + "[")):
+                    return ScenarioError(self.sweep_file, self.sweep_lines.get((section, key)), f"{section}.{key}",
+                                         f"{where}: {exc.message}")
+        return ScenarioError(self.sweep_file, self.sweep_lines.get(("base",)), "base",
+                             f"{where}: {exc}")
+
+    def validate(self) -> None:
+        """Build every grid point (which checks every member: Monte Carlo members differ only in seeds)."""
+        for p in range(len(self.points)):
+            self.build_point(p)
+
+    # -- members -----------------------------------------------------------------------------------
+    def backend(self, built: BuiltScenario) -> str:
+        """What a member runs on: ``auto`` means the compiled kernels where the law has them (a
+        sweep process loads them once for many members, so the short-run rule of ``lcons run``
+        does not apply)."""
+        return resolve_backend(built.problem.law, built.scenario.integrator.backend)
+
+    def member_scenario(self, member: Member, built: BuiltScenario) -> dict:
+        """The member's resolved scenario (what ``lcons run`` of it reproduces), as data."""
+        data = built.scenario.model_dump(mode="json", exclude_none=True)
+        data["integrator"]["backend"] = self.backend(built)
+        data["name"] = f"{self.spec.name}-{member.index}"
+        if member.seed is not None:
+            data["agents"]["initial"]["random"]["seed"] = member.seed
+        return data
+
+    def member_yaml(self, member: Member, built: BuiltScenario) -> str:
+        return yaml.dump(self.member_scenario(member, built), Dumper=_CompactDumper, sort_keys=False, width=100,
+                         allow_unicode=True)
+
+    def uid(self, member: Member, built: BuiltScenario) -> str:
+        """A hash of the member's resolved scenario, less its name: what decides its numbers."""
+        data = self.member_scenario(member, built)
+        data.pop("name")
+        text = yaml.dump(data, Dumper=_CompactDumper, sort_keys=True, width=100, allow_unicode=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def member_problem(self, member: Member, built: BuiltScenario) -> Problem:
+        """The member's problem: the point's, with its own initial states and the sweep's backend."""
+        problem = dataclasses.replace(built.problem, backend=self.backend(built))
+        if member.seed is None:
+            return problem
+        random = self.member_scenario(member, built)["agents"]["initial"]["random"]
+        group = built.problem.law.group
+        settings = {k: v for k, v in random.items() if k != "seed"}
+        g0, v0 = random_states(group, built.problem.law.agents.n, member.seed, **settings)
+        return dataclasses.replace(problem, g0=g0, v0=v0)
+
+
+def describe(plan: Plan) -> list[tuple[str, str]]:
+    """Rows ``lcons validate SWEEP`` prints."""
+    rows = [("sweep", f"{plan.spec.name}: {len(plan)} members ({len(plan.points)} grid points"
+                      + (f" x {plan.count} Monte Carlo" if plan.spec.monte_carlo else "") + ")"),
+            ("base", str(Path(plan.base_file)))]
+    for key, values in plan.grid_axes:
+        rows.append((f"grid {key}", f"{len(values)} values: {_short(values)}"))
+    for key in plan.zip_keys:
+        rows.append((f"zip {key}", f"{len(plan.spec.zip[key])} values: {_short(plan.spec.zip[key])}"))
+    if plan.spec.monte_carlo is not None:
+        mc = plan.spec.monte_carlo
+        rows.append(("monte carlo", f"{mc.count} per point, seed {mc.seed}, {mc.initial.distribution} "
+                                    f"up to {mc.initial.max_angle_deg:g} deg, |omega| <= {mc.initial.max_omega_deg_s:g} deg/s"))
+    return rows
+
+
+def _short(values: list) -> str:
+    shown = ", ".join(f"{v:g}" if isinstance(v, float) else repr(v) for v in values[:6])
+    return f"[{shown}{', ...' if len(values) > 6 else ''}]"

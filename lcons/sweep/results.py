@@ -1,0 +1,154 @@
+"""A sweep's output directory: the resolved sweep, Parquet part files of result rows, and resuming.
+
+``DIR/sweep.yaml`` records the sweep as run; ``DIR/results/part-*.parquet`` are written one per
+finished task, each under a hidden name and renamed into place, so a crash keeps every finished
+row and never leaves half a part; ``pandas.read_parquet(DIR / "results")`` reads them as one
+table. One sweep at a time holds ``DIR/.sweep.lock`` (an flock, released by the kernel if the
+process dies).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import secrets
+import shutil
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import yaml
+
+from ..trace.placement import same_file
+from .plan import Plan
+
+
+class SweepDirectoryError(Exception):
+    """The output directory cannot take this sweep (one line for the user)."""
+
+
+class SweepDirectory:
+    """``DIR`` held for one sweep: locked, checked for resume or overwrite, written part by part."""
+
+    def __init__(self, path: Path, plan: Plan, resume: bool = False, overwrite: bool = False):
+        self.path = Path(path)
+        self.results = self.path / "results"
+        self.traces = self.path / "traces"
+        self.path.mkdir(parents=True, exist_ok=True)
+        lock = self.path / ".sweep.lock"
+        while True:
+            self._lock = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            try:
+                fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(self._lock)
+                raise SweepDirectoryError(f"{self.path}: another sweep is running in this directory") from None
+            if same_file(self._lock, lock):  # not a lock file its last holder removed meanwhile
+                break
+            os.close(self._lock)
+        self.schema = row_schema(plan)
+        try:
+            self._prepare(plan, resume, overwrite)
+        except BaseException:
+            self.close()
+            raise
+
+    def _prepare(self, plan: Plan, resume: bool, overwrite: bool) -> None:
+        existing = [p for p in self.path.iterdir() if p.name != ".sweep.lock"]
+        if existing and overwrite:
+            for name in ("sweep.yaml", "results", "traces"):
+                target = self.path / name
+                if target.is_dir():
+                    shutil.rmtree(target)
+                elif target.exists():
+                    target.unlink()
+            existing = [p for p in self.path.iterdir() if p.name != ".sweep.lock"]
+        if existing and not resume:
+            raise SweepDirectoryError(f"{self.path}: not empty (a sweep was run here); pass --resume to finish it, "
+                                      "--overwrite to start again, or -o DIR")
+        if existing and not (self.path / "sweep.yaml").is_file():
+            raise SweepDirectoryError(f"{self.path}: not a sweep directory (no sweep.yaml); choose another -o DIR")
+        self.results.mkdir(exist_ok=True)
+        for stale in self.results.glob(".part-*"):  # a part being written when its sweep died
+            stale.unlink(missing_ok=True)
+        if not (self.path / "sweep.yaml").exists():
+            _write_atomically(self.path / "sweep.yaml", yaml.safe_dump(sweep_record(plan), sort_keys=False, allow_unicode=True))
+
+    def done(self) -> dict[int, str]:
+        """``member -> uid`` of every row already written."""
+        out: dict[int, str] = {}
+        for part in sorted(self.results.glob("part-*.parquet")):
+            table = pq.read_table(part, columns=["member", "uid"])
+            out.update(zip(table.column("member").to_pylist(), table.column("uid").to_pylist()))
+        return out
+
+    def check_resumable(self, plan: Plan, uid_of) -> dict[int, str]:
+        """The finished members, after checking each is still the same scenario (``uid_of(member)``)."""
+        done = self.done()
+        for member, uid in sorted(done.items()):
+            if member >= len(plan):
+                raise SweepDirectoryError(f"{self.path}: the sweep changed since it was run: it has {len(plan)} members, "
+                                          f"the results have member {member}; pass --overwrite or choose another -o DIR")
+            now = uid_of(member)
+            if now != uid:
+                raise SweepDirectoryError(f"{self.path}: the sweep changed since it was run: member {member} is now a "
+                                          f"different scenario (uid {uid} -> {now}); pass --overwrite or choose another -o DIR")
+        return done
+
+    def write_part(self, rows: list[dict]) -> Path:
+        """One task's rows, as a part file that appears whole or not at all."""
+        first = min(r["member"] for r in rows)
+        name = f"part-{first:09d}-{secrets.token_hex(4)}.parquet"
+        tmp = self.results / f".{name}"
+        pq.write_table(pa.Table.from_pylist(rows, schema=self.schema), tmp)
+        os.replace(tmp, self.results / name)
+        return self.results / name
+
+    def close(self) -> None:
+        if self._lock >= 0:
+            try:
+                os.unlink(self.path / ".sweep.lock")
+            except OSError:
+                pass
+            os.close(self._lock)
+            self._lock = -1
+
+
+_TYPES = {"member": pa.int64(), "uid": pa.string(), "seed": pa.int64(), "status": pa.string(), "message": pa.string(),
+          "converged": pa.bool_(), "certified": pa.bool_(), "rhs_evaluations": pa.int64(), "backend": pa.string()}
+
+
+def row_schema(plan: Plan) -> pa.Schema:
+    """One schema for every part file: swept columns typed by their values (numbers as float64)."""
+    from .members import COLUMNS
+
+    fields = [pa.field("member", pa.int64()), pa.field("uid", pa.string())]
+    for key in plan.axes:
+        values = [p[key] for p in plan.points]
+        if all(isinstance(v, bool) for v in values):
+            kind = pa.bool_()
+        elif all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            kind = pa.float64()
+        elif all(isinstance(v, str) for v in values):
+            kind = pa.string()
+        else:
+            kind = pa.string()  # lists and mappings: their YAML text
+        fields.append(pa.field(key, kind))
+    fields += [pa.field(c, _TYPES.get(c, pa.float64())) for c in COLUMNS]
+    return pa.schema(fields)
+
+
+def sweep_record(plan: Plan) -> dict:
+    """What ``DIR/sweep.yaml`` holds: the sweep as validated, and where it came from."""
+    return {
+        "sweep": plan.spec.model_dump(mode="json", exclude_none=True),
+        "sweep_file": str(Path(plan.sweep_file).resolve()),
+        "base_file": plan.base_file,
+        "members": len(plan),
+    }
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)

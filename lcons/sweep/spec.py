@@ -1,0 +1,152 @@
+"""The sweep file: its schema and reading, with every error one ``FILE:LINE: key: message`` line.
+
+A sweep names a base scenario and says which scenario keys vary: ``set`` (fixed overrides),
+``grid`` (a cartesian product), ``zip`` (keys that vary together) and ``monte_carlo`` (random
+initial states, ``count`` per grid point). Keys are the scenario's key paths, as for ``--set``;
+grid keys may also be ``monte_carlo.initial.*``, to sweep the random initial states' bounds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal, Union
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..scenario.build import validate_model
+from ..scenario.schema import MAX_AGENTS
+from ..scenario.source import ScenarioError, Source, apply_override, load_source, parse_value
+
+#: the top-level keys of a sweep file (``--set`` on one of these edits the sweep, else the scenario)
+SWEEP_KEYS = ("name", "description", "base", "set", "grid", "zip", "monte_carlo", "converged", "keep_traces")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+class Linspace(_Strict):
+    linspace: tuple[float, float, int]  #: start, stop (included), count
+
+
+class Logspace(_Strict):
+    logspace: tuple[float, float, int]  #: start, stop (both > 0, included), count: geometric
+
+
+class Range(_Strict):
+    range: tuple[float, float, float]  #: start, stop (excluded), step, as Python's range
+
+
+Axis = Union[list[Any], Linspace, Logspace, Range]
+
+
+class MonteCarloInitial(_Strict):
+    """The distribution of each member's random initial states (``agents.initial: {random: ...}``)."""
+
+    distribution: Literal["haar", "uniform_angle"] = "haar"  #: SO(3)
+    max_angle_deg: float = Field(default=60.0, ge=0, le=180)  #: SO(3)
+    max_omega_deg_s: float = Field(default=0.0, ge=0)  #: SO(3)
+    max_position: float = Field(default=1.0, ge=0)  #: R^n
+    max_velocity: float = Field(default=0.0, ge=0)  #: R^n
+
+
+class MonteCarlo(_Strict):
+    count: int = Field(ge=1, le=MAX_AGENTS)  #: members per grid point
+    seed: int = Field(ge=0)
+    initial: MonteCarloInitial = MonteCarloInitial()
+
+
+class Converged(_Strict):
+    """A member converged if its disagreement at ``t_final`` is below this (SO(3): deg; R^n: units)."""
+
+    disagreement_deg: float | None = Field(default=None, gt=0)
+    disagreement: float | None = Field(default=None, gt=0)
+
+
+class SweepSpec(_Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=100)
+    description: str = ""
+    base: str  #: a scenario file, relative to the sweep file
+    set: dict[str, Any] = {}
+    grid: dict[str, Axis] = {}
+    zip: dict[str, list[Any]] = {}
+    monte_carlo: MonteCarlo | None = None
+    converged: Converged = Converged()
+    keep_traces: Union[bool, Literal["failed"]] = False
+
+
+def axis_values(axis) -> list:
+    """The values of a grid axis, in order (numbers as Python floats)."""
+    if isinstance(axis, list):
+        return list(axis)
+    if isinstance(axis, Linspace):
+        a, b, n = axis.linspace
+        return [float(x) for x in np.linspace(a, b, n)]
+    if isinstance(axis, Logspace):
+        a, b, n = axis.logspace
+        return [float(x) for x in np.geomspace(a, b, n)]
+    start, stop, step = axis.range
+    return [float(x) for x in np.arange(start, stop, step)]
+
+
+def is_sweep_file(source: Source) -> bool:
+    """A sweep names a ``base`` scenario; a scenario names its ``group``."""
+    return isinstance(source.data, dict) and "base" in source.data and "group" not in source.data
+
+
+def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, Source]:
+    """Read and validate a sweep file; ``--set`` overrides edit the sweep or, for scenario keys, its ``set``."""
+    source = load_source(path)
+    for assignment in overrides:
+        key = assignment.partition("=")[0].strip()
+        if key.split(".")[0] in SWEEP_KEYS:
+            apply_override(source, assignment, lambda loc: True)
+        else:  # a scenario key: one more fixed override, kept as the dotted key the sweep file uses
+            source.data.setdefault("set", {})
+            if not isinstance(source.data["set"], dict):
+                raise source.error(("set",), "set must be a mapping of scenario key paths to values")
+            try:
+                source.data["set"][key] = parse_value(assignment.partition("=")[2])
+            except yaml.YAMLError as exc:
+                raise ScenarioError(source.file, None, key, f"value is not valid YAML ({exc})", from_override=True) from None
+            source.overridden.append(("set", key))
+    spec = validate_model(source, SweepSpec)
+    for key, axis in spec.grid.items():
+        if isinstance(axis, (Linspace, Logspace)) and axis_values_count(axis) < 1:
+            raise source.error(("grid", key), "needs a count of at least 1")
+        if isinstance(axis, Logspace) and min(axis.logspace[:2]) <= 0:
+            raise source.error(("grid", key), "logspace endpoints must be positive")
+        if isinstance(axis, Range) and (axis.range[2] == 0 or not axis_values(axis)):
+            raise source.error(("grid", key), "range [start, stop, step] gives no values")
+        if isinstance(axis, list) and not axis:
+            raise source.error(("grid", key), "an axis needs at least one value")
+    lengths = {key: len(values) for key, values in spec.zip.items()}
+    if len(set(lengths.values())) > 1:
+        first = next(iter(lengths))
+        other = next(k for k, n in lengths.items() if n != lengths[first])
+        raise source.error(("zip", other), f"zip keys vary together: {other} has {lengths[other]} values, {first} has {lengths[first]}")
+    if any(n == 0 for n in lengths.values()):
+        raise source.error(("zip",), "zip lists need at least one value")
+    for where in ("grid", "zip"):
+        for key in getattr(spec, where):
+            if key in spec.set:
+                raise source.error((where, key), f"{key} is also in set: a key is fixed or swept, not both")
+    both = set(spec.grid) & set(spec.zip)
+    if both:
+        key = sorted(both)[0]
+        raise source.error(("zip", key), f"{key} is both a grid axis and a zip key")
+    if spec.converged.disagreement_deg is not None and spec.converged.disagreement is not None:
+        raise source.error(("converged",), "give disagreement_deg (SO3) or disagreement (Rn), not both")
+    return spec, source
+
+
+def axis_values_count(axis) -> int:
+    return axis.linspace[2] if isinstance(axis, Linspace) else axis.logspace[2]
+
+
+def base_path(spec: SweepSpec, source: Source) -> Path:
+    """The base scenario's path: relative to the sweep file."""
+    base = Path(spec.base)
+    return base if base.is_absolute() else Path(source.file).resolve().parent / base
