@@ -28,15 +28,15 @@ class _Strict(BaseModel):
 
 
 class Linspace(_Strict):
-    linspace: tuple[float, float, int]  #: start, stop (included), count
+    linspace: list[float] = Field(min_length=3, max_length=3)  #: start, stop (included), count
 
 
 class Logspace(_Strict):
-    logspace: tuple[float, float, int]  #: start, stop (both > 0, included), count: geometric
+    logspace: list[float] = Field(min_length=3, max_length=3)  #: start, stop (both > 0, included), count: geometric
 
 
 class Range(_Strict):
-    range: tuple[float, float, float]  #: start, stop (excluded), step, as Python's range
+    range: list[float] = Field(min_length=3, max_length=3)  #: start, stop (excluded), step, as Python's range
 
 
 Axis = Union[list[Any], Linspace, Logspace, Range]
@@ -83,10 +83,10 @@ def axis_values(axis) -> list:
         return list(axis)
     if isinstance(axis, Linspace):
         a, b, n = axis.linspace
-        return [float(x) for x in np.linspace(a, b, n)]
+        return [float(x) for x in np.linspace(a, b, int(n))]
     if isinstance(axis, Logspace):
         a, b, n = axis.logspace
-        return [float(x) for x in np.geomspace(a, b, n)]
+        return [float(x) for x in np.geomspace(a, b, int(n))]
     start, stop, step = axis.range
     return [float(x) for x in np.arange(start, stop, step)]
 
@@ -114,11 +114,14 @@ def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, 
             source.overridden.append(("set", key))
     spec = validate_model(source, SweepSpec)
     for key, axis in spec.grid.items():
-        if isinstance(axis, (Linspace, Logspace)) and axis_values_count(axis) < 1:
-            raise source.error(("grid", key), "needs a count of at least 1")
+        if isinstance(axis, (Linspace, Logspace)):
+            count = axis_values_count(axis)
+            if count != int(count) or count < 1 or count > 1e6:
+                raise source.error(("grid", key), f"[start, stop, count] needs a whole count from 1 to 10^6, got {count:g}")
         if isinstance(axis, Logspace) and min(axis.logspace[:2]) <= 0:
             raise source.error(("grid", key), "logspace endpoints must be positive")
-        if isinstance(axis, Range) and (axis.range[2] == 0 or not axis_values(axis)):
+        if isinstance(axis, Range) and (axis.range[2] == 0 or abs((axis.range[1] - axis.range[0]) / axis.range[2]) > 1e6
+                                        or not axis_values(axis)):
             raise source.error(("grid", key), "range [start, stop, step] gives no values")
         if isinstance(axis, list) and not axis:
             raise source.error(("grid", key), "an axis needs at least one value")

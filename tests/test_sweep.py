@@ -1,0 +1,238 @@
+"""Sweeps: expansion, validation with file:line, rows that equal solo runs, resume after a kill,
+failure rows, and the distributed path over TCP with a real scheduler and two worker processes."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from lcons.cli import app
+from lcons.scenario import ScenarioError
+from lcons.sweep import load_plan
+from lcons.sweep.members import run_members
+from lcons.trace import read_trace
+
+ROOT = Path(__file__).resolve().parent.parent
+runner = CliRunner()
+
+SWEEP = f"""\
+name: t
+base: {ROOT / 'configs' / 'obj1.yaml'}
+set: {{integrator.t_final: 0.5, output.every: 50}}
+grid:
+  controller.Kp: [1, 4]
+  controller.KD: {{linspace: [1, 3, 3]}}
+monte_carlo:
+  count: 2
+  seed: 0
+  initial: {{distribution: haar, max_angle_deg: 90}}
+"""
+
+
+def write(tmp_path, text, name="sweep.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def one_line_error(result, prefix):
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    assert result.stderr.count("\n") == 1 and result.stderr.startswith(prefix), result.stderr
+    return result.stderr.strip()
+
+
+# -- expansion ----------------------------------------------------------------------------------
+
+
+def test_expansion_counts_order_and_axis_forms(tmp_path):
+    plan = load_plan(write(tmp_path, SWEEP))
+    assert len(plan) == 2 * 3 * 2 and plan.axes == ["controller.Kp", "controller.KD"]
+    members = list(plan.members())
+    # the last grid axis varies fastest, then the Monte Carlo replicate
+    assert [(m.values["controller.Kp"], m.values["controller.KD"], m.replicate) for m in members[:4]] == \
+        [(1, 1.0, 0), (1, 1.0, 1), (1, 2.0, 0), (1, 2.0, 1)]
+    # replicate r has the same seed at every grid point (common random numbers)
+    assert {m.seed for m in members if m.replicate == 0} == {members[0].seed} and members[0].seed != members[1].seed
+    text = SWEEP.replace("controller.KD: {linspace: [1, 3, 3]}", "controller.KD: {logspace: [0.1, 10, 3]}\n  integrator.dt: {range: [0.001, 0.0035, 0.001]}")
+    plan = load_plan(write(tmp_path, text, "b.yaml"))
+    np.testing.assert_allclose([p["controller.KD"] for p in plan.points[:3]], [0.1, 0.1, 0.1])
+    np.testing.assert_allclose(sorted({p["controller.KD"] for p in plan.points}), [0.1, 1.0, 10.0])
+    np.testing.assert_allclose(sorted({p["integrator.dt"] for p in plan.points}), [0.001, 0.002, 0.003])
+    zipped = SWEEP.replace("grid:\n  controller.Kp: [1, 4]\n  controller.KD: {linspace: [1, 3, 3]}\n",
+                           "zip:\n  controller.Kp: [1, 2, 3]\n  controller.KD: [4, 5, 6]\n")
+    plan = load_plan(write(tmp_path, zipped, "z.yaml"))
+    assert [(p["controller.Kp"], p["controller.KD"]) for p in plan.points] == [(1, 4), (2, 5), (3, 6)]
+
+
+@pytest.mark.parametrize("edit, line, key, fragment", [
+    (("controller.KD: [4, 5, 6]", "controller.KD: [4, 5]"), 6, "zip.controller.KD", "controller.KD has 2 values, controller.Kp has 3"),
+    (("controller.Kp: [1, 2, 3]", "controler.Kp: [1, 2, 3]"), 5, "zip.controler.Kp", "no such key in the scenario schema"),
+    (("controller.Kp: [1, 2, 3]", "controller.Kp: [1, -2, 3]"), 5, "zip.controller.Kp",
+     "member 2 (controller.Kp = -2, controller.KD = 5): input should be greater than 0"),
+    (("count: 2", "count: 0"), 8, "monte_carlo.count", "greater than or equal to 1"),
+    (("seed: 0", "seed: 0\n  colour: red"), 10, "monte_carlo.colour", "unknown key"),
+])
+def test_bad_sweeps_are_one_line_with_the_sweep_files_line(tmp_path, edit, line, key, fragment):
+    zipped = SWEEP.replace("grid:\n  controller.Kp: [1, 4]\n  controller.KD: {linspace: [1, 3, 3]}\n",
+                           "zip:\n  controller.Kp: [1, 2, 3]\n  controller.KD: [4, 5, 6]\n")
+    old, new = edit
+    assert old in zipped
+    path = write(tmp_path, zipped.replace(old, new))
+    for command in (["validate", path], ["sweep", path, "-o", tmp_path / "out"]):
+        err = one_line_error(invoke(*command), f"{path}:{line}: {key}: ")
+        assert fragment in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_validate_and_dry_run_show_members_and_axes(tmp_path):
+    path = write(tmp_path, SWEEP)
+    result = invoke("validate", path)
+    assert result.exit_code == 0, result.stderr
+    assert "12 members (6 grid points x 2 Monte Carlo)" in result.stdout and "grid controller.KD  3 values: [1, 2, 3]" in result.stdout
+    dry = invoke("sweep", path, "--dry-run")
+    lines = dry.stdout.splitlines()
+    assert lines[0].split("\t") == ["member", "uid", "controller.Kp", "controller.KD", "seed"] and len(lines) == 13
+    assert len({line.split("\t")[1] for line in lines[1:]}) == 12  # every member is its own scenario
+
+
+# -- running --------------------------------------------------------------------------------------
+
+
+def test_a_sweep_row_equals_lcons_run_of_its_resolved_scenario(tmp_path):
+    path = write(tmp_path, SWEEP.replace("count: 2", "count: 1").replace("name: t", "name: t\nkeep_traces: true"))
+    out = tmp_path / "out"
+    result = invoke("sweep", path, "-o", out, "--workers", "2")
+    assert result.exit_code == 0, result.stderr
+    assert "6 of 6 members have rows (0 before this run): 6 completed" in result.stdout
+    table = pd.read_parquet(out / "results").sort_values("member").reset_index(drop=True)
+    assert table["member"].tolist() == list(range(6)) and table["uid"].is_unique
+    assert {"controller.Kp", "controller.KD", "seed", "status", "converged", "final_disagreement_deg", "settle_time_s",
+            "initial_spread_deg", "lyapunov_initial", "lyapunov_final", "certified", "certificate_value", "tau_L",
+            "max_constraint", "rhs_evaluations", "wall_time_s"} <= set(table.columns)
+    row = table.iloc[4]
+    kept = out / "traces" / "member-0000004" / "trace.h5"
+    config = read_trace(kept).attrs["config"]
+    solo = write(tmp_path, config, "member4.yaml")
+    assert invoke("run", solo, "-o", tmp_path / "solo").exit_code == 0
+    trace = read_trace(tmp_path / "solo" / "trace.h5")
+    assert trace.attrs["backend"] == row["backend"]
+    d = trace["metrics/disagreement"]
+    assert np.rad2deg(d[-1]) == row["final_disagreement_deg"] and np.rad2deg(d[0]) == row["initial_spread_deg"]
+    assert trace["metrics/lyapunov"][-1] == row["lyapunov_final"] and np.max(trace["metrics/constraint"]) == row["max_constraint"]
+    assert invoke("check", tmp_path / "solo" / "trace.h5", kept, "--rtol", "0", "--atol", "0").exit_code == 0
+
+
+def test_failed_and_diverged_members_are_rows(tmp_path, monkeypatch):
+    text = SWEEP.replace("controller.KD: {linspace: [1, 3, 3]}", "controller.KD: [2, 10000]").replace("count: 2", "count: 1")
+    text = text.replace("{integrator.t_final: 0.5, output.every: 50}", "{integrator.t_final: 5, output.every: 1, integrator.dt: 0.05}")
+    plan = load_plan(write(tmp_path, text))
+    rows = run_members(plan, [0, 1])  # KD = 2 and KD = 10^4: RK4 at 50 ms is unstable there
+    assert rows[0]["status"] == "completed" and rows[1]["status"] == "diverged" and not rows[1]["converged"]
+    import lcons.sweep.members as members
+
+    def boom(problem, **kw):
+        raise RuntimeError("the disk caught fire")
+
+    monkeypatch.setattr(members, "simulate", boom)
+    row = run_members(plan, [1])[0]
+    assert row["status"] == "failed" and row["message"].startswith("RuntimeError: the disk caught fire (")
+    assert row["uid"] and row["member"] == 1
+
+
+def test_a_non_empty_directory_needs_resume_or_overwrite_and_a_changed_sweep_is_refused(tmp_path):
+    path = write(tmp_path, SWEEP.replace("count: 2", "count: 1"))
+    out = tmp_path / "out"
+    assert invoke("sweep", path, "-o", out, "--workers", "1").exit_code == 0
+    one_line_error(invoke("sweep", path, "-o", out), f"{out}: not empty (a sweep was run here); pass --resume")
+    resumed = invoke("sweep", path, "-o", out, "--resume")
+    assert resumed.exit_code == 0 and "6 of 6 members have rows (6 before this run)" in resumed.stdout
+    changed = write(tmp_path, SWEEP.replace("count: 2", "count: 1").replace("[1, 4]", "[1, 5]"), "changed.yaml")
+    err = one_line_error(invoke("sweep", changed, "-o", out, "--resume"), f"{out}: the sweep changed since it was run: member 3")
+    assert "pass --overwrite" in err
+    assert invoke("sweep", changed, "-o", out, "--overwrite", "--workers", "1").exit_code == 0
+    assert pd.read_parquet(out / "results")["controller.Kp"].max() == 5
+
+
+def test_a_killed_sweep_resumes_without_recomputing_and_ends_with_every_row_once(tmp_path):
+    path = write(tmp_path, SWEEP.replace("count: 2", "count: 6").replace("integrator.t_final: 0.5", "integrator.t_final: 1.0"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out), "--workers", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "results").glob("part-*.parquet")) if (out / "results").exists() else True:
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, with no chance to tidy up
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    before = {p.name: p.read_bytes() for p in (out / "results").glob("part-*.parquet")}
+    finished = len(pd.concat([pd.read_parquet(out / "results" / name) for name in before]))
+    assert 0 < finished < 36
+    result = invoke("sweep", path, "-o", out, "--resume", "--workers", "2")
+    assert result.exit_code == 0, result.stderr
+    assert f"36 of 36 members have rows ({finished} before this run)" in result.stdout
+    after = {p.name: p.read_bytes() for p in (out / "results").glob("part-*.parquet")}
+    assert all(after[name] == data for name, data in before.items())  # finished parts untouched
+    table = pd.read_parquet(out / "results")
+    assert sorted(table["member"]) == list(range(36))  # every row exactly once
+    assert not list((out / "results").glob(".*")) and not (out / ".sweep.lock").exists()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_sweep_through_a_real_scheduler_and_two_workers(tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    procs = [subprocess.Popen(dask + ["--host", "127.0.0.1", "--port", str(port), "--dashboard-address", ":0"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(2):
+            procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                                           "--nworkers", "1", "--no-nanny", "--dashboard-address", ":0"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=60)
+        path = write(tmp_path, SWEEP)
+        out = tmp_path / "out"
+        result = invoke("sweep", path, "-o", out, "--scheduler", address)
+        assert result.exit_code == 0, result.stderr
+        assert "on 2 workers" in result.stderr
+        table = pd.read_parquet(out / "results")
+        assert sorted(table["member"]) == list(range(12)) and set(table["status"]) == {"completed"}
+        local = tmp_path / "local"
+        assert invoke("sweep", path, "-o", local, "--workers", "1").exit_code == 0
+        ours = table.sort_values("member").reset_index(drop=True)
+        theirs = pd.read_parquet(local / "results").sort_values("member").reset_index(drop=True)
+        for column in ("uid", "final_disagreement_deg", "lyapunov_final", "settle_time_s", "certified"):
+            pd.testing.assert_series_equal(ours[column], theirs[column])  # same numbers wherever they ran
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
