@@ -306,7 +306,7 @@ def check(
 
 @app.command()
 def plot(
-    traces: List[Path] = typer.Argument(None, help="Traces to plot [default: the newest under results/]."),
+    traces: List[Path] = typer.Argument(None, help="Traces, or sweep directories, to plot [default: the newest trace under results/]."),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Directory for the figures [default: beside each trace]."),
     fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
 ) -> None:
@@ -321,6 +321,12 @@ def plot(
             _fail("results/: no trace.h5 to plot; run a scenario first or name a trace")
         traces = [found[-1]]
     for path in traces:
+        if path.is_dir() and (path / "sweep.yaml").is_file():
+            from .plot.sweep import plot_sweep
+
+            for written in plot_sweep(path, output, fmt):
+                typer.echo(str(written))
+            continue
         trace = _read(path)
         out_dir = output if output is not None else path.parent
         if output is not None and len(traces) > 1:

@@ -236,3 +236,30 @@ def test_a_sweep_through_a_real_scheduler_and_two_workers(tmp_path):
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+# -- figures ---------------------------------------------------------------------------------------
+
+
+def test_wilson_interval_known_values():
+    from lcons.plot.sweep import wilson_interval
+
+    lo, hi = wilson_interval([0, 5, 10], [10, 10, 10])
+    # Wilson 95 % intervals (z = 1.96): 0/10 -> [0, 0.27753], 5/10 -> [0.23659, 0.76341], 10/10 -> [0.72247, 1]
+    np.testing.assert_allclose(lo, [0.0, 0.23659309, 0.72246720], atol=1e-8)
+    np.testing.assert_allclose(hi, [0.27753280, 0.76340691, 1.0], atol=1e-8)
+
+
+def test_plot_a_sweep_directory(tmp_path):
+    one_axis = SWEEP.replace("  controller.KD: {linspace: [1, 3, 3]}\n", "")
+    out = tmp_path / "mc"
+    assert invoke("sweep", write(tmp_path, one_axis), "-o", out, "--workers", "1").exit_code == 0
+    result = invoke("plot", out)
+    assert result.exit_code == 0, result.stderr
+    assert sorted(p.name for p in out.glob("*.png")) == ["sweep-controller.Kp.png", "sweep-initial-spread.png"]
+    grid = SWEEP.replace("monte_carlo:\n  count: 2\n  seed: 0\n  initial: {distribution: haar, max_angle_deg: 90}\n", "")
+    out = tmp_path / "grid"
+    assert invoke("sweep", write(tmp_path, grid, "grid.yaml"), "-o", out, "--workers", "1").exit_code == 0
+    result = invoke("plot", out, "--format", "pdf")
+    assert result.exit_code == 0, result.stderr
+    assert [p.name for p in out.glob("*.pdf")] == ["sweep-controller.Kp-controller.KD.pdf"]

@@ -152,4 +152,4 @@ def axis_values_count(axis) -> int:
 def base_path(spec: SweepSpec, source: Source) -> Path:
     """The base scenario's path: relative to the sweep file."""
     base = Path(spec.base)
-    return base if base.is_absolute() else Path(source.file).resolve().parent / base
+    return (base if base.is_absolute() else Path(source.file).resolve().parent / base).resolve()

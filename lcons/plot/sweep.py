@@ -1,0 +1,130 @@
+"""Figures of a sweep's result table: a metric against one swept axis, a heatmap over two, and, for
+Monte Carlo sweeps, the fraction converged and the fraction certified against the initial spread
+(the measured region of convergence next to the paper's certificate), with Wilson 95 % intervals.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import yaml  # noqa: E402
+
+from .figures import STYLE  # noqa: E402
+
+Z95 = 1.959963984540054
+
+
+def wilson_interval(successes, trials, z: float = Z95) -> tuple[np.ndarray, np.ndarray]:
+    """Wilson score interval of a binomial proportion (exact-coverage-like even at 0 and n)."""
+    k, n = np.asarray(successes, dtype=float), np.asarray(trials, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = k / n
+        denom = 1 + z**2 / n
+        centre = (p + z**2 / (2 * n)) / denom
+        half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
+    return np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
+
+
+def read_sweep_results(directory: Path) -> tuple[pd.DataFrame, dict]:
+    """The result table (one row per member, by member) and the recorded sweep."""
+    record = yaml.safe_load((directory / "sweep.yaml").read_text())
+    table = pd.read_parquet(directory / "results").sort_values("member").reset_index(drop=True)
+    return table, record
+
+
+def _axes(record: dict) -> list[str]:
+    sweep = record["sweep"]
+    return list(sweep.get("grid", {})) + list(sweep.get("zip", {}))
+
+
+def _fractions(groups) -> pd.DataFrame:
+    out = groups.agg(n=("converged", "size"), converged=("converged", "sum"), certified=("certified", "sum"))
+    out["p_converged"] = out["converged"] / out["n"]
+    out["p_certified"] = out["certified"] / out["n"]
+    return out
+
+
+def _fraction_panel(ax, x, frame: pd.DataFrame, xlabel: str):
+    for column, label, style in (("converged", "converged", "o-"), ("certified", "certified (in $S^k$)", "s--")):
+        lo, hi = wilson_interval(frame[column], frame["n"])
+        p = frame[column] / frame["n"]
+        ax.errorbar(x, p, yerr=[np.maximum(p - lo, 0), np.maximum(hi - p, 0)], fmt=style, ms=3, capsize=2, label=label)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of members")
+    ax.legend(loc="best")
+
+
+def axis_figure(table: pd.DataFrame, axis: str, monte_carlo: bool):
+    """One swept axis: fractions (Monte Carlo) or settle time and final disagreement against it."""
+    fig, ax = plt.subplots(figsize=(3.5, 2.6), layout="constrained")
+    if monte_carlo:
+        frame = _fractions(table.groupby(axis))
+        _fraction_panel(ax, frame.index.to_numpy(dtype=float), frame, axis)
+        ax.set_title(f"{len(table)} members, {int(frame['n'].iloc[0])} per point; 95 % Wilson intervals")
+    else:
+        frame = table.sort_values(axis)
+        ax.plot(frame[axis], frame["settle_time_s"], "o-", ms=3)
+        ax.set_xlabel(axis)
+        ax.set_ylabel("settle time [s]")
+        ax.set_title("settle time (missing: never settled)")
+    return fig
+
+
+def heatmap_figure(table: pd.DataFrame, x: str, y: str, monte_carlo: bool):
+    """Two swept axes: median settle time (or the fraction converged, for Monte Carlo) over the grid."""
+    value = "converged" if monte_carlo else "settle_time_s"
+    grid = table.groupby([y, x])[value].agg("mean" if monte_carlo else "median").unstack(x)
+    fig, ax = plt.subplots(figsize=(3.5, 2.8), layout="constrained")
+    mesh = ax.imshow(grid.to_numpy(dtype=float), origin="lower", aspect="auto", cmap="viridis")
+    ax.set_xticks(range(len(grid.columns)), [f"{v:g}" for v in grid.columns], rotation=45)
+    ax.set_yticks(range(len(grid.index)), [f"{v:g}" for v in grid.index])
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    fig.colorbar(mesh, ax=ax, label="fraction converged" if monte_carlo else "median settle time [s]")
+    ax.set_title("blank: never settled" if not monte_carlo else f"{len(table)} members")
+    return fig
+
+
+def spread_figure(table: pd.DataFrame, bins: int = 12):
+    """Monte Carlo: fractions converged and certified against the measured initial spread."""
+    ok = table[np.isfinite(table["initial_spread_deg"])]
+    edges = np.linspace(0, float(ok["initial_spread_deg"].max()) * (1 + 1e-9), bins + 1)
+    which = np.clip(np.digitize(ok["initial_spread_deg"], edges) - 1, 0, bins - 1)
+    frame = _fractions(ok.assign(bin=which).groupby("bin"))
+    centres = 0.5 * (edges[:-1] + edges[1:])[frame.index.to_numpy()]
+    fig, ax = plt.subplots(figsize=(3.5, 2.6), layout="constrained")
+    _fraction_panel(ax, centres, frame, "initial spread: max edge distance [deg]")
+    ax.set_title("region of convergence against the certificate")
+    return fig
+
+
+def plot_sweep(directory: Path, out_dir: Path | None = None, fmt: str = "png") -> list[Path]:
+    """Every figure the sweep's axes call for, written beside its results (or into ``out_dir``)."""
+    table, record = read_sweep_results(directory)
+    out_dir = directory if out_dir is None else out_dir
+    out_dir.mkdir(parents=True, exist_ok=True)
+    monte_carlo = record["sweep"].get("monte_carlo") is not None
+    axes = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1]
+    written = []
+    with plt.rc_context(STYLE):
+        figures = {}
+        if len(axes) == 1:
+            figures["sweep-" + axes[0]] = axis_figure(table, axes[0], monte_carlo)
+        elif len(axes) >= 2:
+            figures[f"sweep-{axes[0]}-{axes[1]}"] = heatmap_figure(table, axes[1], axes[0], monte_carlo)
+        if monte_carlo:
+            figures["sweep-initial-spread"] = spread_figure(table)
+        for name, fig in figures.items():
+            path = out_dir / f"{name}.{fmt}"
+            fig.savefig(path, format=fmt)
+            plt.close(fig)
+            written.append(path)
+    return written
