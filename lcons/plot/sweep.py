@@ -84,6 +84,7 @@ def heatmap_figure(table: pd.DataFrame, x: str, y: str, monte_carlo: bool):
     grid = table.groupby([y, x])[value].agg("mean" if monte_carlo else "median").unstack(x)
     fig, ax = plt.subplots(figsize=(3.5, 2.8), layout="constrained")
     mesh = ax.imshow(grid.to_numpy(dtype=float), origin="lower", aspect="auto", cmap="viridis")
+    ax.grid(False)
     ax.set_xticks(range(len(grid.columns)), [f"{v:g}" for v in grid.columns], rotation=45)
     ax.set_yticks(range(len(grid.index)), [f"{v:g}" for v in grid.index])
     ax.set_xlabel(x)
