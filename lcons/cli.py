@@ -66,13 +66,19 @@ def run(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing trace.h5 in the output directory."),
 ) -> None:
     """Run a scenario and write its HDF5 trace."""
+    from .interrupts import stop_handlers
+
+    with stop_handlers():  # SIGTERM and SIGHUP stop the run as Ctrl-C does
+        _run(config, output, overrides, overwrite)
+
+
+def _run(config: Path, output: Optional[Path], overrides: list[str], overwrite: bool) -> None:
     import signal
 
-    from .interrupts import install_stop_handlers, signal_of
+    from .interrupts import signal_of
     from .runner import default_output_dir, run as run_scenario
     from .trace import OutputConflict, TraceWriteError
 
-    install_stop_handlers()
     built = _load(config, overrides)
     out_dir = output if output is not None else default_output_dir(built)
     target = out_dir / "trace.h5"
@@ -106,6 +112,9 @@ def run(
               128 + signum)
     for line in summary.lines():
         typer.echo(line)
+    if summary.stopped_by is not None:  # the signal came while the finished trace was being saved
+        typer.echo(f"{target}: stopped ({summary.stopped_by}) after the trace was written", err=True)
+        raise typer.Exit(128 + signal.Signals[summary.stopped_by])
     if summary.status == "diverged":
         raise typer.Exit(EXIT_FAILED)
     if summary.status == "interrupted":
@@ -190,13 +199,18 @@ def sweep(
     dry_run: bool = typer.Option(False, "--dry-run", help="List the members and exit."),
 ) -> None:
     """Run every member of a sweep on Dask; one Parquet row per member in DIR/results/."""
+    from .interrupts import stop_handlers
+
+    with stop_handlers():
+        _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run)
+
+
+def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run) -> None:
     import signal
 
-    from .interrupts import install_stop_handlers
     from .sweep.engine import run_sweep
     from .sweep.results import SweepDirectory, SweepDirectoryError
 
-    install_stop_handlers()
     if resume and overwrite:
         _fail("--resume and --overwrite: choose one")
     plan = _load_plan(config, overrides)

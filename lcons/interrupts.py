@@ -1,9 +1,12 @@
 """Signals as exceptions, and blocks of code they must not break into.
 
-``lcons run`` maps SIGTERM and SIGHUP to :class:`Terminated` (a ``KeyboardInterrupt``, so a run
-stops as on Ctrl-C and keeps its trace, marked ``interrupted``). :func:`deferred` holds every
-Python-level signal handler back until the end of a block: the trace writer wraps its HDF5 calls
-in it, because an exception raised inside HDF5's I/O callbacks would leave the file half-written.
+:func:`stop_handlers` (what ``lcons run`` and ``lcons sweep`` use) routes SIGINT, SIGTERM and
+SIGHUP through one gate: outside a :func:`deferred` block they raise at once (``KeyboardInterrupt``,
+or :class:`Terminated`, a ``KeyboardInterrupt`` too, so a run stops as on Ctrl-C and keeps its
+trace); inside one they are held and raised when the outermost block ends. The trace writer wraps
+its HDF5 calls in :func:`deferred`: an exception raised inside HDF5's I/O callbacks would leave
+the file half-written. The gate is installed once and blocks only count, so no handler is ever
+swapped while a signal can arrive.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-#: signals lcons stops on; SIGINT keeps Python's own handler (KeyboardInterrupt)
+#: the signals lcons stops on
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
@@ -30,35 +33,60 @@ def signal_of(exc: BaseException) -> int:
     return exc.signum if isinstance(exc, Terminated) else signal.SIGINT
 
 
-def _raise_terminated(signum, frame):
+_state = {"depth": 0, "pending": None}
+
+
+def _raise_for(signum: int) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise Terminated(signum)
 
 
-def install_stop_handlers() -> None:
-    """SIGTERM and SIGHUP raise :class:`Terminated` (main thread only; a no-op elsewhere)."""
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGHUP):
-            signal.signal(sig, _raise_terminated)
+def _gate(signum, frame) -> None:
+    if _state["depth"] > 0:
+        if _state["pending"] is None:
+            _state["pending"] = signum
+        return
+    _raise_for(signum)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 @contextmanager
-def deferred() -> Iterator[None]:
-    """Run the block with Python-level stop handlers held back; call the first one that fired after it."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # handlers run in the main thread only: nothing can break into this one
+def stop_handlers() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP through the gate for the block's duration (main thread only)."""
+    if not _main_thread():
+        yield
         return
-    pending: list[tuple[int, object]] = []
-    saved = {}
+    saved = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
     for sig in STOP_SIGNALS:
-        handler = signal.getsignal(sig)
-        if callable(handler):
-            saved[sig] = handler
-            signal.signal(sig, lambda signum, frame: pending.append((signum, frame)))
+        signal.signal(sig, _gate)
     try:
         yield
     finally:
         for sig, handler in saved.items():
             signal.signal(sig, handler)
-        if pending:
-            signum, frame = pending[0]
-            saved[signum](signum, frame)
+
+
+@contextmanager
+def deferred() -> Iterator[None]:
+    """Hold stop signals that arrive during the block; raise the first one when the outermost block ends.
+
+    Without :func:`stop_handlers`, Python's default SIGINT handler is replaced by the gate, which
+    behaves the same outside these blocks; a handler of the caller's own is left alone.
+    """
+    if not _main_thread():
+        yield  # handlers run in the main thread only: nothing can break into this one
+        return
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _gate)
+    _state["depth"] += 1
+    try:
+        yield
+    finally:
+        _state["depth"] -= 1
+        if _state["depth"] == 0 and _state["pending"] is not None:
+            signum, _state["pending"] = _state["pending"], None
+            _raise_for(signum)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import platform
+import signal
 import socket
 import subprocess
 from collections.abc import Callable
@@ -18,6 +19,7 @@ import numpy as np
 
 from . import __version__
 from .groups.so3 import SO3Group
+from .interrupts import deferred, signal_of
 from .objectives import ConsensusLaw
 from .scenario import BuiltScenario
 from .simulate import SimulationResult, simulate, trace_coordinates, trace_units
@@ -65,6 +67,7 @@ class RunSummary:
     backend: str = "numpy"  #: "compiled" or "numpy"
     interrupt_signal: str | None = None  #: "SIGINT", "SIGTERM", ... when status is interrupted
     kernel_load_s: float = 0.0  #: loading (or compiling) the compiled kernels, outside wall_time_s
+    stopped_by: str | None = None  #: a stop signal that came while the finished trace was saved
 
     def lines(self) -> list[str]:
         if self.angular:
@@ -134,13 +137,20 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
     law = built.problem.law
     started = _utc_now()
     writer = TraceWriter(out_dir / "trace.h5", trace_units(law), trace_coordinates(law), overwrite=overwrite)
+    stopped_by = None
     with writer:
         result = simulate(built.problem, on_record=on_record, recorder=writer, notify=notify)
-        if len(result["time"]):
-            path = writer.finish(run_record(built, result, started, _utc_now(), scenario_file))
-        else:  # diverged evaluating the initial state: a trace without records would be no trace
-            writer.abort()
-            path = None
+        try:
+            with deferred():  # a finished run is saved whole: a stop signal now waits for the trace
+                if len(result["time"]):
+                    path = writer.finish(run_record(built, result, started, _utc_now(), scenario_file))
+                else:  # diverged evaluating the initial state: a trace without records would be no trace
+                    writer.abort()
+                    path = None
+        except KeyboardInterrupt as exc:
+            if not writer.placed:
+                raise
+            stopped_by = signal.Signals(signal_of(exc)).name
     d = result["metrics/disagreement"]
     return RunSummary(
         status=result.status,
@@ -153,6 +163,7 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
         backend=str(result.attrs.get("backend", "numpy")),
         interrupt_signal=result.attrs.get("interrupt_signal"),
         kernel_load_s=float(result.attrs.get("kernel_load_s", 0.0)),
+        stopped_by=stopped_by,
     )
 
 

@@ -169,7 +169,7 @@ def _check_initial_state(law: ConsensusLaw, state: State) -> None:
 
 #: ``backend: auto`` runs numpy when the numpy integration is estimated to take less than this (s):
 #: loading the compiled kernels costs about 0.6 s per process (importing numba and the kernels,
-#: reading numba's cache), more than they save on so short a run (docs/benchmarks.md, "Small runs")
+#: reading numba's cache), more than they save on so short a run (measured: docs/decisions.md)
 SMALL_RUN_S = 0.5
 
 
@@ -189,8 +189,9 @@ def numpy_seconds_estimate(problem: Problem, state: State) -> float:
     The per-stage cost is the smallest measured (objective I; II and III cost 2-3x more). Fixed
     steps count their evaluations exactly; an adaptive run is extrapolated from a numpy pilot of
     its first ``PILOT_STEPS`` steps (counted, not timed, so the choice is the same every run),
-    whose steps are shorter than the later ones. Both err towards the compiled path, which never
-    costs more than its loading.
+    whose steps are usually shorter than the later ones (measured within 0.5-2.5x of the truth on
+    the shipped configs). A wrong guess costs at most the kernels' loading (~0.6 s) one way, or a
+    run that was short anyway the other.
     """
     law, tableau = problem.law, get_tableau(problem.method)
     per_stage = 1e-4 + 1e-6 * law.agents.n
@@ -216,7 +217,7 @@ def numpy_seconds_estimate(problem: Problem, state: State) -> float:
 
 def choose_backend(problem: Problem, state: State) -> tuple[str, str]:
     """The backend ``problem`` runs on, and why when ``auto`` took numpy for a short run."""
-    if problem.backend == "auto":
+    if problem.backend == "auto" and isinstance(problem.law.group, SO3Group):  # elsewhere numpy is the only path
         estimate = numpy_seconds_estimate(problem, state)
         if estimate < SMALL_RUN_S:
             return "numpy", f"auto: a short run (about {estimate:.2g} s on numpy, less than loading the compiled kernels)"

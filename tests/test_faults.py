@@ -5,7 +5,9 @@ compilation, so timings are a few seconds at most) and checks what a user sees: 
 exactly one line on stderr and no traceback, and what is left in the output directory.
 """
 
+import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -190,9 +192,12 @@ def test_output_directory_removed_mid_run(tmp_path, procs):
     out = tmp_path / "out"
     procs.append(proc := start(scenario(tmp_path, 8.0), out))
     wait_for_partial(proc, out)
-    for p in out.iterdir():
-        p.unlink()
-    out.rmdir()
+    for _ in range(100):  # the run's lock file may come and go meanwhile
+        shutil.rmtree(out, ignore_errors=True)
+        if not out.exists():
+            break
+        time.sleep(0.01)
+    assert not out.exists()
     code, stdout, err = finish(proc)
     assert code == 1, err
     assert one_line(err) == f"{out / 'trace.h5'}: cannot write the trace: No such file or directory"
@@ -215,3 +220,25 @@ def test_ctrl_c_before_the_first_record_leaves_nothing(tmp_path, monkeypatch):
     assert result.exit_code == 130
     assert one_line(result.stderr) == f"{out / 'trace.h5'}: interrupted (SIGINT) before the first record; nothing written"
     assert not out.exists()
+
+
+def test_a_stop_signal_while_a_finished_run_is_saved_keeps_the_trace(tmp_path, procs):
+    """SIGTERM while the run record is being written (here: a slow git) must not lose the run."""
+    bin_dir, marker = tmp_path / "bin", tmp_path / "in-git"
+    bin_dir.mkdir()
+    (bin_dir / "git").write_text(f"#!/bin/sh\ntouch {marker}\nsleep 2\nexit 1\n")
+    (bin_dir / "git").chmod(0o755)
+    env = dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}")
+    out = tmp_path / "out"
+    procs.append(proc := start(scenario(tmp_path, 0.2), out, env=env))
+    deadline = time.monotonic() + WAIT_S
+    while not marker.exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)
+    code, stdout, err = finish(proc)
+    assert code == 128 + signal.SIGTERM
+    assert "completed: reached t = 0.2 s" in stdout
+    assert one_line(err) == f"{out / 'trace.h5'}: stopped (SIGTERM) after the trace was written"
+    assert read_trace(out / "trace.h5").attrs["status"] == "completed"
+    assert sorted(p.name for p in out.iterdir()) == ["trace.h5"]

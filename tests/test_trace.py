@@ -204,6 +204,8 @@ def test_sink_serves_unwritten_bytes_back_and_zeros_for_gaps(tmp_path):
     sink.write(b"Z")
     sink.seek(0)
     assert sink.read(11) == b"abcdXY\0\0\0\0Z"
+    sink.seek(8)
+    assert sink.read(6) == b"\0\0Z\0\0\0"  # past the end: zeros, as HDF5's own driver reads
     assert sink.seek(0, os.SEEK_END) == 11 and (tmp_path / "f").read_bytes() == b"abcdef"
     os.close(fd)
 
@@ -290,3 +292,50 @@ def test_xarray_opens_every_group_with_coordinates_and_units(tmp_path, objective
     with xr.open_dataset(path, engine="h5netcdf", group="graph") as ds:
         assert list(ds["end"].values) == ["receiver", "sender"]
         np.testing.assert_array_equal(ds["edges"].values, trace["graph/edges"])
+
+
+def test_a_malformed_layout_version_is_refused(tmp_path, rng):
+    path = finished_trace(tmp_path / "t.h5", rng)
+    for bad in ("two", 2.7, np.array([2, 2])):
+        with h5py.File(path, "a") as f:
+            f.attrs["layout_version"] = bad
+        with pytest.raises(TraceFormatError, match="root attribute 'layout_version' is not a whole number"):
+            read_trace(path)
+
+
+def test_output_names_are_not_glob_patterns(tmp_path):
+    path = tmp_path / "run[1].h5"
+    dead = tmp_path / ".run[1].h5.partial-host-1-abc"
+    dead.write_bytes(b"x")
+    live = tmp_path / ".run[1].h5.partial-host-2-def"
+    live.write_bytes(b"y")
+    fd = os.open(live, os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        with pytest.raises(OutputConflict, match="another run is writing it"):
+            TraceWriter(path, {"time": "s"})
+        assert not dead.exists() and live.exists()
+    finally:
+        os.close(fd)
+
+
+def test_deferred_holds_signals_until_the_outermost_block_ends():
+    import signal as sig
+
+    from lcons.interrupts import Terminated, deferred, stop_handlers
+
+    with stop_handlers():
+        reached = []
+        with pytest.raises(Terminated) as caught:
+            with deferred():
+                with deferred():
+                    os.kill(os.getpid(), sig.SIGTERM)
+                    os.kill(os.getpid(), sig.SIGINT)  # only the first signal is raised
+                    reached.append("inner")
+                reached.append("outer")
+        assert reached == ["inner", "outer"] and caught.value.signum == sig.SIGTERM
+        with pytest.raises(KeyboardInterrupt):  # outside a block a signal raises at once again
+            os.kill(os.getpid(), sig.SIGINT)
+            for _ in range(1000):
+                pass
+    assert sig.getsignal(sig.SIGTERM) is not None and sig.getsignal(sig.SIGINT) is not None

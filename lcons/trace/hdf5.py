@@ -10,6 +10,8 @@ a ``units`` attribute. :func:`read_trace` refuses files that are not lcons trace
 
 from __future__ import annotations
 
+import errno
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,7 +19,8 @@ import h5py
 import numpy as np
 
 from ..interrupts import deferred
-from .layout import COORDINATE_DESCRIPTIONS, COORDINATE_LABELS, LAYOUT_VERSION, TraceFormatError, check_trace, dimensions
+from .layout import (COORDINATE_DESCRIPTIONS, COORDINATE_LABELS, LAYOUT_VERSION, TraceFormatError, check_trace, dimensions,
+                     layout_version)
 from .placement import Claim
 from .sink import FileSink
 
@@ -58,6 +61,7 @@ class TraceWriter:
         self._buffered_bytes = 0
         self.n_records = 0
         self._file: h5py.File | None = None
+        self.placed = False  #: whether finish() put the complete file at ``path``
         self.claim = Claim(self.path, overwrite)
         self.sink = FileSink(self.claim.fd)
         try:
@@ -74,6 +78,9 @@ class TraceWriter:
         return self.claim.partial
 
     def _check(self) -> None:
+        if self.sink.error is None and os.fstat(self.claim.fd).st_nlink == 0:
+            # the partial file was removed (with its directory, say): writing on is writing nowhere
+            self.sink.error = FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT))
         if self.sink.error is not None:
             raise TraceWriteError(self.path, self.sink.error)
 
@@ -148,7 +155,9 @@ class TraceWriter:
             self._check()
             self.sink.sync()
             self._check()
-            return self.claim.place()
+            path = self.claim.place()
+            self.placed = True
+            return path
         except BaseException:
             self.abort()
             raise
@@ -289,5 +298,5 @@ def read_trace(path: str | Path) -> Trace:
 
         f.visititems(visit)
         attrs = {k: _attr(v) for k, v in f.attrs.items()}
-        version = check_trace(f, path)
+        version = layout_version(f)
     return Trace(path=path, datasets=datasets, units=units, attrs=attrs, coordinates=coordinates, layout_version=version)

@@ -9,6 +9,7 @@ names every dimension and gives every group its own coordinate variables, so net
 from __future__ import annotations
 
 import h5py
+import numpy as np
 
 #: written as the root attribute ``layout_version``
 LAYOUT_VERSION = 2
@@ -86,9 +87,13 @@ def _text(value) -> str | None:
 
 
 def layout_version(f: h5py.File) -> int | None:
-    """The file's layout version (1 for traces written before the attribute), None if not a trace."""
+    """The file's layout version (1 for traces written before the attribute), None if not a trace
+    or not a whole number."""
     if "layout_version" in f.attrs:
-        return int(f.attrs["layout_version"])
+        value = f.attrs["layout_version"]
+        if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+            return int(value)
+        return None
     return 1 if "lcons_version" in f.attrs else None
 
 
@@ -105,6 +110,8 @@ def check_trace(f: h5py.File, path) -> int:
         shown = ", ".join(missing[:4]) + (f" and {len(missing) - 4} more" if len(missing) > 4 else "")
         raise TraceFormatError(path, f"not an lcons trace: it has no {shown}")
     version = layout_version(f)
+    if version is None:
+        raise TraceFormatError(path, f"root attribute 'layout_version' is not a whole number (got {f.attrs['layout_version']!r})")
     if version not in READABLE_LAYOUTS:
         if isinstance(version, int) and version > max(READABLE_LAYOUTS):
             raise TraceFormatError(path, f"trace layout {version} is newer than this lcons "

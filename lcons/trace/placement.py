@@ -57,10 +57,26 @@ def same_file(fd: int, path: Path) -> bool:
     return (st.st_dev, st.st_ino) == (fs.st_dev, fs.st_ino)
 
 
-def _flock_within(fd: int, deadline: float) -> bool:
+#: errors of a file system without file locks (Lustre mounted noflock, some FUSE file systems)
+_NO_LOCKS = (errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOLCK, errno.EINVAL)
+
+
+def _lock_now(fd: int, path: Path) -> None:
+    """flock LOCK_EX | LOCK_NB; BlockingIOError if held; a clear OSError where locks do not exist."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise
+    except OSError as exc:
+        if exc.errno in _NO_LOCKS:
+            raise OSError(exc.errno, f"file locks are not supported where {path.parent} is ({exc.strerror})") from None
+        raise
+
+
+def _flock_within(fd: int, path: Path, deadline: float) -> bool:
     while True:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            _lock_now(fd, path)
             return True
         except BlockingIOError:
             if time.monotonic() > deadline:
@@ -75,7 +91,12 @@ def directory_lock(path: Path) -> Iterator[None]:
     deadline = time.monotonic() + LOCK_TIMEOUT_S
     while True:
         fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        if not _flock_within(fd, deadline):
+        try:
+            locked = _flock_within(fd, lock, deadline)
+        except BaseException:
+            os.close(fd)
+            raise
+        if not locked:
             os.close(fd)
             raise OutputConflict(path, f"{lock} has been held by another process for {LOCK_TIMEOUT_S:g} s", lock)
         if same_file(fd, lock):  # its last holder may have removed it while we waited
@@ -120,7 +141,8 @@ def _is_stale(candidate: Path) -> bool:
 def remove_stale_partials(path: Path) -> list[Path]:
     """Remove the partial files of dead runs for ``path``; return the live runs' partial files."""
     live = []
-    for candidate in sorted(path.parent.glob(partial_prefix(path) + "*")):
+    prefix = partial_prefix(path)  # not a glob pattern: the name may hold [ ] * ?
+    for candidate in sorted(p for p in path.parent.iterdir() if p.name.startswith(prefix)):
         if not _is_stale(candidate):
             live.append(candidate)
     return live
@@ -144,7 +166,12 @@ class Claim:
                     raise OutputConflict(self.path, f"another run is writing it ({live[0]}); wait for it, "
                                                     "or pass -o DIR (or --overwrite: the last to finish wins)", live[0])
             self.fd = os.open(self.partial, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            try:
+                _lock_now(self.fd, self.partial)
+            except BaseException:
+                os.close(self.fd)
+                self.partial.unlink(missing_ok=True)
+                raise
 
     def place(self) -> Path:
         """Move the finished partial file to ``path`` (its descriptor is closed here)."""
@@ -161,6 +188,9 @@ class Claim:
         try:
             os.link(self.partial, self.path)  # fails, atomically, if anything is there
         except FileExistsError:
+            if _same_inode(self.partial, self.path):  # NFS: a retransmitted link that had succeeded
+                os.unlink(self.partial)
+                return
             kept = self.path.with_name(f"{self.path.stem}.conflict-{os.getpid()}-{secrets.token_hex(3)}{self.path.suffix}")
             os.replace(self.partial, kept)
             raise OutputConflict(self.path, f"another run placed a trace there while this one ran; "
@@ -194,6 +224,14 @@ class Claim:
         if self.fd >= 0:
             os.close(self.fd)
             self.fd = -1
+
+
+def _same_inode(a: Path, b: Path) -> bool:
+    try:
+        sa, sb = os.stat(a), os.stat(b)
+    except OSError:
+        return False
+    return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
 
 
 def _sync_directory(directory: Path) -> None:

@@ -44,8 +44,14 @@ class FileSink:
         return max(self._size, os.fstat(self.fd).st_size)
 
     def readinto(self, buffer) -> int:
+        """Fill ``buffer`` from ``pos``: the file, then the unwritten bytes over it, zeros past both
+        (as HDF5's own driver reads past the end of a file)."""
         view = memoryview(buffer).cast("B")
-        n = os.preadv(self.fd, [view], self.pos) if self.pos < os.fstat(self.fd).st_size else 0
+        try:
+            n = os.preadv(self.fd, [view], self.pos) if self.pos < os.fstat(self.fd).st_size else 0
+        except OSError as exc:  # EIO: recorded like a failed write, and the writer gives up
+            self.error = self.error or exc
+            n = 0
         end = self.pos + len(view)
         for offset, data in self._unwritten:  # later writes win: apply in order
             lo, hi = max(offset, self.pos), min(offset + len(data), end)
@@ -54,8 +60,10 @@ class FileSink:
                     view[n:lo - self.pos] = bytes(lo - self.pos - n)
                 view[lo - self.pos:hi - self.pos] = data[lo - offset:hi - offset]
                 n = max(n, hi - self.pos)
-        self.pos += n
-        return n
+        if n < len(view):
+            view[n:] = bytes(len(view) - n)
+        self.pos += len(view)
+        return len(view)
 
     def read(self, size: int = -1) -> bytes:
         buffer = bytearray(max(size, 0))
