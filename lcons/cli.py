@@ -238,6 +238,9 @@ def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry
         directory.close()
     typer.echo(f"{counts.done} of {counts.total} members have rows ({counts.already} before this run): "
                f"{counts.completed} completed, {counts.diverged} diverged, {counts.failed} failed; results {directory.results}")
+    if counts.worker_peak_mb:
+        peaks = sorted(counts.worker_peak_mb.values())
+        typer.echo(f"peak memory per worker {peaks[0]:.0f}-{peaks[-1]:.0f} MiB")
     if counts.interrupted:
         typer.echo("interrupted: finished members are kept; lcons sweep --resume runs the rest", err=True)
         raise typer.Exit(128 + signal.SIGINT)

@@ -35,6 +35,7 @@ class SweepCounts:
     dashboard: str | None = None
     workers: int = 0
     parts: list = field(default_factory=list)
+    worker_peak_mb: dict = field(default_factory=dict)  #: worker address -> peak resident memory (MiB)
 
     @property
     def done(self) -> int:
@@ -107,6 +108,10 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
                 on_progress(counts)
             if todo:
                 submit()
+        try:
+            counts.worker_peak_mb = client.run(peak_memory_mb)
+        except Exception:  # noqa: BLE001 - a report, not a result
+            pass
     except KeyboardInterrupt:
         counts.interrupted = True
         client.cancel([f for f, _ in pending.values()], force=True)
@@ -126,3 +131,12 @@ def failure_row(plan: Plan, index: int, message: str) -> dict:
         pass
     row.update(status="failed", message=message, converged=False)
     return {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}
+
+
+def peak_memory_mb() -> float:
+    """This process's peak resident memory (VmHWM: its own, unlike ru_maxrss after fork), MiB."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
