@@ -21,7 +21,7 @@ from .groups.base import Array
 from .groups.euler import euler_deg_from_matrix
 from .groups.so3 import SO3Group
 from .integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall
-from .integrators.rkmk import RKMK, State, iterate, step_times
+from .integrators.rkmk import RKMK, State, StepGrid, iterate, step_times
 from .integrators.tableau import get_tableau
 from .interrupts import signal_of
 from .objectives.base import ConsensusLaw
@@ -294,7 +294,7 @@ def _trajectory(problem: Problem, state: State, stats: dict, stepper, rhs) -> It
         every = int(round(ratio))
         if every < 1 or abs(ratio - every) > 1e-9 * ratio:
             raise ValueError(f"output_dt ({problem.output_dt:g} s) must be a multiple of dt ({problem.dt:g} s)")
-    yield from iterate(stepper, rhs, state, step_times(problem.t0, problem.t_final, problem.dt), every, driven_velocity)
+    yield from iterate(stepper, rhs, state, StepGrid(problem.t0, problem.t_final, problem.dt), every, driven_velocity)
 
 
 def simulate(

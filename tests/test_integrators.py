@@ -246,3 +246,14 @@ def test_records_include_first_and_last_step():
     traj = integrate(RKMK(SO3, RK4), free_rigid_body, State(G0, W0), 0.0, 1.0, 0.1, record_every=3)
     np.testing.assert_allclose(traj.time, [0.0, 0.3, 0.6, 0.9, 1.0])
     assert traj.g.shape == (5, 1, 3, 3) and traj.v.shape == (5, 1, 3) and traj.g_driven is None
+
+
+def test_step_grid_is_step_times_without_the_array():
+    from lcons.integrators.rkmk import StepGrid
+
+    for t0, t_final, dt in [(0.0, 10.0, 1e-3), (0.0, 0.5, 0.01), (0.3, 7.1, 0.013), (0.0, 1.0, 0.3), (0.0, 1.0 + 1e-13, 0.1)]:
+        grid, times = StepGrid(t0, t_final, dt), step_times(t0, t_final, dt)
+        assert len(grid) == len(times) and [grid[k] for k in range(len(grid))] == times.tolist()  # bit for bit
+        assert grid[-1] == t_final and list(grid[1:3]) == times[1:3].tolist()
+    huge = StepGrid(0.0, 1e4, 1e-8)  # 10^12 steps: an array would take 8 TB
+    assert len(huge) == 10**12 + 1 and huge[10**12 - 1] == (10**12 - 1) * 1e-8

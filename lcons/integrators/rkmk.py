@@ -8,7 +8,7 @@ same stages, so that every stage sees a consistent reference.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import math
@@ -188,18 +188,40 @@ class RKMK:
         return self.combine(state, h, self.tableau.b, self.stages(rhs, t, h, state, driven_velocity))
 
 
+class StepGrid(Sequence):
+    """The times of :func:`step_times`, computed on demand: memory does not grow with the steps."""
+
+    def __init__(self, t0: float, t_final: float, dt: float):
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be positive and finite, got {dt}")
+        if not t_final > t0:
+            raise ValueError(f"t_final ({t_final}) must be after t0 ({t0})")
+        self.t0, self.t_final, self.dt = float(t0), float(t_final), float(dt)
+        self.steps = max(1, math.ceil((t_final - t0) / dt - 1e-9))
+
+    def __len__(self) -> int:
+        return self.steps + 1
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return np.array([self[i] for i in range(*k.indices(len(self)))])
+        if k < 0:
+            k += len(self)
+        if not 0 <= k <= self.steps:
+            raise IndexError(k)
+        # the same operations as t0 + dt * arange(...): the grids agree bit for bit
+        return self.t_final if k == self.steps else float(np.float64(self.t0) + np.float64(self.dt) * np.float64(k))
+
+
 def step_times(t0: float, t_final: float, dt: float) -> np.ndarray:
     """Grid ``t0, t0 + dt, ...`` ending exactly at ``t_final`` (the last step may be shorter).
 
     A remainder below ``1e-9 dt`` is absorbed into the previous step rather than taken as a
     step of its own, so that ``t_final = N dt`` in floating point gives exactly ``N`` steps.
+    (:class:`StepGrid` gives the same times without holding them.)
     """
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ValueError(f"dt must be positive and finite, got {dt}")
-    if not t_final > t0:
-        raise ValueError(f"t_final ({t_final}) must be after t0 ({t0})")
-    n = max(1, math.ceil((t_final - t0) / dt - 1e-9))
-    times = t0 + dt * np.arange(n + 1, dtype=float)
+    grid = StepGrid(t0, t_final, dt)
+    times = t0 + dt * np.arange(len(grid), dtype=float)
     times[-1] = t_final
     return times
 
@@ -208,7 +230,7 @@ def iterate(
     stepper: RKMK,
     rhs: VectorField,
     state: State,
-    times: np.ndarray,
+    times: Sequence[float],
     record_every: int = 1,
     driven_velocity: DrivenVelocity | None = None,
 ) -> Iterator[tuple[int, float, State]]:

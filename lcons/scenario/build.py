@@ -342,8 +342,9 @@ def _reference(s: Scenario, source: Source, G: MatrixLieGroup) -> Reference | No
     return Reference(G.exp(x), _profile(source, ("reference", "velocity"), r.velocity, G.dim, False))
 
 
-#: beyond these a scenario is a typo, not a study (10^12 steps of 4 agents: ~3 months compiled)
-MAX_STEPS, MAX_RECORDS = 1e12, 1e9
+#: beyond these a scenario is a typo, not a study (10^12 steps of 4 agents: ~3 months compiled;
+#: 10^8 records of 4 agents: a 30 GB trace, and the record times of an adaptive run, 800 MB)
+MAX_STEPS, MAX_RECORDS = 1e12, 1e8
 
 
 def _run_settings(s: Scenario, source: Source) -> dict:
