@@ -243,7 +243,7 @@ def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry
         typer.echo(f"peak memory per worker {peaks[0]:.0f}-{peaks[-1]:.0f} MiB")
     if counts.interrupted:
         typer.echo("interrupted: finished members are kept; lcons sweep --resume runs the rest", err=True)
-        raise typer.Exit(128 + signal.SIGINT)
+        raise typer.Exit(128 + (counts.signal or signal.SIGINT))
     if counts.failed:
         raise typer.Exit(EXIT_FAILED)
 
@@ -339,10 +339,13 @@ def plot(
         traces = [found[-1]]
     for path in traces:
         if path.is_dir() and (path / "sweep.yaml").is_file():
-            from .plot.sweep import plot_sweep
+            from .plot.sweep import NoResults, plot_sweep
 
-            for written in plot_sweep(path, output, fmt):
-                typer.echo(str(written))
+            try:
+                for written in plot_sweep(path, output, fmt):
+                    typer.echo(str(written))
+            except NoResults as exc:
+                _fail(str(exc))
             continue
         trace = _read(path)
         out_dir = output if output is not None else path.parent

@@ -141,6 +141,8 @@ def test_failed_and_diverged_members_are_rows(tmp_path, monkeypatch):
     plan = load_plan(write(tmp_path, text))
     rows = run_members(plan, [0, 1])  # KD = 2 and KD = 10^4: RK4 at 50 ms is unstable there
     assert rows[0]["status"] == "completed" and rows[1]["status"] == "diverged" and not rows[1]["converged"]
+    assert np.isnan(rows[1]["settle_time_s"])  # a diverged member never settled, whatever its last records
+    assert rows[1]["rhs_evaluations"] < rows[0]["rhs_evaluations"] == 4 * 100  # counted to where it stopped
     import lcons.sweep.members as members
 
     def boom(problem, **kw):
@@ -160,7 +162,8 @@ def test_a_non_empty_directory_needs_resume_or_overwrite_and_a_changed_sweep_is_
     resumed = invoke("sweep", path, "-o", out, "--resume")
     assert resumed.exit_code == 0 and "6 of 6 members have rows (6 before this run)" in resumed.stdout
     changed = write(tmp_path, SWEEP.replace("count: 2", "count: 1").replace("[1, 4]", "[1, 5]"), "changed.yaml")
-    err = one_line_error(invoke("sweep", changed, "-o", out, "--resume"), f"{out}: the sweep changed since it was run: member 3")
+    err = one_line_error(invoke("sweep", changed, "-o", out, "--resume"),
+                         f"{out}: the sweep changed since it was run: grid.controller.Kp: [1, 4] -> [1, 5]")
     assert "pass --overwrite" in err
     assert invoke("sweep", changed, "-o", out, "--overwrite", "--workers", "1").exit_code == 0
     assert pd.read_parquet(out / "results")["controller.Kp"].max() == 5
@@ -263,3 +266,57 @@ def test_plot_a_sweep_directory(tmp_path):
     result = invoke("plot", out, "--format", "pdf")
     assert result.exit_code == 0, result.stderr
     assert [p.name for p in out.glob("*.pdf")] == ["sweep-controller.Kp-controller.KD.pdf"]
+
+
+def test_overwrite_removes_only_a_sweeps_own_files_and_a_changed_criterion_is_refused(tmp_path):
+    path = write(tmp_path, SWEEP.replace("count: 2", "count: 1").replace("  controller.KD: {linspace: [1, 3, 3]}\n", ""))
+    precious = tmp_path / "proj"
+    (precious / "results" / "run1").mkdir(parents=True)
+    (precious / "results" / "run1" / "trace.h5").write_text("a user's trace")
+    one_line_error(invoke("sweep", path, "-o", precious, "--overwrite"), f"{precious}: not empty and not a sweep directory")
+    assert (precious / "results" / "run1" / "trace.h5").read_text() == "a user's trace"
+    out = tmp_path / "out"
+    assert invoke("sweep", path, "-o", out, "--workers", "1").exit_code == 0
+    assert invoke("plot", out).exit_code == 0  # figures beside the results do not block --overwrite
+    criterion = write(tmp_path, path.read_text() + "converged: {disagreement_deg: 100}\n", "criterion.yaml")
+    one_line_error(invoke("sweep", criterion, "-o", out, "--resume"),
+                   f"{out}: the sweep changed since it was run: converged.disagreement_deg: None -> 100.0")
+    (out / "notes.txt").write_text("mine")
+    one_line_error(invoke("sweep", path, "-o", out, "--overwrite"), f"{out}: holds 'notes.txt', which no sweep wrote")
+    (out / "notes.txt").unlink()
+    assert invoke("sweep", path, "-o", out, "--overwrite", "--workers", "1").exit_code == 0
+    assert sorted(p.name for p in out.iterdir()) == ["results", "sweep.yaml"]
+
+
+def test_axes_of_mixed_values_are_json_text(tmp_path):
+    text = SWEEP.replace("controller.KD: {linspace: [1, 3, 3]}", "agents.alpha: [1.0, [1, 1, 2, 2]]").replace("count: 2", "count: 1")
+    out = tmp_path / "out"
+    result = invoke("sweep", write(tmp_path, text), "-o", out, "--workers", "1")
+    assert result.exit_code == 0, result.stderr
+    table = pd.read_parquet(out / "results").sort_values("member")
+    assert table["agents.alpha"].tolist()[:2] == ["1.0", "[1, 1, 2, 2]"] and set(table["status"]) == {"completed"}
+    assert invoke("plot", out).exit_code == 0  # a text axis is not plotted against
+
+
+@pytest.mark.parametrize("edit, line, key, fragment", [
+    (("monte_carlo:\n  count: 2\n  seed: 0\n  initial: {distribution: haar, max_angle_deg: 90}\n", ""), 6,
+     "grid.monte_carlo.initial.max_angle_deg", "there is no monte_carlo section"),
+    (("monte_carlo.initial.max_angle_deg: [30, 60]", "monte_carlo.initial.colour: [1, 2]"), 6,
+     "grid.monte_carlo.initial.colour", "not a Monte Carlo key"),
+    (("monte_carlo.initial.max_angle_deg: [30, 60]", "monte_carlo.initial.max_angle_deg: [30, 200]"), 6,
+     "grid.monte_carlo.initial.max_angle_deg", "200: Input should be less than or equal to 180"),
+    (("name: t", "name: t\nconverged: {disagreement: 0.1}"), 2, "converged.disagreement", "give converged.disagreement_deg"),
+])
+def test_monte_carlo_axes_and_the_criterion_are_checked(tmp_path, edit, line, key, fragment):
+    text = SWEEP.replace("  controller.KD: {linspace: [1, 3, 3]}\n", "  monte_carlo.initial.max_angle_deg: [30, 60]\n")
+    old, new = edit
+    assert old in text
+    err = one_line_error(invoke("validate", write(tmp_path, text.replace(old, new))), f"{tmp_path / 'sweep.yaml'}:")
+    assert f":{line}: {key}: " in err and fragment in err, err
+
+
+def test_plotting_a_sweep_without_rows_is_one_line(tmp_path):
+    out = tmp_path / "out"
+    (out / "results").mkdir(parents=True)
+    (out / "sweep.yaml").write_text("sweep: {name: t}\n")
+    one_line_error(invoke("plot", out), f"{out}: no result rows yet")

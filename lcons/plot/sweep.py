@@ -32,9 +32,15 @@ def wilson_interval(successes, trials, z: float = Z95) -> tuple[np.ndarray, np.n
     return np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
 
 
+class NoResults(ValueError):
+    """A sweep directory without result rows (yet)."""
+
+
 def read_sweep_results(directory: Path) -> tuple[pd.DataFrame, dict]:
     """The result table (one row per member, by member) and the recorded sweep."""
     record = yaml.safe_load((directory / "sweep.yaml").read_text())
+    if not list((directory / "results").glob("part-*.parquet")):
+        raise NoResults(f"{directory}: no result rows yet; run or resume the sweep first")
     table = pd.read_parquet(directory / "results").sort_values("member").reset_index(drop=True)
     return table, record
 
@@ -113,7 +119,9 @@ def plot_sweep(directory: Path, out_dir: Path | None = None, fmt: str = "png") -
     out_dir = directory if out_dir is None else out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     monte_carlo = record["sweep"].get("monte_carlo") is not None
-    axes = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1]
+    # numeric axes with more than one value (a text or list axis has no scale to plot against)
+    axes = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1
+            and pd.api.types.is_numeric_dtype(table[a]) and not pd.api.types.is_bool_dtype(table[a])]
     written = []
     with plt.rc_context(STYLE):
         figures = {}

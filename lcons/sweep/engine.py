@@ -16,6 +16,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
+from ..interrupts import signal_of
 from .members import COLUMNS, base_row, run_members
 from .plan import Plan
 from .results import SweepDirectory
@@ -32,6 +33,7 @@ class SweepCounts:
     diverged: int = 0
     failed: int = 0
     interrupted: bool = False
+    signal: int | None = None  #: the stop signal, when interrupted
     dashboard: str | None = None
     workers: int = 0
     parts: list = field(default_factory=list)
@@ -87,9 +89,12 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
             pending[future.key] = (future, ids)
             queue.add(future)
 
-        for _ in range(2 * counts.workers):
-            if todo:
+        def fill() -> None:  # two tasks per worker in flight, as workers come and go
+            workers = max(1, len(client.scheduler_info().get("workers", {})))
+            while todo and len(pending) < 2 * workers:
                 submit()
+
+        fill()
         spent, members_timed = 0.0, 0
         for future in queue:
             _, ids = pending.pop(future.key)
@@ -106,14 +111,14 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
             per_member = spent / max(members_timed, 1)
             if on_progress is not None:
                 on_progress(counts)
-            if todo:
-                submit()
+            fill()
         try:
             counts.worker_peak_mb = client.run(peak_memory_mb)
         except Exception:  # noqa: BLE001 - a report, not a result
             pass
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         counts.interrupted = True
+        counts.signal = signal_of(exc)
         client.cancel([f for f, _ in pending.values()], force=True)
     finally:
         client.close()

@@ -34,9 +34,9 @@ def criterion(plan: Plan, angular: bool) -> float:
     return c.disagreement if c.disagreement is not None else math.radians(0.1)
 
 
-def cell(value):
-    """A swept value as a table cell: scalars as they are, lists and mappings as their JSON text."""
-    if isinstance(value, (list, dict)):
+def cell(value, kind: str):
+    """A swept value as a table cell of its column's kind (``Plan.axis_kind``): JSON text for "json"."""
+    if kind == "json":
         import json
 
         return json.dumps(value)
@@ -44,7 +44,8 @@ def cell(value):
 
 
 def base_row(plan: Plan, member: Member) -> dict:
-    return {"member": member.index, "uid": "", **{k: cell(member.values.get(k)) for k in plan.axes}, "seed": member.seed}
+    return {"member": member.index, "uid": "", **{k: cell(member.values.get(k), plan.axis_kind(k)) for k in plan.axes},
+            "seed": member.seed}
 
 
 def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -> list[dict]:
@@ -66,9 +67,14 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
         if traces_dir is not None and keep:
             writer = TraceWriter(Path(traces_dir) / f"member-{member.index:07d}" / "trace.h5", trace_units(law),
                                  trace_coordinates(law), overwrite=True)
-        with np.errstate(all="ignore"):
-            started = time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime())
-            result = simulate(problem, recorder=writer)
+        try:
+            with np.errstate(all="ignore"):
+                started = time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime())
+                result = simulate(problem, recorder=writer)
+        except BaseException:
+            if writer is not None:
+                writer.abort()
+            raise
         if writer is not None:
             if keep is True or result.status != "completed":
                 record = run_record(built, result, started, time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()),
@@ -97,18 +103,20 @@ def summarise(result, problem, threshold: float, angular: bool) -> dict:
     d = np.asarray(result["metrics/disagreement"], dtype=float)
     lyap = np.asarray(result["metrics/lyapunov"], dtype=float)
     final = float(d[-1]) if d.size else math.nan
-    settle = settle_time(result["time"], d, threshold) if d.size else None
+    completed = result.status == "completed"
+    settle = settle_time(result["time"], d, threshold) if d.size and completed else None
     attrs = result.attrs
     evaluations = attrs.get("rhs_evaluations")
-    if evaluations is None:  # fixed steps: stages x steps
+    if evaluations is None:  # fixed steps: stages x the steps up to the last record
         from ..integrators.tableau import get_tableau
 
-        steps = math.ceil((problem.t_final - problem.t0) / problem.dt - 1e-9) if d.size else 0
+        reached = float(result["time"][-1]) if d.size else problem.t0
+        steps = math.ceil((reached - problem.t0) / problem.dt - 1e-9) if reached > problem.t0 else 0
         evaluations = get_tableau(problem.method).stages * steps
     return {
         "status": result.status,
         "message": result.message,
-        "converged": bool(result.status == "completed" and final < threshold),
+        "converged": bool(completed and final < threshold),
         "final_disagreement_deg": math.degrees(final) if angular else math.nan,
         "final_disagreement": final,
         "settle_time_s": math.nan if settle is None else float(settle),

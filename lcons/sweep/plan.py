@@ -65,6 +65,11 @@ class Plan:
         except ScenarioError as exc:
             raise source.error(("base",), f"{self.base_file}: {exc.message}") from None
         self.base_data, self.base_lines = base.data, base.lines
+        group = self.base_data.get("group") if isinstance(self.base_data, dict) else None
+        wrong = "disagreement" if group == "SO3" else "disagreement_deg"
+        if group in ("SO3", "Rn") and getattr(spec.converged, wrong) is not None:
+            right = "disagreement_deg" if group == "SO3" else "disagreement"
+            raise source.error(("converged", wrong), f"the base scenario is on {group}: give converged.{right}")
         self.grid_axes = [(key, axis_values(axis)) for key, axis in spec.grid.items()]
         self.zip_keys = list(spec.zip)
         rows = list(zip(*spec.zip.values())) if spec.zip else [()]
@@ -79,6 +84,17 @@ class Plan:
 
     def __len__(self) -> int:
         return len(self.points) * self.count
+
+    def axis_kind(self, key: str) -> str:
+        """How a swept key's values go into the table: "bool", "number", "text" or "json" (anything else)."""
+        values = [p[key] for p in self.points]
+        if all(isinstance(v, bool) for v in values):
+            return "bool"
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            return "number"
+        if all(isinstance(v, str) for v in values):
+            return "text"
+        return "json"
 
     def member(self, index: int) -> Member:
         if not 0 <= index < len(self):
@@ -183,6 +199,8 @@ class Plan:
         """A hash of the member's resolved scenario, less its name: what decides its numbers."""
         data = self.member_scenario(member, built)
         data.pop("name")
+        # the backend asked for, not the one this process resolved (a worker without numba would differ)
+        data["integrator"]["backend"] = built.scenario.integrator.backend
         text = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)  # 30x faster than YAML
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -33,8 +33,11 @@ class SweepDirectory:
     def __init__(self, path: Path, plan: Plan, resume: bool = False, overwrite: bool = False):
         self.path = Path(path)
         self.results = self.path / "results"
-        self.traces = self.path / "traces"
-        self.path.mkdir(parents=True, exist_ok=True)
+        self.traces = (self.path / "traces").resolve()  # absolute: workers may run elsewhere
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SweepDirectoryError(f"{self.path}: cannot make the directory ({exc.strerror or exc})") from None
         lock = self.path / ".sweep.lock"
         while True:
             self._lock = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
@@ -49,25 +52,36 @@ class SweepDirectory:
         self.schema = row_schema(plan)
         try:
             self._prepare(plan, resume, overwrite)
+        except OSError as exc:
+            self.close()
+            raise SweepDirectoryError(f"{self.path}: {exc.strerror or exc}") from None
         except BaseException:
             self.close()
             raise
 
     def _prepare(self, plan: Plan, resume: bool, overwrite: bool) -> None:
         existing = [p for p in self.path.iterdir() if p.name != ".sweep.lock"]
+        is_sweep = (self.path / "sweep.yaml").is_file()
+        if existing and not is_sweep:  # never delete, nor write among, files a sweep did not make
+            raise SweepDirectoryError(f"{self.path}: not empty and not a sweep directory (no sweep.yaml); choose another -o DIR")
         if existing and overwrite:
-            for name in ("sweep.yaml", "results", "traces"):
-                target = self.path / name
-                if target.is_dir():
-                    shutil.rmtree(target)
-                elif target.exists():
-                    target.unlink()
-            existing = [p for p in self.path.iterdir() if p.name != ".sweep.lock"]
+            foreign = [p.name for p in existing if not _made_by_sweep(p)]
+            if foreign:
+                raise SweepDirectoryError(f"{self.path}: holds {foreign[0]!r}, which no sweep wrote; --overwrite removes only "
+                                          "a sweep's own files: move it, or choose another -o DIR")
+            for p in existing:
+                shutil.rmtree(p) if p.is_dir() else p.unlink()
+            existing = []
         if existing and not resume:
             raise SweepDirectoryError(f"{self.path}: not empty (a sweep was run here); pass --resume to finish it, "
                                       "--overwrite to start again, or -o DIR")
-        if existing and not (self.path / "sweep.yaml").is_file():
-            raise SweepDirectoryError(f"{self.path}: not a sweep directory (no sweep.yaml); choose another -o DIR")
+        if existing:
+            recorded = yaml.safe_load((self.path / "sweep.yaml").read_text(encoding="utf-8")) or {}
+            now = sweep_record(plan)
+            difference = _first_difference(_comparable(recorded.get("sweep")), _comparable(now["sweep"]))
+            if difference:
+                raise SweepDirectoryError(f"{self.path}: the sweep changed since it was run: {difference}; "
+                                          "pass --overwrite or choose another -o DIR")
         self.results.mkdir(exist_ok=True)
         for stale in self.results.glob(".part-*"):  # a part being written when its sweep died
             stale.unlink(missing_ok=True)
@@ -75,11 +89,16 @@ class SweepDirectory:
             _write_atomically(self.path / "sweep.yaml", yaml.safe_dump(sweep_record(plan), sort_keys=False, allow_unicode=True))
 
     def done(self) -> dict[int, str]:
-        """``member -> uid`` of every row already written."""
+        """``member -> uid`` of every row already written (rows of failed tasks are run again)."""
         out: dict[int, str] = {}
         for part in sorted(self.results.glob("part-*.parquet")):
-            table = pq.read_table(part, columns=["member", "uid"])
-            out.update(zip(table.column("member").to_pylist(), table.column("uid").to_pylist()))
+            try:
+                table = pq.read_table(part, columns=["member", "uid", "message"])
+            except (pa.ArrowException, OSError) as exc:
+                raise SweepDirectoryError(f"{part}: not a readable result part ({exc}); remove it to run its members again") from None
+            for member, uid, message in zip(*(table.column(c).to_pylist() for c in ("member", "uid", "message"))):
+                if not (message or "").startswith("task failed:"):
+                    out[member] = uid
         return out
 
     def check_resumable(self, plan: Plan, uid_of) -> dict[int, str]:
@@ -122,18 +141,9 @@ def row_schema(plan: Plan) -> pa.Schema:
     """One schema for every part file: swept columns typed by their values (numbers as float64)."""
     from .members import COLUMNS
 
+    kinds = {"bool": pa.bool_(), "number": pa.float64(), "text": pa.string(), "json": pa.string()}
     fields = [pa.field("member", pa.int64()), pa.field("uid", pa.string())]
-    for key in plan.axes:
-        values = [p[key] for p in plan.points]
-        if all(isinstance(v, bool) for v in values):
-            kind = pa.bool_()
-        elif all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-            kind = pa.float64()
-        elif all(isinstance(v, str) for v in values):
-            kind = pa.string()
-        else:
-            kind = pa.string()  # lists and mappings: their YAML text
-        fields.append(pa.field(key, kind))
+    fields += [pa.field(key, kinds[plan.axis_kind(key)]) for key in plan.axes]
     fields += [pa.field(c, _TYPES.get(c, pa.float64())) for c in COLUMNS]
     return pa.schema(fields)
 
@@ -146,6 +156,32 @@ def sweep_record(plan: Plan) -> dict:
         "base_file": plan.base_file,
         "members": len(plan),
     }
+
+
+#: what a sweep writes in its directory (and --overwrite may remove)
+_SWEEP_FILES = ("sweep.yaml", "results", "traces")
+
+
+def _made_by_sweep(p: Path) -> bool:
+    return p.name in _SWEEP_FILES or (p.name.startswith("sweep-") and p.suffix in (".png", ".pdf", ".svg"))
+
+
+def _comparable(value):
+    """The recorded sweep less what does not change a row (its description)."""
+    if isinstance(value, dict):
+        return {k: _comparable(v) for k, v in value.items() if k != "description"}
+    return value
+
+
+def _first_difference(old, new, where: str = "") -> str:
+    """``key: old -> new`` for the first key where two recorded sweeps differ, or ``""``."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in list(old) + [k for k in new if k not in old]:
+            found = _first_difference(old.get(key), new.get(key), f"{where}.{key}" if where else str(key))
+            if found:
+                return found
+        return ""
+    return "" if old == new else f"{where or 'the sweep'}: {old!r} -> {new!r}"
 
 
 def _write_atomically(path: Path, text: str) -> None:

@@ -13,7 +13,7 @@ from typing import Any, Literal, Union
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..scenario.build import validate_model
 from ..scenario.schema import MAX_AGENTS
@@ -101,6 +101,8 @@ def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, 
     source = load_source(path)
     for assignment in overrides:
         key = assignment.partition("=")[0].strip()
+        if "=" not in assignment or not key:
+            raise ScenarioError(source.file, None, assignment, "expected key.path=value", from_override=True)
         if key.split(".")[0] in SWEEP_KEYS:
             apply_override(source, assignment, lambda loc: True)
         else:  # a scenario key: one more fixed override, kept as the dotted key the sweep file uses
@@ -136,6 +138,20 @@ def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, 
         for key in getattr(spec, where):
             if key in spec.set:
                 raise source.error((where, key), f"{key} is also in set: a key is fixed or swept, not both")
+    for where in ("grid", "zip"):
+        for key in getattr(spec, where):
+            if key.startswith("monte_carlo."):
+                field = key[len("monte_carlo.initial."):] if key.startswith("monte_carlo.initial.") else None
+                if spec.monte_carlo is None:
+                    raise source.error((where, key), "sweeps the Monte Carlo initial states, but there is no monte_carlo section")
+                if field not in MonteCarloInitial.model_fields:
+                    raise source.error((where, key), f"not a Monte Carlo key: monte_carlo.initial takes "
+                                                     f"{', '.join(MonteCarloInitial.model_fields)}")
+                for value in (axis_values(getattr(spec, where)[key]) if where == "grid" else spec.zip[key]):
+                    try:
+                        MonteCarloInitial.model_validate({field: value})
+                    except ValidationError as exc:
+                        raise source.error((where, key), f"{value!r}: {exc.errors()[0]['msg']}") from None
     both = set(spec.grid) & set(spec.zip)
     if both:
         key = sorted(both)[0]
