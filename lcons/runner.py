@@ -29,7 +29,8 @@ from .trace import TraceWriter
 AGREEMENT_DEG = 0.1
 
 
-def _utc_now() -> str:
+def utc_now() -> str:
+    """Now, ISO 8601 UTC to the second (the trace's time stamps)."""
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
@@ -135,7 +136,7 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
     (:class:`~lcons.trace.TraceWriteError`) when it cannot be written; nothing is left behind.
     """
     law = built.problem.law
-    started = _utc_now()
+    started = utc_now()
     writer = TraceWriter(out_dir / "trace.h5", trace_units(law), trace_coordinates(law), overwrite=overwrite)
     stopped_by = None
     with writer:
@@ -143,7 +144,7 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
         try:
             with deferred():  # a finished run is saved whole: a stop signal now waits for the trace
                 if len(result["time"]):
-                    path = writer.finish(run_record(built, result, started, _utc_now(), scenario_file))
+                    path = writer.finish(run_record(built, result, started, utc_now(), scenario_file))
                 else:  # diverged evaluating the initial state: a trace without records would be no trace
                     writer.abort()
                     path = None

@@ -55,7 +55,7 @@ def main() -> None:
                 write(path, data)
                 best[name] = min(best.get(name, np.inf), time.perf_counter() - start)
         size = os.path.getsize(os.path.join(tmp, "sink.h5")) / 2**20
-    print(f"| driver | time [s] | ratio |\n| --- | --- | --- |")
+    print("| driver | time [s] | ratio |\n| --- | --- | --- |")
     for name in ("sink", "sec2"):
         print(f"| {name} | {best[name]:.2f} | {best[name] / best['sec2']:.2f} |")
     print(f"({size:.0f} MiB file)")

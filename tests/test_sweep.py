@@ -9,14 +9,12 @@ import sys
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
 from lcons.cli import app
-from lcons.scenario import ScenarioError
 from lcons.sweep import load_plan
 from lcons.sweep.members import run_members
 from lcons.trace import read_trace
@@ -138,7 +136,8 @@ def test_a_sweep_row_equals_lcons_run_of_its_resolved_scenario(tmp_path):
 def test_failed_and_diverged_members_are_rows(tmp_path, monkeypatch):
     text = SWEEP.replace("controller.KD: {linspace: [1, 3, 3]}", "controller.KD: [2, 10000]").replace("count: 2", "count: 1")
     text = text.replace("{integrator.t_final: 0.5, output.every: 50}", "{integrator.t_final: 5, output.every: 1, integrator.dt: 0.05}")
-    plan = load_plan(write(tmp_path, text))
+    # a criterion every record meets until the blow-up: a diverged member must still not count as settled
+    plan = load_plan(write(tmp_path, text + "converged: {disagreement_deg: 179}\n"))
     rows = run_members(plan, [0, 1])  # KD = 2 and KD = 10^4: RK4 at 50 ms is unstable there
     assert rows[0]["status"] == "completed" and rows[1]["status"] == "diverged" and not rows[1]["converged"]
     assert np.isnan(rows[1]["settle_time_s"])  # a diverged member never settled, whatever its last records

@@ -58,7 +58,11 @@ _CompactDumper.add_representer(list, _represent_list)
 
 def resolved_yaml(scenario: Scenario) -> str:
     """The validated scenario with every default filled in, as YAML that ``lcons run`` accepts."""
-    data = scenario.model_dump(mode="json", exclude_none=True)
+    return scenario_yaml(scenario.model_dump(mode="json", exclude_none=True))
+
+
+def scenario_yaml(data: dict) -> str:
+    """Scenario data as the YAML lcons writes (key order kept, short lists inline)."""
     return yaml.dump(data, Dumper=_CompactDumper, sort_keys=False, width=100, allow_unicode=True)
 
 

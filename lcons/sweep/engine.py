@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 import os
 import secrets
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..groups.so3 import SO3Group
-from ..runner import certificate, run_record, settle_time
+from ..integrators.tableau import get_tableau
+from ..runner import certificate, run_record, settle_time, utc_now
 from ..simulate import simulate, trace_coordinates, trace_units
 from ..trace import TraceWriter
 from .plan import Member, Plan
@@ -69,7 +70,7 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
                                  trace_coordinates(law), overwrite=True)
         try:
             with np.errstate(all="ignore"):
-                started = time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime())
+                started = utc_now()
                 result = simulate(problem, recorder=writer)
         except BaseException:
             if writer is not None:
@@ -77,8 +78,7 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
             raise
         if writer is not None:
             if keep is True or result.status != "completed":
-                record = run_record(built, result, started, time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()),
-                                    plan.sweep_file)
+                record = run_record(built, result, started, utc_now(), plan.sweep_file)
                 record["config"] = plan.member_yaml(member, built)
                 record["name"] = f"{plan.spec.name}-{member.index}"
                 if len(result["time"]):
@@ -108,8 +108,6 @@ def summarise(result, problem, threshold: float, angular: bool) -> dict:
     attrs = result.attrs
     evaluations = attrs.get("rhs_evaluations")
     if evaluations is None:  # fixed steps: stages x the steps up to the last record
-        from ..integrators.tableau import get_tableau
-
         reached = float(result["time"][-1]) if d.size else problem.t0
         steps = math.ceil((reached - problem.t0) / problem.dt - 1e-9) if reached > problem.t0 else 0
         evaluations = get_tableau(problem.method).stages * steps

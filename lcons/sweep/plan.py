@@ -21,9 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from ..scenario.build import BuiltScenario, _CompactDumper, build
+from ..scenario.build import BuiltScenario, build, random_settings, scenario_yaml
 from ..scenario.schema import schema_has_path
 from ..scenario.source import ScenarioError, Source, load_source, set_value
 from ..sampling import random_states
@@ -192,8 +191,7 @@ class Plan:
         return data
 
     def member_yaml(self, member: Member, built: BuiltScenario) -> str:
-        return yaml.dump(self.member_scenario(member, built), Dumper=_CompactDumper, sort_keys=False, width=100,
-                         allow_unicode=True)
+        return scenario_yaml(self.member_scenario(member, built))
 
     def uid(self, member: Member, built: BuiltScenario) -> str:
         """A hash of the member's resolved scenario, less its name: what decides its numbers."""
@@ -209,10 +207,9 @@ class Plan:
         problem = dataclasses.replace(built.problem, backend=self.backend(built))
         if member.seed is None:
             return problem
-        random = self.member_scenario(member, built)["agents"]["initial"]["random"]
-        group = built.problem.law.group
-        settings = {k: v for k, v in random.items() if k != "seed"}
-        g0, v0 = random_states(group, built.problem.law.agents.n, member.seed, **settings)
+        # the point's random spec (as the scenario builder reads it), with the member's seed
+        settings = random_settings(built.scenario.agents.initial.random)
+        g0, v0 = random_states(built.problem.law.group, built.problem.law.agents.n, member.seed, **settings)
         return dataclasses.replace(problem, g0=g0, v0=v0)
 
 
