@@ -136,3 +136,17 @@ def test_euler_exactly_at_gimbal_lock_sets_roll_to_zero():
     # at theta = +90 deg only psi - phi is defined: (0.4, 0.1) and (0, -0.3) are the same rotation
     np.testing.assert_allclose(angles, [0.0, np.pi / 2, 0.1 - 0.4], atol=1e-8)
     np.testing.assert_allclose(matrix_from_euler(angles), R, atol=1e-15)
+
+
+def test_log_norm_is_the_norm_of_the_log_on_a_log_grid_of_angles():
+    """The rotation angle without the log (what the disagreement uses), from 1e-9 to pi, on 64
+    axes: within 4 ulp of ``|log R|`` (relative) and of the angle the rotation was built with
+    (``exp`` is exact to round-off there, as the tests above show)."""
+    rng = np.random.default_rng(7)
+    axes = rng.normal(size=(64, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([np.logspace(-9, np.log10(np.pi), 200), np.pi - np.logspace(-9, -1, 50)])
+    R = SO3.exp(angles[:, None, None] * axes[None])
+    got = SO3.log_norm(R)
+    np.testing.assert_allclose(got, np.linalg.norm(SO3.log(R), axis=-1), rtol=4 * 2.2e-16, atol=0)
+    np.testing.assert_allclose(got, np.broadcast_to(angles[:, None], got.shape), rtol=4 * 2.2e-16, atol=0)

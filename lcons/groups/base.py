@@ -99,7 +99,11 @@ class MatrixLieGroup(abc.ABC):
     # -- metrics ------------------------------------------------------------------------------
     def distance(self, g: ArrayLike, h: ArrayLike) -> Array:
         """Geodesic distance ``|log(h^{-1} g)|`` (radians on SO(3))."""
-        return np.linalg.norm(self.log(self.between(g, h)), axis=-1)
+        return self.log_norm(self.between(g, h))
+
+    def log_norm(self, g: ArrayLike) -> Array:
+        """``|log g|``, ``(...)``: the distance of ``g`` from the identity (subclasses: without the log)."""
+        return np.linalg.norm(self.log(g), axis=-1)
 
     @abc.abstractmethod
     def constraint_error(self, g: ArrayLike) -> Array:

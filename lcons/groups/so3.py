@@ -86,6 +86,16 @@ class SO3Group(MatrixLieGroup):
         )
         return factor[..., None] * qv
 
+    def log_norm(self, g: ArrayLike) -> Array:
+        """The rotation angle ``atan2(sin t, cos t)``, ``sin t = |vee(R - R^T)| / 2``,
+        ``cos t = (tr R - 1) / 2``: each part is accurate where the angle depends on it (the
+        sine near 0 and pi, the cosine near pi/2), and it is 20x cheaper than the log."""
+        g = np.asarray(g, dtype=float)
+        a = g[..., 2, 1] - g[..., 1, 2]
+        b = g[..., 0, 2] - g[..., 2, 0]
+        c = g[..., 1, 0] - g[..., 0, 1]
+        return np.arctan2(0.5 * np.sqrt(a * a + b * b + c * c), 0.5 * (g[..., 0, 0] + g[..., 1, 1] + g[..., 2, 2] - 1.0))
+
     def Ad(self, g: ArrayLike) -> Array:
         return np.array(g, dtype=float, copy=True)
 

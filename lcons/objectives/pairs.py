@@ -51,12 +51,15 @@ class EdgeKernel:
         if graph.n_edges <= _REDUCEAT_MAX_EDGES and np.all(np.diff(self.receiver) >= 0) and np.all(degree > 0):
             self._segments = np.concatenate([[0], np.cumsum(degree)[:-1]])
 
+    def relative(self, g: Array) -> Array:
+        """``g_ij = g_j^{-1} g_i`` per edge, ``(..., E, d, d)``."""
+        return self.group.between(g[..., self.receiver, :, :], g[..., self.sender, :, :])
+
     def pairs(self, g: Array, v: Array | None = None) -> PairErrors:
         """Pair errors for nodes ``g (..., N, d, d)``, ``v (..., N, m)`` (N includes the reference);
         without ``v`` only the position errors."""
         G = self.group
-        g_i, g_j = g[..., self.receiver, :, :], g[..., self.sender, :, :]
-        g_rel = G.between(g_i, g_j)
+        g_rel = self.relative(g)
         g_back = G.inverse(g_rel)
         grad = self.psi.grad(g_rel)
         if v is None:
@@ -78,10 +81,10 @@ class EdgeKernel:
         """``sum_j a_ij Ad(g_i^{-1} g_j) a_j`` for node vectors ``a (..., N, m)``."""
         return self.to_receivers(self.group.act(pairs.g_back, a[..., self.sender, :]))
 
-    def potential(self, pairs: PairErrors) -> Array:
-        """``Psi(g_ij)`` per edge, ``(..., E)``."""
-        return self.psi.value(pairs.g_rel)
+    def potential(self, pairs: PairErrors | Array) -> Array:
+        """``Psi(g_ij)`` per edge, ``(..., E)``, from the pair errors or the ``g_ij`` alone."""
+        return self.psi.value(pairs.g_rel if isinstance(pairs, PairErrors) else pairs)
 
-    def disagreement(self, pairs: PairErrors) -> Array:
+    def disagreement(self, pairs: PairErrors | Array) -> Array:
         """Largest geodesic distance ``|log(g_j^{-1} g_i)|`` over the edges, ``(...)``."""
-        return np.max(np.linalg.norm(self.group.log(pairs.g_rel), axis=-1), axis=-1)
+        return np.max(self.group.log_norm(pairs.g_rel if isinstance(pairs, PairErrors) else pairs), axis=-1)
