@@ -7,6 +7,7 @@ of the paper's theorems covers it; graphs outside the theorems still run.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -87,6 +88,20 @@ class CommunicationGraph:
         e = np.asarray(arcs, dtype=np.int64).reshape(-1, 2)
         order = np.lexsort((e[:, 0], e[:, 1]))
         return cls(int(n_agents), e[order, 1].copy(), e[order, 0].copy(), directed=True)
+
+    def copies(self, count: int) -> "CommunicationGraph":
+        """``count`` disjoint copies of this graph on ``count * n`` agents (copy ``b`` holds agents
+        ``b n .. b n + n - 1``), sharing the reference node (``count * n``) when directed.
+
+        What a batch of independent members integrated as one problem runs on (lcons.ensemble):
+        its edges are the copies' edge lists one after the other, so per-edge quantities reshape
+        to ``(count, E)``; its check is the one copy's, since no theorem couples the copies.
+        """
+        if count < 1:
+            raise ValueError(f"copies needs a positive count, got {count}")
+        if count == 1:
+            return self
+        return CopiedGraph(self, count)
 
     # -- derived ----------------------------------------------------------------------------
     @property
@@ -219,3 +234,27 @@ def random_tree(n: int, seed: int, directed: bool = False) -> CommunicationGraph
         T = nx.from_prufer_sequence(rng.integers(0, n, size=n - 2).tolist())
         edges = list(T.edges())
     return _oriented(n, edges, 0) if directed else CommunicationGraph.undirected(n, edges)
+
+
+class CopiedGraph(CommunicationGraph):
+    """``count`` disjoint copies of ``base`` (see :meth:`CommunicationGraph.copies`)."""
+
+    def __init__(self, base: CommunicationGraph, count: int):
+        n = base.n_agents
+        offsets = (np.arange(count, dtype=np.int64) * n)[:, None]
+        receiver = (base.receiver[None, :] + offsets).ravel()
+        sender = base.sender[None, :] + offsets
+        if base.directed:
+            sender[:, base.sender == n] = count * n  # the one reference every copy follows
+        # the base graph was validated; the copies cannot add repeated edges or self-loops
+        object.__setattr__(self, "n_agents", count * n)
+        object.__setattr__(self, "receiver", receiver)
+        object.__setattr__(self, "sender", sender.ravel())
+        object.__setattr__(self, "directed", base.directed)
+        object.__setattr__(self, "base", base)
+        object.__setattr__(self, "count", count)
+
+    def _check(self, objective: int) -> GraphCheck:
+        # each copy is the base graph: connected, tree and theorem are per copy
+        one = self.base.check(objective)
+        return dataclasses.replace(one, n_agents=self.n_agents, in_degrees=one.in_degrees * self.count)

@@ -62,6 +62,16 @@ class Agents:
     def n(self) -> int:
         return int(self.alpha.size)
 
+    def copies(self, count: int) -> "Agents":
+        """These agents repeated ``count`` times (agent ``b n + i`` is agent ``i``), for a batch of
+        members integrated as one problem (lcons.ensemble); already validated, so not checked again."""
+        if count == 1:
+            return self
+        def tile(x: Array) -> Array:
+            return np.ascontiguousarray(np.tile(x, (count,) + (1,) * (x.ndim - 1)))
+
+        return Agents(group=self.group, inertia=tile(self.inertia), alpha=tile(self.alpha), inertia_inv=tile(self.inertia_inv))
+
     @cached_property
     def _diagonal(self) -> tuple[Array, Array] | None:
         """``(diag I, diag I^{-1})`` as ``(n, m)`` when every inertia is diagonal (the usual case)."""

@@ -182,27 +182,38 @@ class Certificate:
     detail: str
 
 
-def certificate(law: ConsensusLaw, g0: np.ndarray, v0: np.ndarray) -> Certificate:
-    """``S^1``: ``V1(0) <= Kp/2 tau_L``; ``S^2``/``S^3``: ``Kp Psi_ij + 1/2 alpha_i sigma_i.I sigma_i <= tau_L`` per edge."""
+def certificate_terms(law: ConsensusLaw, g0: np.ndarray, v0: np.ndarray) -> tuple[np.ndarray, float]:
+    """The certified set's quantity at initial states with any leading batch axes, and its bound.
+
+    ``S^1``: ``V1(0)``, shape ``(...)``, against ``Kp tau_L / 2``; ``S^2``/``S^3``: per edge
+    ``Kp Psi_ij + 1/2 alpha_i sigma_i.I sigma_i``, shape ``(..., E)``, against ``tau_L``.
+    """
     from .integrators.rkmk import State
 
     tau = law.psi.tau_L
     ref = law.reference
-    state = State(g0, v0, None if ref is None else ref.g0)
+    g_ref = None if ref is None else np.broadcast_to(ref.g0, np.shape(g0)[:-3] + np.shape(ref.g0))
+    state = State(g0, v0, g_ref)
     if law.objective == 1:
-        V1 = float(law.evaluate(0.0, state).lyapunov)
-        bound = 0.5 * law.gains.Kp * tau
-        return Certificate("S^1", V1, bound, V1 <= bound, "V1(0) against Kp tau_L / 2")
+        return np.asarray(law.evaluate(0.0, state).lyapunov, dtype=float), 0.5 * law.gains.Kp * tau
     g_nodes, v_nodes = law.nodes(0.0, state)
     pairs = law.kernel.pairs(g_nodes, v_nodes)
     _, sigma = law.sigma(pairs)
-    per_edge = law.gains.Kp * law.kernel.potential(pairs) + law.agents.kinetic_energy(sigma)[law.graph.receiver]
-    k = int(np.argmax(per_edge))
+    return law.gains.Kp * law.kernel.potential(pairs) + law.agents.kinetic_energy(sigma)[..., law.graph.receiver], tau
+
+
+def certificate(law: ConsensusLaw, g0: np.ndarray, v0: np.ndarray) -> Certificate:
+    """``S^1``: ``V1(0) <= Kp/2 tau_L``; ``S^2``/``S^3``: ``Kp Psi_ij + 1/2 alpha_i sigma_i.I sigma_i <= tau_L`` per edge."""
+    terms, bound = certificate_terms(law, g0, v0)
+    if law.objective == 1:
+        V1 = float(terms)
+        return Certificate("S^1", V1, bound, V1 <= bound, "V1(0) against Kp tau_L / 2")
+    k = int(np.argmax(terms))
     i, j = int(law.graph.receiver[k]), int(law.graph.sender[k])
     who = "r" if j == law.agents.n else str(j + 1)
-    value = float(per_edge[k])
+    value = float(terms[k])
     name = "S^2" if law.objective == 2 else "S^3"
-    return Certificate(name, value, tau, value <= tau, f"largest on edge {i + 1} <- {who}, against tau_L")
+    return Certificate(name, value, bound, value <= bound, f"largest on edge {i + 1} <- {who}, against tau_L")
 
 
 def _integrator_row(p) -> str:

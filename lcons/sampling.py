@@ -20,8 +20,12 @@ def haar_angles(rng: np.random.Generator, count: int, max_angle: float) -> Array
     """Rotation angles of Haar-distributed rotations conditioned on ``angle <= max_angle`` (rad)."""
     if not 0 <= max_angle <= np.pi:
         raise ValueError(f"max_angle must be in [0, pi], got {max_angle}")
-    target = rng.uniform(0.0, 1.0, count) * (max_angle - np.sin(max_angle))
-    lo, hi = np.zeros(count), np.full(count, float(max_angle))
+    return _invert_haar_cdf(rng.uniform(0.0, 1.0, count) * (max_angle - np.sin(max_angle)), max_angle)
+
+
+def _invert_haar_cdf(target: Array, max_angle: float) -> Array:
+    """``t`` with ``t - sin t = target``, elementwise, ``t`` in ``[0, max_angle]``."""
+    lo, hi = np.zeros(target.shape), np.full(target.shape, float(max_angle))
     for _ in range(60):  # bisection: t - sin t is increasing; 60 halvings of [0, pi] reach 3e-18
         mid = 0.5 * (lo + hi)
         below = mid - np.sin(mid) < target
@@ -58,3 +62,26 @@ def random_states(group: MatrixLieGroup, count: int, seed: int, *, max_angle_deg
         return g, np.deg2rad(max_omega_deg_s) * rng.uniform(-1, 1, (count, m))
     x = max_position * rng.uniform(-1, 1, (count, m))
     return group.exp(x), max_velocity * rng.uniform(-1, 1, (count, m))
+
+
+def random_states_batch(group: MatrixLieGroup, count: int, seeds, **settings) -> tuple[Array, Array]:
+    """:func:`random_states` for each seed, stacked ``(len(seeds), count, ...)``: the same numbers,
+    with the angles of every seed drawn in one pass (a batch of Monte Carlo members)."""
+    seeds = list(seeds)
+    if group.name != "SO3" or settings.get("distribution", "uniform_angle") != "haar":
+        pairs = [random_states(group, count, seed, **settings) for seed in seeds]
+        return np.stack([g for g, _ in pairs]), np.stack([v for _, v in pairs])
+    max_angle = np.deg2rad(settings.get("max_angle_deg", 60.0))
+    max_omega = np.deg2rad(settings.get("max_omega_deg_s", 0.0))
+    if not 0 <= max_angle <= np.pi:
+        raise ValueError(f"max_angle must be in [0, pi], got {max_angle}")
+    B = len(seeds)
+    axes, uniforms, omega = np.empty((B, count, 3)), np.empty((B, count)), np.empty((B, count, 3))
+    for b, seed in enumerate(seeds):  # each seed's draws in random_states' order
+        rng = np.random.default_rng(seed)
+        axes[b] = rng.normal(size=(count, 3))
+        uniforms[b] = rng.uniform(0.0, 1.0, count)
+        omega[b] = rng.uniform(-1, 1, (count, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    angles = _invert_haar_cdf(uniforms * (max_angle - np.sin(max_angle)), max_angle)
+    return SO3.exp(axes * angles[..., None]), max_omega * omega

@@ -173,9 +173,10 @@ def _check_initial_state(law: ConsensusLaw, state: State) -> None:
 SMALL_RUN_S = 0.5
 
 
-def _adaptive_integrator(problem: Problem, tableau, stepper=None) -> AdaptiveRKMK:
+def _adaptive_integrator(problem: Problem, tableau, stepper=None, members: int = 1) -> AdaptiveRKMK:
     atol = 1e-3 * problem.rtol if problem.atol is None else problem.atol
-    return AdaptiveRKMK(problem.law.group, tableau, rtol=problem.rtol, atol=atol, max_step=problem.max_step, stepper=stepper)
+    return AdaptiveRKMK(problem.law.group, tableau, rtol=problem.rtol, atol=atol, max_step=problem.max_step, stepper=stepper,
+                        members=members)
 
 
 #: accepted steps of the numpy pilot that estimates an adaptive run's length, and the most agents
@@ -276,14 +277,15 @@ def load_stepper(problem: Problem, state: State, backend: str, notify: Callable[
     return stepper, rhs
 
 
-def _trajectory(problem: Problem, state: State, stats: dict, stepper, rhs) -> Iterator[tuple[int, float, State]]:
-    """The recorded states of the run: fixed-step or adaptive, as the problem says."""
+def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, members: int = 1) -> Iterator[tuple[int, float, State]]:
+    """The recorded states of the run: fixed-step or adaptive, as the problem says (``members``:
+    independent members in ``state``, each with its own error norm; lcons.ensemble)."""
     law = problem.law
     tableau = get_tableau(problem.method)
     driven_velocity = None if law.reference is None else law.reference.velocity.value
     outs = problem.output_times()
     if problem.adaptive:
-        integ = _adaptive_integrator(problem, tableau, stepper)
+        integ = _adaptive_integrator(problem, tableau, stepper, members)
         stats["integrator"] = integ
         yield from integ.iterate(rhs, state, problem.t0, problem.t_final, outs, driven_velocity,
                                  every=None if outs is not None else problem.record_every)
@@ -336,7 +338,7 @@ def simulate(
         start = _time.perf_counter()
         # Overflow on the way to divergence is reported as a status, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
-            status, message = _run(law, _trajectory(problem, state, stats, stepper, rhs), sink, summary, on_record)
+            status, message = _run(law, trajectory(problem, state, stats, stepper, rhs), sink, summary, on_record)
     except KeyboardInterrupt as exc:
         if not summary["time"]:
             raise  # nothing recorded: nothing to save

@@ -9,7 +9,9 @@ output is ``g_n exp(u(s))`` with ``u(s)`` the tableau's interpolant, which stays
 Step-size control is the standard one (Hairer, Nørsett & Wanner, II.4): RMS norm of the error
 over ``atol + rtol |y|``, ``h_new = h min(max_factor, max(min_factor, safety err^(-1/(q+1))))``,
 rejected steps retried, no growth right after a rejection. All leading batch entries share one
-step size.
+step size. With ``members = B`` the state holds ``B`` independent members (a leading axis of
+``B``, or ``B`` equal blocks of agents) and the norm is the largest of the members' own norms, so
+that one member's error cannot hide in the average of the others (lcons.ensemble).
 """
 
 from __future__ import annotations
@@ -67,6 +69,7 @@ class AdaptiveRKMK:
         max_step: float = math.inf,
         first_step: float | None = None,
         stepper: RKMK | None = None,
+        members: int = 1,
     ):
         if not tableau.is_embedded:
             raise ValueError(f"{tableau.name} has no embedded solution: adaptive steps need one (dopri5, dop853)")
@@ -83,6 +86,9 @@ class AdaptiveRKMK:
         self.safety, self.min_factor, self.max_factor = safety, min_factor, max_factor
         self.max_step = max_step
         self.first_step = first_step
+        if members < 1:
+            raise ValueError(f"members must be positive, got {members}")
+        self.members = int(members)
         self.exponent = -1.0 / (tableau.error_order + 1)
         self.stats = StepStats()
         dense = tableau.dense
@@ -106,13 +112,32 @@ class AdaptiveRKMK:
         slopes = [st.k, st.l] + ([st.kd] if st.kd else [])
         return [x.combination(weights) for x in slopes]
 
+    def _member_squares(self, xs: list[Array], scales: list[Array]) -> tuple[np.ndarray, int]:
+        """Per member, ``sum (x / scale)^2`` over its entries, and how many entries a member has.
+
+        Agent arrays split into ``members`` equal leading blocks; a 1-D array (the reference of a
+        batch flattened into one graph, lcons.ensemble) is shared and counts in every member.
+        """
+        total, size = np.zeros(self.members), 0
+        for x, sc in zip(xs, scales):
+            q = (x / sc) ** 2
+            if q.ndim == 1:
+                total += np.sum(q)
+                size += q.size
+            else:
+                total += q.reshape(self.members, -1).sum(axis=1)
+                size += q.size // self.members
+        return total, size
+
     def error_norm(self, h: float, start: State, end: State, st: Stages) -> float:
         """The scaled norm of the local error estimate (accept the step when it is <= 1)."""
         compiled = getattr(self.stepper, "error_norm", None)  # a fused stepper brings its own
         if compiled is not None:
-            return compiled(h, start, end, st, self.rtol, self.atol)
+            return compiled(h, start, end, st, self.rtol, self.atol, self.members)
         scales = self._scales(start, end)
         vectors = self.tableau.error_vectors
+        if self.members > 1:
+            return self._member_error_norm(h, st, scales, vectors)
         size = sum(s.size for s in scales)
         if self.tableau.error_kind == "embedded":
             total = sum(float(np.sum((h * e / s) ** 2)) for e, s in zip(self._parts(st, vectors[0]), scales))
@@ -124,6 +149,17 @@ class AdaptiveRKMK:
             return 0.0
         return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * size)
 
+    def _member_error_norm(self, h: float, st: Stages, scales: list[Array], vectors) -> float:
+        """:meth:`error_norm` per member, the largest of them."""
+        if self.tableau.error_kind == "embedded":
+            total, size = self._member_squares([h * e for e in self._parts(st, vectors[0])], scales)
+            return float(np.sqrt(np.max(total) / size))
+        e5, size = self._member_squares(self._parts(st, vectors[0]), scales)
+        e3, _ = self._member_squares(self._parts(st, vectors[1]), scales)
+        denominator = np.sqrt((e5 + 0.01 * e3) * size)
+        norms = np.divide(abs(h) * e5, denominator, out=np.zeros_like(e5), where=denominator > 0)
+        return float(np.max(norms))
+
     # -- one step ----------------------------------------------------------------------------
     def attempt(self, rhs: VectorField, t: float, h: float, state: State, driven_velocity=None, first=None) -> Step:
         """Take one step of size ``h`` (FSAL: ``first`` is the field at ``(t, state)``)."""
@@ -133,54 +169,45 @@ class AdaptiveRKMK:
         return Step(t=t, h=h, start=state, end=end, stages=st, error=self.error_norm(h, state, end, st))
 
     def dense(self, rhs: VectorField, step: Step, times, driven_velocity=None) -> list[State]:
-        """States at ``times`` inside ``[step.t, step.t + step.h]`` from the continuous extension."""
+        """States at ``times`` inside ``[step.t, step.t + step.h]`` from the continuous extension.
+
+        Both interpolants are linear in the stage slopes, ``u(s) = h sum_i w_i(s) k_i`` (and so
+        for ``v`` and the driven element), so each state is one :meth:`RKMK.combine` with the
+        weights :meth:`dense_weights`, compiled or numpy as the stepper is.
+        """
         d = self.tableau.dense
         if d is None:
             raise ValueError(f"{self.tableau.name} has no dense output")
-        G, h, start = self.group, step.h, step.start
         st = step.stages
-        if d.kind == "dop853" and step.dense_stages is None:
-            ext = st.extended(self.tableau.stages + len(self._extra_rows))
-            for row, c in zip(self._extra_rows, d.c_extra):
-                self.stepper.add_stage(rhs, step.t + float(c) * h, h, start, row, ext, driven_velocity)
-            self.stats.evaluations += ext.evaluations
-            step.dense_stages = ext
-        out = []
-        for t in times:
-            s = (t - step.t) / h
-            if d.kind == "polynomial":
-                weights = d.P @ (s ** np.arange(1, d.P.shape[1] + 1))
-                parts = self._parts(st, weights)
-                parts = [h * p for p in parts]
-            else:
-                parts = self._dop853_increments(step, s)
-            g = G.compose(start.g, G.exp(parts[0]))
-            v = start.v + parts[1]
-            gd = start.g_driven
-            if len(parts) > 2:
-                gd = G.compose(start.g_driven, G.exp(parts[2]))
-            out.append(State(g=g, v=v, g_driven=gd))
-        return out
+        if d.kind == "dop853":
+            if step.dense_stages is None:
+                ext = st.extended(self.tableau.stages + len(self._extra_rows))
+                for row, c in zip(self._extra_rows, d.c_extra):
+                    self.stepper.add_stage(rhs, step.t + float(c) * step.h, step.h, step.start, row, ext, driven_velocity)
+                self.stats.evaluations += ext.evaluations
+                step.dense_stages = ext
+            st = step.dense_stages
+        return [self.stepper.combine(step.start, step.h, self.dense_weights((t - step.t) / step.h), st) for t in times]
 
-    def _dop853_increments(self, step: Step, s: float) -> list[Array]:
-        """Hairer's DOP853 interpolant in the chart: ``y(s) - y_n`` for ``(u, v, u_driven)``."""
-        d, h = self.tableau.dense, step.h
-        ext, st = step.dense_stages, step.stages
-        delta = self._parts(st, self.tableau.b)
-        delta = [h * x for x in delta]
-        n_stages = self.tableau.stages
-        first = [st.k[0], st.l[0]] + ([st.kd[0]] if st.kd else [])
-        last = [st.k[n_stages - 1], st.l[n_stages - 1]] + ([st.kd[n_stages - 1]] if st.kd else [])
-        out = []
-        for p in range(len(delta)):
-            slopes = [ext.k, ext.l, ext.kd][p]
-            F = [delta[p], h * first[p] - delta[p], 2 * delta[p] - h * (last[p] + first[p])]
-            F.extend(h * slopes.combination(row) for row in d.D)
-            y = np.zeros_like(delta[p])
-            for i, f in enumerate(reversed(F)):
-                y = (y + f) * (s if i % 2 == 0 else 1.0 - s)
-            out.append(y)
-        return out
+    def dense_weights(self, s: float) -> np.ndarray:
+        """``w(s)`` with ``y(s) - y_n = h sum_i w_i(s) k_i`` over the stages (DOP853: its extra
+        stages included), ``s`` in ``[0, 1]``."""
+        d, q = self.tableau.dense, self.tableau.stages
+        if d.kind == "polynomial":
+            return d.P @ (s ** np.arange(1, d.P.shape[1] + 1))
+        # Hairer's DOP853 interpolant: y = F0 + s(F1 + (1-s)(F2 + s(F3 + (1-s)(...)))) with
+        # F0 = delta, F1 = h k_1 - delta, F2 = 2 delta - h (k_1 + k_last), F_{3+r} = h D_r . k,
+        # delta = h b . k: each F is h times a weight vector over the (extended) stages.
+        width = q + len(self._extra_rows)
+        b = np.zeros(width)
+        b[:q] = self.tableau.b
+        first, last = np.zeros(width), np.zeros(width)
+        first[0], last[q - 1] = 1.0, 1.0
+        F = [b, first - b, 2 * b - (last + first)] + [np.asarray(row, dtype=float)[:width] for row in d.D]
+        w = np.zeros(width)
+        for i, f in enumerate(reversed(F)):
+            w = (w + f) * (s if i % 2 == 0 else 1.0 - s)
+        return w
 
     # -- driving a whole run -------------------------------------------------------------------
     def initial_step(self, rhs: VectorField, t0: float, state: State, driven_velocity=None, first=None) -> float:
@@ -196,11 +223,18 @@ class AdaptiveRKMK:
             f0.append(np.asarray(driven_velocity(t0)))
 
         def rms(xs):
+            if self.members > 1:  # per member: the step must suit the hardest one
+                total, size = self._member_squares(xs, scales)
+                return np.sqrt(total / size)
             size = sum(s.size for s in scales[: len(xs)])
             return math.sqrt(sum(float(np.sum((x / s) ** 2)) for x, s in zip(xs, scales)) / size)
 
         d0, d1 = rms(y0), rms(f0)
-        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        if self.members > 1:  # the members' own guesses; a member at rest has none to give
+            guess = np.where((d0 < 1e-5) | (d1 < 1e-5), np.inf, 0.01 * d0 / np.maximum(d1, 1e-300))
+            h0 = float(np.min(guess)) if np.isfinite(np.min(guess)) else 1e-6
+        else:
+            h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
         h0 = min(h0, self.max_step)
         Y1 = State(
             g=G.compose(state.g, G.exp(h0 * f0[0])),
@@ -214,7 +248,12 @@ class AdaptiveRKMK:
             f1.append(G.dexpinv(h0 * f0[2], driven_velocity(t0 + h0)))
         d2 = rms([a - b for a, b in zip(f1, f0)]) / h0
         q = self.tableau.error_order
-        h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** (1.0 / (q + 1))
+        if self.members > 1:
+            worst = np.maximum(d1, d2)
+            guess = np.where(worst <= 1e-15, np.inf, (0.01 / np.maximum(worst, 1e-300)) ** (1.0 / (q + 1)))
+            h1 = float(np.min(guess)) if np.isfinite(np.min(guess)) else max(1e-6, h0 * 1e-3)
+        else:
+            h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** (1.0 / (q + 1))
         return min(100 * h0, h1, self.max_step)
 
     def iterate(

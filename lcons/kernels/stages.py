@@ -96,12 +96,13 @@ def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out):
 
 
 @kernel
-def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol):
-    """``sum (x / scale)^2`` of the combination ``e`` of the slopes (AdaptiveRKMK._scales)."""
+def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol, a0, a1):
+    """``sum (x / scale)^2`` of the combination ``e`` of the slopes (AdaptiveRKMK._scales), over
+    agents ``a0 .. a1 - 1`` and the driven element."""
     s = e.size
     pos = atol + rtol  # coordinate scale of SO(3) is 1
     total = 0.0
-    for a in range(v0.shape[0]):
+    for a in range(a0, a1):
         for k in range(3):
             xk, xl = _combination(e, s, K, L, a, k)
             sc = atol + rtol * max(abs(v0[a, k]), abs(v1[a, k]))
@@ -113,13 +114,19 @@ def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol):
 
 
 @kernel
-def error_norm(E, dop853, h, v0, v1, K, L, KD, driven, rtol, atol):
-    """The scaled local error norm, as ``AdaptiveRKMK.error_norm`` (rows of ``E``: ``b - b_hat``)."""
-    size = 6 * v0.shape[0] + (3 if driven else 0)
-    if not dop853:
-        return math.sqrt(h * h * _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol) / size)
-    e5 = _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol)
-    e3 = _scaled_square(E[1], K, L, KD, driven, v0, v1, rtol, atol)
-    if e5 == 0.0 and e3 == 0.0:
-        return 0.0
-    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * size)
+def error_norm(E, dop853, h, v0, v1, K, L, KD, driven, rtol, atol, members):
+    """The scaled local error norm, as ``AdaptiveRKMK.error_norm`` (rows of ``E``: ``b - b_hat``):
+    the largest over ``members`` equal blocks of agents, each with the shared driven element."""
+    per = v0.shape[0] // members
+    size = 6 * per + (3 if driven else 0)
+    worst = 0.0
+    for b in range(members):
+        a0, a1 = b * per, (b + 1) * per
+        if not dop853:
+            norm = math.sqrt(h * h * _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol, a0, a1) / size)
+        else:
+            e5 = _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol, a0, a1)
+            e3 = _scaled_square(E[1], K, L, KD, driven, v0, v1, rtol, atol, a0, a1)
+            norm = 0.0 if e5 == 0.0 and e3 == 0.0 else abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * size)
+        worst = max(worst, norm)
+    return worst

@@ -46,7 +46,7 @@ class FusedRKMK(RKMK):
         st = self.stages(self.law.rhs, 0.0, h, state)
         end = self.combine(state, h, self.tableau.b, st)
         if adaptive:
-            self.error_norm(h, state, end, st, 1e-6, 1e-9)
+            self.error_norm(h, state, end, st, 1e-6, 1e-9, 1)
 
     def _field(self, rhs) -> None:
         if rhs != self.law.rhs and rhs is not self.law:
@@ -109,10 +109,12 @@ class FusedRKMK(RKMK):
                         st.k.buf, st.l.buf, kd, g, v, gd)
         return State(g=g, v=v, g_driven=gd if driven and st.kd else state.g_driven)
 
-    def error_norm(self, h, start: State, end: State, st: Stages, rtol: float, atol: float) -> float:
-        """``AdaptiveRKMK.error_norm``, compiled."""
+    def error_norm(self, h, start: State, end: State, st: Stages, rtol: float, atol: float, members: int = 1) -> float:
+        """``AdaptiveRKMK.error_norm``, compiled: the largest over ``members`` equal blocks of agents."""
+        if start.v.shape[0] % members:
+            raise ValueError(f"{start.v.shape[0]} agents do not split into {members} equal members")
         driven = start.g_driven is not None and end.g_driven is not None and bool(st.kd)
         kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], 3))
         return float(kernels.error_norm(self._E, self.tableau.error_kind == "dop853", float(h),
                                         np.ascontiguousarray(start.v), np.ascontiguousarray(end.v),
-                                        st.k.buf, st.l.buf, kd, driven, float(rtol), float(atol)))
+                                        st.k.buf, st.l.buf, kd, driven, float(rtol), float(atol), int(members)))

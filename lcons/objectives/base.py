@@ -88,6 +88,13 @@ class ConsensusLaw(abc.ABC):
         self.graph_check = check
         self.kernel = EdgeKernel(graph, psi)
 
+    def copies(self, count: int) -> "ConsensusLaw":
+        """The same law on ``count`` disjoint copies of its agents and graph, sharing the reference:
+        ``count`` independent members as one problem of ``count * n`` agents (lcons.ensemble)."""
+        if count == 1:
+            return self
+        return type(self)(self.agents.copies(count), self.graph.copies(count), self.psi, self.gains, self.reference)
+
     # -- the two ways to use a law -----------------------------------------------------------
     def rhs(self, t: float, state: State) -> tuple[Array, Array]:
         """RKMK vector field ``(v, v')``."""
@@ -100,6 +107,14 @@ class ConsensusLaw(abc.ABC):
     @abc.abstractmethod
     def evaluate(self, t: float, state: State) -> Evaluation:
         """Accelerations, torques, Lyapunov terms and diagnostics at ``state``."""
+
+    def lyapunov_and_disagreement(self, t: float, state: State) -> tuple[Array, Array]:
+        """``evaluate``'s ``lyapunov`` and ``disagreement`` without solving the closed loop (what a
+        batch of sweep members records; lcons.ensemble)."""
+        g_nodes, v_nodes = self.nodes(t, state)
+        pairs = self.kernel.pairs(g_nodes, v_nodes)
+        _, sigma = self.sigma(pairs)
+        return np.sum(self.v2_per_agent(pairs, sigma), axis=-1), self.kernel.disagreement(pairs)
 
     @abc.abstractmethod
     def _solve(self, t: float, state: State) -> tuple[Array, PairErrors, dict]:

@@ -25,16 +25,23 @@ class PositionConsensus(ConsensusLaw):
         acc = -self.agents.apply_inverse(force) / self.agents.alpha[:, None]
         return acc, pairs, {}
 
-    def evaluate(self, t, state: State) -> Evaluation:
-        acc, pairs, _ = self._solve(t, state)
+    def _v1(self, pairs, v):
+        """``V1`` from the pair errors (or the ``g_ij``) and the velocities."""
         # the sum over ordered pairs counts each undirected edge twice, hence Kp/2
         v1 = 0.5 * self.gains.Kp * np.sum(self.kernel.potential(pairs), axis=-1)
-        v1 = v1 + np.sum(self.agents.kinetic_energy(state.v), axis=-1)
+        return v1 + np.sum(self.agents.kinetic_energy(v), axis=-1)
+
+    def lyapunov_and_disagreement(self, t, state: State):
+        g_rel = self.kernel.relative(state.g)  # neither gradients nor inverses needed
+        return self._v1(g_rel, state.v), self.kernel.disagreement(g_rel)
+
+    def evaluate(self, t, state: State) -> Evaluation:
+        acc, pairs, _ = self._solve(t, state)
         rate = -np.sum(state.v * self.gains.dissipate(state.v), axis=(-2, -1))
         return Evaluation(
             acceleration=acc,
             torque=self.agents.torque(state.v, acc),
-            lyapunov=v1,
+            lyapunov=self._v1(pairs, state.v),
             lyapunov_agent=None,
             disagreement=self.kernel.disagreement(pairs),
             coupling_residual=None,

@@ -1,0 +1,152 @@
+"""Members of one problem that differ only in their initial states, integrated together as one problem.
+
+On numpy the members are a leading axis of the state (every law is batched over leading axes);
+on the compiled kernels they are ``B`` disjoint copies of the graph, one problem of ``B n``
+agents sharing the reference (:meth:`ConsensusLaw.copies`). Adaptive steps take the largest of
+the members' own error norms, so the batch steps as its hardest member needs. Records are
+evaluated by the one-member law on the ``(B, n, ...)`` view of the state: a member's metrics are
+what its solo run would record at the same state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .integrators.adaptive import StepSizeTooSmall
+from .integrators.rkmk import State
+from .integrators.tableau import get_tableau
+from .objectives.base import ConsensusLaw
+from .simulate import CONSTRAINT_LIMIT, Problem, load_stepper, trajectory
+
+#: the per-member metrics of every record, ``(records, members)``
+METRICS = ("lyapunov", "disagreement", "constraint")
+
+
+@dataclass
+class EnsembleResult:
+    """Per-member metrics at the batch's record times, and the batch's run facts.
+
+    ``status`` is the batch's: ``"completed"``, or ``"diverged"`` when any member's state left
+    the group or became non-finite, or the step size collapsed (then ``message`` says where, and
+    the records stop there for every member).
+    """
+
+    time: np.ndarray  #: (R,) s
+    metrics: dict[str, np.ndarray]  #: name in METRICS -> (R, B)
+    status: str
+    message: str
+    wall_time_s: float  #: the whole batch's integration
+    attrs: dict[str, object] = field(default_factory=dict)  #: backend, members, rhs_evaluations, steps
+    #: when diverged: the members whose state left the group or became non-finite (empty when the
+    #: step size collapsed, which no one member can be blamed for)
+    at_fault: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    @property
+    def members(self) -> int:
+        return int(self.attrs["members"])
+
+
+def _views(law: ConsensusLaw, s: State, members: int, flattened: bool) -> State:
+    """The batch state as ``(B, n, ...)``, the reference repeated per member (what the law evaluates)."""
+    if not flattened:
+        return s
+    n, d = law.agents.n, law.group.matrix_dim
+    gd = None if s.g_driven is None else np.broadcast_to(s.g_driven, (members, d, d))
+    return State(g=s.g.reshape(members, n, d, d), v=s.v.reshape(members, n, law.group.dim), g_driven=gd)
+
+
+def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend: str,
+                      batched_law: ConsensusLaw | None = None) -> EnsembleResult:
+    """Integrate ``problem`` from each of the initial states ``g0 (B, n, d, d)``, ``v0 (B, n, m)``.
+
+    ``backend`` is resolved (``"numpy"`` or ``"compiled"``); ``batched_law`` is
+    ``problem.law.copies(B)`` when the caller keeps one (it costs a graph check to build).
+    """
+    law = problem.law
+    G, n = law.group, law.agents.n
+    g0, v0 = np.asarray(g0, dtype=float), np.asarray(v0, dtype=float)
+    B = g0.shape[0]
+    if g0.shape != (B, n, G.matrix_dim, G.matrix_dim) or v0.shape != (B, n, G.dim):
+        raise ValueError(f"initial states must be g (B, {n}, {G.matrix_dim}, {G.matrix_dim}) and v (B, {n}, {G.dim}), "
+                         f"got {g0.shape} and {v0.shape}")
+    ref = law.reference
+    bad = np.flatnonzero(~(np.isfinite(g0).all(axis=(1, 2, 3)) & np.isfinite(v0).all(axis=(1, 2))
+                           & (np.max(G.constraint_error(g0), axis=-1) <= CONSTRAINT_LIMIT)))
+    if bad.size:
+        raise ValueError(f"initial state of member {bad[0]} is non-finite or not in {G.name}")
+    flattened = backend == "compiled"
+    if flattened:  # one problem of B n agents on the kernels, which take no leading axes
+        run_law = batched_law if batched_law is not None else law.copies(B)
+        state = State(g=g0.reshape(B * n, *g0.shape[2:]), v=v0.reshape(B * n, G.dim),
+                      g_driven=None if ref is None else np.asarray(ref.g0, dtype=float))
+        run_problem = dataclasses.replace(problem, law=run_law, g0=state.g, v0=state.v, backend=backend)
+    else:
+        state = State(g=g0, v=v0, g_driven=None if ref is None else np.broadcast_to(ref.g0, (B,) + ref.g0.shape).copy())
+        run_problem = problem
+    stats: dict = {}
+    stepper, rhs = load_stepper(run_problem, state, backend)
+    records: dict[str, list] = {k: [] for k in METRICS}
+    times: list[float] = []
+    status, message, last, at_fault = "completed", "", 0, np.zeros(0, dtype=np.int64)
+    start = _time.perf_counter()
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            for last, t, s in trajectory(run_problem, state, stats, stepper, rhs, members=B):
+                view = _views(law, s, B, flattened)
+                finite = np.isfinite(view.g).all(axis=(-3, -2, -1)) & np.isfinite(view.v).all(axis=(-2, -1))
+                if not finite.all():
+                    at_fault = np.flatnonzero(~finite)
+                    status, message = "diverged", f"non-finite state at t = {t:.6g} s (members {_few(at_fault)})"
+                    break
+                constraint = np.max(G.constraint_error(view.g), axis=-1)
+                if not np.all(constraint <= CONSTRAINT_LIMIT):
+                    at_fault = np.flatnonzero(~(constraint <= CONSTRAINT_LIMIT))
+                    status, message = "diverged", (f"group constraint error above {CONSTRAINT_LIMIT:g} at t = {t:.6g} s "
+                                                   f"(members {_few(at_fault)})")
+                    break
+                lyapunov, disagreement = law.lyapunov_and_disagreement(t, view)
+                times.append(round(t, 12))  # as simulate records it
+                records["lyapunov"].append(np.asarray(lyapunov, dtype=float))
+                records["disagreement"].append(np.asarray(disagreement, dtype=float))
+                records["constraint"].append(constraint)
+            else:
+                message = f"reached t = {times[-1]:g} s"
+    except (StepSizeTooSmall, FloatingPointError) as exc:
+        status, message = "diverged", str(exc)
+    except OverflowError as exc:
+        status, message = "diverged", f"numerical overflow ({exc.args[-1] if exc.args else exc})"
+    wall = _time.perf_counter() - start
+    integ = stats.get("integrator")
+    if integ is not None:
+        evaluations, extra = integ.stats.evaluations, {"steps_accepted": integ.stats.accepted,
+                                                       "steps_rejected": integ.stats.rejected}
+    else:  # fixed steps: stages x the steps taken
+        evaluations, extra = get_tableau(problem.method).stages * last, {"steps_accepted": last}
+    metrics = {k: np.array(v, dtype=float).reshape(len(times), B) for k, v in records.items()}
+    return EnsembleResult(time=np.array(times, dtype=float), metrics=metrics, status=status, message=message,
+                          wall_time_s=wall, attrs={"backend": backend, "members": B, "rhs_evaluations": int(evaluations), **extra},
+                          at_fault=at_fault)
+
+
+def _few(indices: np.ndarray) -> str:
+    shown = ", ".join(str(int(i)) for i in indices[:5])
+    return shown + (f" and {indices.size - 5} more" if indices.size > 5 else "")
+
+
+def settle_times(time: np.ndarray, disagreement: np.ndarray, threshold: float) -> np.ndarray:
+    """Per member (columns of ``disagreement (R, B)``), the first record time from which it stays
+    below ``threshold``; NaN if the last record is not below (``lcons.runner.settle_time``, batched)."""
+    below = disagreement < threshold
+    R = len(time)
+    if R == 0:
+        return np.full(disagreement.shape[1:], math.nan)
+    # index of the last record not below, -1 if none
+    last_above = R - 1 - np.argmax(~below[::-1], axis=0)
+    last_above = np.where(below.all(axis=0), -1, last_above)
+    out = np.where(last_above == R - 1, math.nan, time[np.minimum(last_above + 1, R - 1)])
+    return out.astype(float)
