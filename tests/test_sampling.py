@@ -11,8 +11,8 @@ import pytest
 from scipy import stats
 from scipy.spatial.transform import Rotation
 
-from lcons.groups import SO3
-from lcons.sampling import haar_angles, random_rotations, random_states
+from lcons.groups import SO3, Rn
+from lcons.sampling import haar_angles, random_rotations, random_states, random_states_batch
 
 N = 20_000
 KS_1_PERCENT = 1.63 / np.sqrt(N)
@@ -62,3 +62,18 @@ def test_random_states_are_reproducible_and_bounded():
     g2, v2 = random_states(SO3, 100, 11, max_angle_deg=45, max_omega_deg_s=3, distribution="haar")
     np.testing.assert_array_equal(g1, g2)
     assert np.all(angles_of(g1) <= np.deg2rad(45) + 1e-12) and np.all(np.abs(v1) <= np.deg2rad(3))
+
+
+@pytest.mark.parametrize("group, settings", [
+    (SO3, dict(distribution="haar", max_angle_deg=90, max_omega_deg_s=5)),
+    (SO3, dict(distribution="uniform_angle", max_angle_deg=40)),
+    (Rn(2), dict(max_position=2.0, max_velocity=1.0)),
+])
+def test_states_drawn_for_a_batch_are_each_seeds_own(group, settings):
+    seeds = [3, 7, 11, 2**32 - 1]
+    g, v = random_states_batch(group, 4, seeds, **settings)
+    assert g.shape == (4, 4, group.matrix_dim, group.matrix_dim) and v.shape == (4, 4, group.dim)
+    for b, seed in enumerate(seeds):
+        g1, v1 = random_states(group, 4, seed, **settings)
+        np.testing.assert_array_equal(g[b], g1)
+        np.testing.assert_array_equal(v[b], v1)

@@ -1,6 +1,7 @@
 """Sweeps: expansion, validation with file:line, rows that equal solo runs, resume after a kill,
 failure rows, and the distributed path over TCP with a real scheduler and two worker processes."""
 
+import dataclasses
 import os
 import signal
 import socket
@@ -16,7 +17,8 @@ from typer.testing import CliRunner
 
 from lcons.cli import app
 from lcons.sweep import load_plan
-from lcons.sweep.members import run_members
+from lcons.sweep.members import batches, run_member, run_members
+from lcons.sweep.plan import Plan
 from lcons.trace import read_trace
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -319,3 +321,59 @@ def test_plotting_a_sweep_without_rows_is_one_line(tmp_path):
     (out / "results").mkdir(parents=True)
     (out / "sweep.yaml").write_text("sweep: {name: t}\n")
     one_line_error(invoke("plot", out), f"{out}: no result rows yet")
+
+
+# -- batched ensembles ------------------------------------------------------------------------------
+
+
+def test_monte_carlo_members_run_as_batches_whose_rows_agree_with_solo_rows(tmp_path):
+    """A point's Monte Carlo members run together (``batch`` says how many); each row's numbers
+    are its solo run's within the tolerance's bound (tests/test_ensemble.py derives it): at rtol
+    1e-8, 5e-8 (1 + |x|) on the Lyapunov function and the disagreement."""
+    text = SWEEP.replace("count: 2", "count: 5").replace(
+        "{integrator.t_final: 0.5, output.every: 50}",
+        "{integrator.t_final: 2, integrator.method: rkmk-dop853, integrator.dt: null, integrator.rtol: 1.0e-8, "
+        "output.every: null, output.dt: 0.25}")
+    plan = load_plan(write(tmp_path, text))
+    rows = run_members(plan, list(range(10)))  # two grid points of five members
+    assert [r["batch"] for r in rows] == [5] * 10 and all(r["status"] == "completed" for r in rows)
+    for i in (0, 3, 7):
+        alone = run_member(plan, plan.member(i))
+        assert alone["batch"] == 1 and alone["uid"] == rows[i]["uid"] and alone["seed"] == rows[i]["seed"]
+        for key in ("lyapunov_initial", "initial_spread_deg", "certificate_value", "tau_L"):
+            assert rows[i][key] == pytest.approx(alone[key], rel=1e-14), key  # the initial state: the same numbers
+        assert rows[i]["certified"] == alone["certified"] and rows[i]["converged"] == alone["converged"]
+        for key in ("lyapunov_final", "final_disagreement"):
+            assert abs(rows[i][key] - alone[key]) <= 5e-8 * (1 + abs(alone[key])), key
+
+
+def test_a_member_diverging_in_a_batch_gets_its_solo_row_and_the_others_stay_batched(tmp_path, monkeypatch):
+    text = SWEEP.replace("count: 2", "count: 4").replace("{integrator.t_final: 0.5, output.every: 50}",
+                                                         "{integrator.t_final: 1, integrator.dt: 0.05, output.every: 1}")
+    plan = load_plan(write(tmp_path, text))
+    real_problem, real_states = Plan.member_problem, Plan.member_states
+
+    def one_wild_problem(self, member, built):  # member 2 spins at 1e150 rad/s: its first step overflows
+        problem = real_problem(self, member, built)
+        return dataclasses.replace(problem, v0=np.full_like(problem.v0, 1e150)) if member.index == 2 else problem
+
+    def one_wild_state(self, members, built):
+        g0, v0 = real_states(self, members, built)
+        v0[[m.index == 2 for m in members]] = 1e150
+        return g0, v0
+
+    monkeypatch.setattr(Plan, "member_problem", one_wild_problem)
+    monkeypatch.setattr(Plan, "member_states", one_wild_state)
+    rows = run_members(plan, [0, 1, 2, 3])
+    assert [r["status"] for r in rows] == ["completed", "completed", "diverged", "completed"]
+    assert rows[2]["batch"] == 1 and rows[2]["message"] == "non-finite state at t = 0.05 s"  # the solo run's words
+    assert [rows[i]["batch"] for i in (0, 1, 3)] == [3, 3, 3]
+    monkeypatch.undo()
+    assert [r["status"] for r in run_members(plan, [0, 1, 2, 3])] == ["completed"] * 4
+
+
+def test_kept_traces_are_solo_runs(tmp_path):
+    plan = load_plan(write(tmp_path, SWEEP.replace("name: t", "name: t\nkeep_traces: true")))
+    assert batches(plan, list(range(6))) == [[i] for i in range(6)]
+    plan = load_plan(write(tmp_path, SWEEP.replace("name: t", "name: t\nkeep_traces: failed")))
+    assert batches(plan, [0, 1, 2, 3, 5]) == [[0, 1], [2, 3], [5]]  # per grid point of two members

@@ -20,8 +20,9 @@ from .members import COLUMNS, base_row, run_members
 from .plan import Plan
 from .results import SweepDirectory
 
-#: seconds of work to pack into one task, and the bounds of a task's member count
-TASK_SECONDS, FIRST_TASK_MEMBERS, MAX_TASK_MEMBERS = 1.0, 2, 4096
+#: seconds of work to pack into one task, and the bounds of a task's member count (the tail's
+#: tasks shrink towards MIN_TAIL_MEMBERS as the last members are handed out)
+TASK_SECONDS, FIRST_TASK_MEMBERS, MAX_TASK_MEMBERS, MIN_TAIL_MEMBERS = 1.0, 2, 4096, 16
 
 
 @dataclass
@@ -48,11 +49,17 @@ def connect(workers: int | None, scheduler: str | None):
     of ``workers`` single-threaded processes (default: one per core). Returns ``(client, cluster)``."""
     from distributed import Client, LocalCluster
 
+    import dask
+
     address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
     if address:
         return Client(address, timeout="30s"), None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+    # Dask gives its worker processes MALLOC_TRIM_THRESHOLD_ (to hand memory back to the OS), which
+    # also stops glibc adapting its mmap threshold: then every numpy temporary of a batch above
+    # 128 KiB is mapped and unmapped, and batches ran 30 % slower (docs/decisions.md, Sweeps).
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
@@ -77,44 +84,42 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
         plan_future = client.scatter(plan, broadcast=True, hash=False)
         traces = str(directory.traces) if plan.spec.keep_traces else None
         token = secrets.token_hex(4)
-        per_member = None  #: mean seconds per member so far
+        per_member = None  #: seconds per member in the last task (batches get cheaper per member as they grow)
         queue = as_completed()
 
-        def submit() -> None:
+        def submit(workers: int) -> None:
             size = FIRST_TASK_MEMBERS if per_member is None else int(min(MAX_TASK_MEMBERS, max(1, TASK_SECONDS / max(per_member, 1e-6))))
+            # near the end, smaller tasks, so that the workers finish together (guided self-scheduling)
+            size = min(size, max(MIN_TAIL_MEMBERS, -(-len(todo) // (2 * workers))))
             ids = [todo.popleft() for _ in range(min(size, len(todo)))]
             # pure=False and the member ids in the key: identical-looking tasks must not be merged
-            future = client.submit(run_members, plan_future, ids, traces, key=f"lcons-members-{ids[0]}-{ids[-1]}-{token}", pure=False)
+            future = client.submit(run_task, plan_future, ids, traces, key=f"lcons-members-{ids[0]}-{ids[-1]}-{token}", pure=False)
             pending[future.key] = (future, ids)
             queue.add(future)
 
         def fill() -> None:  # two tasks per worker in flight, as workers come and go
             workers = max(1, len(client.scheduler_info().get("workers", {})))
             while todo and len(pending) < 2 * workers:
-                submit()
+                submit(workers)
 
         fill()
-        spent, members_timed = 0.0, 0
         for future in queue:
             _, ids = pending.pop(future.key)
             try:
-                rows = future.result()
+                rows, worker, peak = future.result()
+                counts.worker_peak_mb[worker] = max(peak, counts.worker_peak_mb.get(worker, 0.0))
             except Exception as exc:  # noqa: BLE001 - e.g. a worker killed twice: its members are failure rows
                 rows = [failure_row(plan, i, f"task failed: {type(exc).__name__}: {exc}") for i in ids]
             counts.parts.append(directory.write_part(rows))
+            spent = 0.0
             for row in rows:
                 status = row["status"] if row["status"] in ("completed", "diverged") else "failed"
                 setattr(counts, status, getattr(counts, status) + 1)
                 spent += row.get("wall_time_s") or 0.0
-            members_timed += len(rows)
-            per_member = spent / max(members_timed, 1)
+            per_member = spent / max(len(rows), 1)
             if on_progress is not None:
                 on_progress(counts)
             fill()
-        try:
-            counts.worker_peak_mb = client.run(peak_memory_mb)
-        except Exception:  # noqa: BLE001 - a report, not a result
-            pass
     except KeyboardInterrupt as exc:
         counts.interrupted = True
         counts.signal = signal_of(exc)
@@ -124,6 +129,15 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
         if cluster is not None:
             cluster.close()
     return counts
+
+
+def run_task(plan: Plan, indices: list[int], traces_dir: str | None) -> tuple[list[dict], str, float]:
+    """What a task runs: the members' rows, and where they ran with that process's peak memory
+    (reported with the results, so the end of a sweep needs no round trip to every worker)."""
+    from distributed import get_worker
+
+    rows = run_members(plan, indices, traces_dir)
+    return rows, get_worker().address, peak_memory_mb()
 
 
 def failure_row(plan: Plan, index: int, message: str) -> dict:

@@ -1,8 +1,10 @@
 """Running sweep members and summarising each as one result row: the plain function a sweep maps.
 
 :func:`run_members` is what every task runs, wherever it runs (a local worker process or a
-cluster's): it builds each grid point once per process, simulates the members, and returns one
-row per member. A member that diverges or raises is a row with its status and message.
+cluster's): it builds each grid point once per process, integrates the point's Monte Carlo
+members together as batches (lcons.ensemble) or a member alone, and returns one row per member.
+A batch that diverges is split in halves until the members at fault run alone, so a member that
+diverges or raises is a row with its own run's status and message.
 """
 
 from __future__ import annotations
@@ -14,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..ensemble import settle_times, simulate_ensemble
 from ..groups.so3 import SO3Group
 from ..integrators.tableau import get_tableau
-from ..runner import certificate, run_record, settle_time, utc_now
+from ..runner import certificate, certificate_terms, run_record, settle_time, utc_now
 from ..simulate import simulate, trace_coordinates, trace_units
 from ..trace import TraceWriter
 from .plan import Member, Plan
@@ -24,7 +27,9 @@ from .plan import Member, Plan
 #: result columns, in order, after ``member``, ``uid`` and the swept keys
 COLUMNS = ("seed", "status", "message", "converged", "final_disagreement_deg", "final_disagreement", "settle_time_s",
            "initial_spread_deg", "lyapunov_initial", "lyapunov_final", "certified", "certificate_value", "tau_L",
-           "max_constraint", "rhs_evaluations", "wall_time_s", "backend")
+           "max_constraint", "rhs_evaluations", "wall_time_s", "backend", "batch")
+#: the most members and agents integrated together, and the most (record x member) values a batch keeps
+MAX_BATCH_MEMBERS, MAX_BATCH_AGENTS, MAX_BATCH_VALUES = 1024, 8192, 4_000_000
 
 
 def criterion(plan: Plan, angular: bool) -> float:
@@ -50,8 +55,88 @@ def base_row(plan: Plan, member: Member) -> dict:
 
 
 def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -> list[dict]:
-    """Simulate members ``indices`` of ``plan``; one row each."""
-    return [run_member(plan, plan.member(i), traces_dir) for i in indices]
+    """Simulate members ``indices`` of ``plan``; one row each, in the order of ``indices``."""
+    rows: dict[int, dict] = {}
+    for batch in batches(plan, indices):
+        if len(batch) == 1:
+            rows[batch[0]] = run_member(plan, plan.member(batch[0]), traces_dir)
+        else:
+            rows.update(run_batch(plan, [plan.member(i) for i in batch], traces_dir))
+    return [rows[i] for i in indices]
+
+
+def batches(plan: Plan, indices: list[int]) -> list[list[int]]:
+    """``indices`` in runs of Monte Carlo members of one grid point, at most :func:`batch_size` each
+    (members alone when the sweep keeps every trace: a kept trace is the member's own run)."""
+    if plan.spec.monte_carlo is None or plan.spec.keep_traces is True:
+        return [[i] for i in indices]
+    out: list[list[int]] = []
+    for i in indices:
+        point = i // plan.count
+        if out and out[-1][0] // plan.count == point and len(out[-1]) < batch_size(plan, point):
+            out[-1].append(i)
+        else:
+            out.append([i])
+    return out
+
+
+def batch_size(plan: Plan, point: int) -> int:
+    """How many members of ``point`` run together: bounded in members, agents and kept values."""
+    try:
+        problem = plan.build_point(point).problem
+    except Exception:  # noqa: BLE001 - the members' rows will say what is wrong, one by one
+        return 1
+    span = problem.t_final - problem.t0
+    records = span / problem.output_dt + 1 if problem.output_dt else span / problem.dt / problem.record_every + 1
+    if problem.adaptive and not problem.output_dt:
+        records = 1e4  # records every k accepted steps: their number is unknown beforehand
+    limit = min(MAX_BATCH_MEMBERS, MAX_BATCH_AGENTS // problem.law.agents.n, MAX_BATCH_VALUES / max(records, 1.0))
+    return max(1, int(limit))
+
+
+def run_batch(plan: Plan, members: list[Member], traces_dir: str | None = None) -> dict[int, dict]:
+    """Members of one grid point integrated together. When the batch diverges, the members it names
+    run alone and the others together again; when it names no one, it is halved. A member at fault
+    thus ends with its solo run's row, and the others with a batch's."""
+    if len(members) == 1:
+        return {members[0].index: run_member(plan, members[0], traces_dir)}
+    start = time.perf_counter()
+    try:
+        built = plan.build_point(members[0].point)
+        problem = plan.member_problem(members[0], built)
+        g0, v0 = plan.member_states(members, built)
+        with np.errstate(all="ignore"):
+            result = simulate_ensemble(problem, g0, v0, problem.backend, plan.batched_law(members[0].point, len(members), problem.backend))
+    except Exception:  # noqa: BLE001 - alone, each member's row says what went wrong
+        result = None
+    if result is None or result.status != "completed":
+        fault = set() if result is None else set(result.at_fault.tolist())
+        if fault and len(fault) < len(members):  # the members at fault alone, the others again together
+            rows = {}
+            for b in sorted(fault):
+                rows[members[b].index] = run_member(plan, members[b], traces_dir)
+            return {**rows, **run_batch(plan, [m for b, m in enumerate(members) if b not in fault], traces_dir)}
+        half = len(members) // 2  # no one to blame (a collapsed step size, an exception): halve
+        return {**run_batch(plan, members[:half], traces_dir), **run_batch(plan, members[half:], traces_dir)}
+    law = problem.law
+    angular = isinstance(law.group, SO3Group)
+    threshold = criterion(plan, angular)
+    terms, bound = certificate_terms(law, g0, v0)
+    cert = terms if terms.ndim == 1 else np.max(terms, axis=-1)
+    settle = settle_times(result.time, result.metrics["disagreement"], threshold)
+    share = (time.perf_counter() - start) / len(members)
+    rows = {}
+    for b, member in enumerate(members):
+        row = base_row(plan, member)
+        row["uid"] = plan.uid(member, built)
+        row.update(_summary(result.time, result.metrics["disagreement"][:, b], result.metrics["lyapunov"][:, b],
+                            result.metrics["constraint"][:, b], result.status, result.message, threshold, angular,
+                            settle=settle[b]))
+        row.update(rhs_evaluations=result.attrs["rhs_evaluations"], wall_time_s=share, backend=result.attrs["backend"],
+                   batch=len(members), certified=bool(cert[b] <= bound), certificate_value=float(cert[b]),
+                   tau_L=float(law.psi.tau_L))
+        rows[member.index] = {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}
+    return rows
 
 
 def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dict:
@@ -100,29 +185,38 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
 
 def summarise(result, problem, threshold: float, angular: bool) -> dict:
     """The row's numbers from a simulation result (the same ones ``lcons run`` prints)."""
-    d = np.asarray(result["metrics/disagreement"], dtype=float)
-    lyap = np.asarray(result["metrics/lyapunov"], dtype=float)
-    final = float(d[-1]) if d.size else math.nan
-    completed = result.status == "completed"
-    settle = settle_time(result["time"], d, threshold) if d.size and completed else None
     attrs = result.attrs
     evaluations = attrs.get("rhs_evaluations")
     if evaluations is None:  # fixed steps: stages x the steps up to the last record
-        reached = float(result["time"][-1]) if d.size else problem.t0
+        reached = float(result["time"][-1]) if len(result["time"]) else problem.t0
         steps = math.ceil((reached - problem.t0) / problem.dt - 1e-9) if reached > problem.t0 else 0
         evaluations = get_tableau(problem.method).stages * steps
+    row = _summary(result["time"], result["metrics/disagreement"], result["metrics/lyapunov"], result["metrics/constraint"],
+                   result.status, result.message, threshold, angular)
+    row.update(rhs_evaluations=int(evaluations), wall_time_s=float(result.wall_time_s), backend=str(attrs.get("backend", "")),
+               batch=1)
+    return row
+
+
+def _summary(time_s, disagreement, lyapunov, constraint, status: str, message: str, threshold: float, angular: bool,
+             settle: float | None = None) -> dict:
+    """A member's numbers from its recorded series (``settle``: already computed, for a batch)."""
+    d = np.asarray(disagreement, dtype=float)
+    lyap = np.asarray(lyapunov, dtype=float)
+    final = float(d[-1]) if d.size else math.nan
+    completed = status == "completed"
+    if settle is None:
+        found = settle_time(time_s, d, threshold) if d.size and completed else None
+        settle = math.nan if found is None else float(found)
     return {
-        "status": result.status,
-        "message": result.message,
+        "status": status,
+        "message": message,
         "converged": bool(completed and final < threshold),
         "final_disagreement_deg": math.degrees(final) if angular else math.nan,
         "final_disagreement": final,
-        "settle_time_s": math.nan if settle is None else float(settle),
+        "settle_time_s": float(settle),
         "initial_spread_deg": (math.degrees(float(d[0])) if angular else float(d[0])) if d.size else math.nan,
         "lyapunov_initial": float(lyap[0]) if lyap.size else math.nan,
         "lyapunov_final": float(lyap[-1]) if lyap.size else math.nan,
-        "max_constraint": float(np.max(result["metrics/constraint"])) if d.size else math.nan,
-        "rhs_evaluations": int(evaluations),
-        "wall_time_s": float(result.wall_time_s),
-        "backend": str(attrs.get("backend", "")),
+        "max_constraint": float(np.max(constraint)) if d.size else math.nan,
     }

@@ -25,12 +25,14 @@ import numpy as np
 from ..scenario.build import BuiltScenario, build, random_settings, scenario_yaml
 from ..scenario.schema import schema_has_path
 from ..scenario.source import ScenarioError, Source, load_source, set_value
-from ..sampling import random_states
+from ..sampling import random_states, random_states_batch
 from ..simulate import Problem, resolve_backend
 from .spec import SweepSpec, axis_values, base_path
 
 #: grid keys under this prefix vary the Monte Carlo distribution, not a scenario key
 MC_PREFIX = "monte_carlo.initial."
+#: where a member's seed goes in the text its uid hashes (seeds are 32-bit: this is no seed)
+_SEED_MARK = 987654321987654321987
 
 
 @dataclass(frozen=True)
@@ -145,10 +147,22 @@ class Plan:
                 raise self._member_error(point_index, exc) from None
         return cache[point_index]
 
+    def batched_law(self, point_index: int, members: int, backend: str):
+        """The point's law on ``members`` copies of its graph (what a batch runs on the compiled
+        kernels), kept for the last batch size; None on numpy, where members are a leading axis."""
+        if backend != "compiled":
+            return None
+        cache = self.__dict__.setdefault("_batched", {})
+        key = (point_index, members)
+        if key not in cache:
+            cache.clear()  # batches of a task mostly share one size; keep one law, not one per point
+            cache[key] = self.build_point(point_index).problem.law.copies(members)
+        return cache[key]
+
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        state.pop("_built", None)  # built problems stay in their process; workers build their own
-        state.pop("_dumped", None)
+        for cached in ("_built", "_dumped", "_batched", "_uid_text"):  # stays in its process; workers build their own
+            state.pop(cached, None)
         return state
 
     def _member_error(self, point_index: int, exc: ScenarioError) -> ScenarioError:
@@ -195,11 +209,16 @@ class Plan:
 
     def uid(self, member: Member, built: BuiltScenario) -> str:
         """A hash of the member's resolved scenario, less its name: what decides its numbers."""
-        data = self.member_scenario(member, built)
-        data.pop("name")
-        # the backend asked for, not the one this process resolved (a worker without numba would differ)
-        data["integrator"]["backend"] = built.scenario.integrator.backend
-        text = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)  # 30x faster than YAML
+        cache = self.__dict__.setdefault("_uid_text", {})
+        if member.point not in cache:  # the point's text, with a stand-in for the seed that members differ in
+            data = self.member_scenario(dataclasses.replace(member, seed=None if member.seed is None else _SEED_MARK), built)
+            data.pop("name")
+            # the backend asked for, not the one this process resolved (a worker without numba would differ)
+            data["integrator"]["backend"] = built.scenario.integrator.backend
+            text = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)  # 30x faster than YAML
+            cache[member.point] = text.split(str(_SEED_MARK))
+        parts = cache[member.point]
+        text = parts[0] if len(parts) == 1 else str(member.seed).join(parts)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def member_problem(self, member: Member, built: BuiltScenario) -> Problem:
@@ -211,6 +230,13 @@ class Plan:
         settings = random_settings(built.scenario.agents.initial.random)
         g0, v0 = random_states(built.problem.law.group, built.problem.law.agents.n, member.seed, **settings)
         return dataclasses.replace(problem, g0=g0, v0=v0)
+
+    def member_states(self, members: list[Member], built: BuiltScenario) -> tuple[np.ndarray, np.ndarray]:
+        """The initial states of Monte Carlo ``members`` of one point, ``(B, n, ...)``: each what
+        :meth:`member_problem` gives it, drawn together."""
+        settings = random_settings(built.scenario.agents.initial.random)
+        law = built.problem.law
+        return random_states_batch(law.group, law.agents.n, [m.seed for m in members], **settings)
 
 
 def describe(plan: Plan) -> list[tuple[str, str]]:

@@ -134,7 +134,7 @@ class SweepDirectory:
 
 
 _TYPES = {"member": pa.int64(), "uid": pa.string(), "seed": pa.int64(), "status": pa.string(), "message": pa.string(),
-          "converged": pa.bool_(), "certified": pa.bool_(), "rhs_evaluations": pa.int64(), "backend": pa.string()}
+          "converged": pa.bool_(), "certified": pa.bool_(), "rhs_evaluations": pa.int64(), "backend": pa.string(), "batch": pa.int64()}
 
 
 def row_schema(plan: Plan) -> pa.Schema:
