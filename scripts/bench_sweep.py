@@ -7,7 +7,9 @@ start-up included, on 2 and on 1 local workers (scaling). The peer: a Python loo
 `solve_ivp` (DOP853, rtol 1e-8) on the vectorised numpy closed loop, over the first
 `--scipy-members` members, scaled to the whole sweep. Peak memory: the sweep process's own
 (VmHWM) and each worker's, as `lcons sweep` reports them.
-Usage: python scripts/bench_sweep.py [--members 10000] [--scipy-members 200]
+The machine's speed drifts by 10-20 % over a minute (a shared VM): the scipy loop is timed before
+and after the sweeps and averaged, and each sweep is run `--repeat` times (median reported).
+Usage: python scripts/bench_sweep.py [--members 10000] [--scipy-members 200] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -71,25 +73,33 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, default=10_000)
     parser.add_argument("--scipy-members", type=int, default=200)
+    parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench-sweep.yaml"
         path.write_text(SWEEP.format(base=ROOT / "configs" / "obj1.yaml", members=args.members))
-        scipy_wall, scipy_evals = scipy_loop(path, args.scipy_members)
-        scipy_total = scipy_wall / args.scipy_members * args.members
-        rows = []
-        for workers in (2, 1):
-            wall, summary, rss = lcons_sweep(path, Path(tmp) / f"out-{workers}", workers)
-            rows.append((workers, wall, summary, rss))
+        before, scipy_evals = scipy_loop(path, args.scipy_members)
+        runs: dict[int, list] = {2: [], 1: []}
+        for r in range(args.repeat):
+            for workers in (2, 1):
+                runs[workers].append(lcons_sweep(path, Path(tmp) / f"out-{workers}-{r}", workers))
+        after, _ = scipy_loop(path, args.scipy_members)
+    scipy_wall = 0.5 * (before + after)
+    scipy_total = scipy_wall / args.scipy_members * args.members
     print(f"machine: {os.cpu_count()} cores; {args.members} members\n")
-    print(f"scipy loop: {scipy_wall:.2f} s for {args.scipy_members} members ({1e3 * scipy_wall / args.scipy_members:.1f} ms "
-          f"each, {scipy_evals:.0f} evaluations each): {scipy_total:.0f} s scaled to {args.members}\n")
-    print("| lcons sweep | wall [s] | ms per member | scipy loop / lcons | sweep process peak [MiB] | summary |")
+    print(f"scipy loop: {before:.2f} s before and {after:.2f} s after the sweeps for {args.scipy_members} members "
+          f"({1e3 * scipy_wall / args.scipy_members:.1f} ms each, {scipy_evals:.0f} evaluations each): "
+          f"{scipy_total:.0f} s scaled to {args.members}\n")
+    print("| lcons sweep | wall [s], median (all) | ms per member | scipy loop / lcons | sweep process peak [MiB] | summary |")
     print("| --- | --- | --- | --- | --- | --- |")
-    for workers, wall, summary, rss in rows:
-        print(f"| {workers} worker{'s' if workers > 1 else ''} | {wall:.1f} | {1e3 * wall / args.members:.2f} | "
-              f"{scipy_total / wall:.2f} | {rss:.0f} | {summary} |")
-    print(f"\nscaling, 2 workers against 1: {rows[1][1] / rows[0][1]:.2f}x")
+    median = {}
+    for workers, results in runs.items():
+        walls = sorted(w for w, _, _ in results)
+        median[workers] = walls[len(walls) // 2]
+        wall, summary, rss = next(r for r in results if r[0] == median[workers])
+        print(f"| {workers} worker{'s' if workers > 1 else ''} | {wall:.1f} ({', '.join(f'{w:.1f}' for w, _, _ in results)}) | "
+              f"{1e3 * wall / args.members:.2f} | {scipy_total / wall:.1f} | {rss:.0f} | {summary} |")
+    print(f"\nscaling, 2 workers against 1 (medians): {median[1] / median[2]:.2f}x")
     return 0
 
 

@@ -16,13 +16,16 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from ..interrupts import signal_of
-from .members import COLUMNS, base_row, run_members
+from .members import COLUMNS, base_row, batch_size, batching, run_members
 from .plan import Plan
 from .results import SweepDirectory
 
 #: seconds of work to pack into one task, and the bounds of a task's member count (the tail's
 #: tasks shrink towards MIN_TAIL_MEMBERS as the last members are handed out)
 TASK_SECONDS, FIRST_TASK_MEMBERS, MAX_TASK_MEMBERS, MIN_TAIL_MEMBERS = 1.0, 2, 4096, 16
+#: the first task when members run in batches: one batch of this many (a batch of 32 members of
+#: the paper's agents is ~0.1 s; one of 32 x 256 agents, the most a batch holds, a few seconds)
+FIRST_BATCH_MEMBERS = 32
 
 
 @dataclass
@@ -57,9 +60,10 @@ def connect(workers: int | None, scheduler: str | None):
     # Dask gives its worker processes MALLOC_TRIM_THRESHOLD_ (to hand memory back to the OS), which
     # also stops glibc adapting its mmap threshold: then every numpy temporary of a batch above
     # 128 KiB is mapped and unmapped, and batches ran 30 % slower (docs/decisions.md, Sweeps).
+    # Workers import lcons as they start (lcons.sweep.worker): the first result comes ~0.7 s sooner.
     with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=logging.ERROR)
+                               dashboard_address=":0", silence_logs=logging.ERROR, preload=["lcons.sweep.worker"])
     return Client(cluster), cluster
 
 
@@ -85,10 +89,13 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
         traces = str(directory.traces) if plan.spec.keep_traces else None
         token = secrets.token_hex(4)
         per_member = None  #: seconds per member in the last task (batches get cheaper per member as they grow)
+        # a first task of a few members alone (their cost is unknown), or one small batch
+        first = min(FIRST_BATCH_MEMBERS, batch_size(plan, todo[0] // plan.count)) if batching(plan) else FIRST_TASK_MEMBERS
+        first = max(FIRST_TASK_MEMBERS, first)
         queue = as_completed()
 
         def submit(workers: int) -> None:
-            size = FIRST_TASK_MEMBERS if per_member is None else int(min(MAX_TASK_MEMBERS, max(1, TASK_SECONDS / max(per_member, 1e-6))))
+            size = first if per_member is None else int(min(MAX_TASK_MEMBERS, max(1, TASK_SECONDS / max(per_member, 1e-6))))
             # near the end, smaller tasks, so that the workers finish together (guided self-scheduling)
             size = min(size, max(MIN_TAIL_MEMBERS, -(-len(todo) // (2 * workers))))
             ids = [todo.popleft() for _ in range(min(size, len(todo)))]

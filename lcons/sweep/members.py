@@ -65,10 +65,16 @@ def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -
     return [rows[i] for i in indices]
 
 
+def batching(plan: Plan) -> bool:
+    """Whether members run in batches: Monte Carlo members do, unless every trace is kept (a kept
+    trace is the member's own run)."""
+    return plan.spec.monte_carlo is not None and plan.spec.keep_traces is not True
+
+
 def batches(plan: Plan, indices: list[int]) -> list[list[int]]:
     """``indices`` in runs of Monte Carlo members of one grid point, at most :func:`batch_size` each
-    (members alone when the sweep keeps every trace: a kept trace is the member's own run)."""
-    if plan.spec.monte_carlo is None or plan.spec.keep_traces is True:
+    (each alone when the plan is not :func:`batching`)."""
+    if not batching(plan):
         return [[i] for i in indices]
     out: list[list[int]] = []
     for i in indices:
