@@ -377,3 +377,13 @@ def test_kept_traces_are_solo_runs(tmp_path):
     assert batches(plan, list(range(6))) == [[i] for i in range(6)]
     plan = load_plan(write(tmp_path, SWEEP.replace("name: t", "name: t\nkeep_traces: failed")))
     assert batches(plan, [0, 1, 2, 3, 5]) == [[0, 1], [2, 3], [5]]  # per grid point of two members
+
+
+def test_set_reaches_axes_by_their_dotted_keys(tmp_path):
+    path = write(tmp_path, SWEEP)
+    plan = load_plan(path, ["grid.controller.Kp=[1, 2, 3]"])  # the axis "controller.Kp", not grid.controller.Kp nested
+    assert len(plan) == 3 * 3 * 2 and plan.grid_axes[0] == ("controller.Kp", [1, 2, 3])
+    plan = load_plan(path, ["grid.controller.KD=null", "monte_carlo.count=1"])  # null drops an axis
+    assert plan.axes == ["controller.Kp"] and len(plan) == 2
+    err = one_line_error(invoke("validate", path, "--set", "grid.controller.Kp=[-1, 2]"), f"{path}: --set grid.controller.Kp")
+    assert "member 0 (controller.Kp = -1, controller.KD = 1.0)" in err

@@ -60,6 +60,7 @@ class Plan:
         self.spec = spec
         self.sweep_file = source.file
         self.sweep_lines = source.lines
+        self.sweep_overridden = {tuple(o) for o in source.overridden}  #: keys --set gave (errors name them)
         self.base_file = str(base_path(spec, source))
         try:
             base = load_source(self.base_file)
@@ -174,6 +175,9 @@ class Plan:
         for section in ("grid", "zip", "set"):
             for key in getattr(self.spec, section):
                 if path is not None and (path == key or path.startswith(key + ".") or path.startswith(key + "[")):
+                    if (section, key) in self.sweep_overridden:
+                        return ScenarioError(self.sweep_file, None, f"{section}.{key}", f"{where}: {exc.message}",
+                                             from_override=True)
                     return ScenarioError(self.sweep_file, self.sweep_lines.get((section, key)), f"{section}.{key}",
                                          f"{where}: {exc.message}")
         return ScenarioError(self.sweep_file, self.sweep_lines.get(("base",)), "base",

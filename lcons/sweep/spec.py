@@ -96,6 +96,27 @@ def is_sweep_file(source: Source) -> bool:
     return isinstance(source.data, dict) and "base" in source.data and "group" not in source.data
 
 
+#: sections whose keys are dotted scenario key paths
+KEYED_SECTIONS = ("set", "grid", "zip")
+
+
+def _set_entry(source: Source, section: str, key: str, text: str) -> None:
+    """``--set SECTION.KEY=VALUE`` for a section keyed by scenario key paths; ``null`` removes the key."""
+    source.data.setdefault(section, {})
+    if not isinstance(source.data[section], dict):
+        raise source.error((section,), f"{section} must be a mapping of scenario key paths to values")
+    try:
+        value = parse_value(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(source.file, None, f"{section}.{key}" if section != "set" else key,
+                            f"value is not valid YAML ({exc})", from_override=True) from None
+    if value is None and section in ("grid", "zip"):
+        source.data[section].pop(key, None)  # drop an axis
+        return
+    source.data[section][key] = value
+    source.overridden.append((section, key))
+
+
 def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, Source]:
     """Read and validate a sweep file; ``--set`` overrides edit the sweep or, for scenario keys, its ``set``."""
     source = load_source(path)
@@ -103,17 +124,14 @@ def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, 
         key = assignment.partition("=")[0].strip()
         if "=" not in assignment or not key:
             raise ScenarioError(source.file, None, assignment, "expected key.path=value", from_override=True)
-        if key.split(".")[0] in SWEEP_KEYS:
+        head, _, rest = key.partition(".")
+        text = assignment.partition("=")[2]
+        if head in KEYED_SECTIONS and rest:  # grid.controller.Kp: the axis "controller.Kp", not a nested key
+            _set_entry(source, head, rest, text)
+        elif head in SWEEP_KEYS:
             apply_override(source, assignment, lambda loc: True)
         else:  # a scenario key: one more fixed override, kept as the dotted key the sweep file uses
-            source.data.setdefault("set", {})
-            if not isinstance(source.data["set"], dict):
-                raise source.error(("set",), "set must be a mapping of scenario key paths to values")
-            try:
-                source.data["set"][key] = parse_value(assignment.partition("=")[2])
-            except yaml.YAMLError as exc:
-                raise ScenarioError(source.file, None, key, f"value is not valid YAML ({exc})", from_override=True) from None
-            source.overridden.append(("set", key))
+            _set_entry(source, "set", key, text)
     spec = validate_model(source, SweepSpec)
     for key, axis in spec.grid.items():
         if isinstance(axis, (Linspace, Logspace)):
