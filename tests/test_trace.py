@@ -69,6 +69,25 @@ def test_an_exception_inside_the_writer_context_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_signal_while_the_output_is_claimed_leaves_nothing(tmp_path, monkeypatch):
+    """A stop signal arriving between claiming the output (its partial file and lock) and opening
+    HDF5 is held until both are done, then raised where the writer cleans up after itself."""
+    import signal
+
+    from lcons.interrupts import Terminated, stop_handlers
+
+    real = sink_module.FileSink.__init__
+
+    def signalled(self, fd):
+        os.kill(os.getpid(), signal.SIGTERM)  # as if it came now: the partial file exists
+        real(self, fd)
+
+    monkeypatch.setattr(sink_module.FileSink, "__init__", signalled)
+    with stop_handlers(), pytest.raises(Terminated):
+        TraceWriter(tmp_path / "t.h5", {"time": "s"})
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_interrupted_simulation_keeps_complete_records(rng):
     calls = []
 

@@ -62,10 +62,12 @@ class TraceWriter:
         self.n_records = 0
         self._file: h5py.File | None = None
         self.placed = False  #: whether finish() put the complete file at ``path``
-        self.claim = Claim(self.path, overwrite)
-        self.sink = FileSink(self.claim.fd)
+        self.claim: Claim | None = None
+        self.sink: FileSink | None = None
         try:
-            with deferred():
+            with deferred():  # a signal while claiming is raised below, inside the try: nothing is left
+                self.claim = Claim(self.path, overwrite)
+                self.sink = FileSink(self.claim.fd)
                 self._file = h5py.File(self.sink, "w")
             self._check()
         except BaseException:
@@ -206,8 +208,10 @@ class TraceWriter:
             except Exception:  # noqa: BLE001 - cleanup must not mask the error being handled
                 pass
             self._file = None
-        self.sink.release()
-        self.claim.discard()
+        if self.sink is not None:
+            self.sink.release()
+        if self.claim is not None:
+            self.claim.discard()
 
     def __enter__(self) -> "TraceWriter":
         return self
