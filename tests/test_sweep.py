@@ -170,16 +170,53 @@ def test_a_non_empty_directory_needs_resume_or_overwrite_and_a_changed_sweep_is_
     assert pd.read_parquet(out / "results")["controller.Kp"].max() == 5
 
 
-def test_a_killed_sweep_resumes_without_recomputing_and_ends_with_every_row_once(tmp_path):
-    path = write(tmp_path, SWEEP.replace("count: 2", "count: 6").replace("integrator.t_final: 0.5", "integrator.t_final: 1.0"))
-    out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out), "--workers", "1"],
+def _start_sweep(path, out, *extra):
+    return subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out), "--workers", "1", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _wait_for_a_part(proc, out):
+    deadline = time.monotonic() + 120
+    while not list((out / "results").glob("part-*.parquet")) if (out / "results").exists() else True:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+
+
+#: enough work that a sweep is still running when its first rows are written (batches are fast)
+LONG = SWEEP.replace("count: 2", "count: 20").replace("integrator.t_final: 0.5", "integrator.t_final: 2.0")
+
+
+def test_sigterm_stops_a_sweep_with_143_keeping_its_rows_and_leaving_no_process(tmp_path):
+    path, out = write(tmp_path, LONG), tmp_path / "out"
+    proc = _start_sweep(path, out)
     try:
-        deadline = time.monotonic() + 120
-        while not list((out / "results").glob("part-*.parquet")) if (out / "results").exists() else True:
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-            time.sleep(0.05)
+        _wait_for_a_part(proc, out)
+        proc.send_signal(signal.SIGTERM)  # the sweep process only: it must stop its workers itself
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 128 + signal.SIGTERM, (stdout, stderr)
+    assert "interrupted" in (stdout + stderr) and "Traceback" not in stderr
+    rows = pd.read_parquet(out / "results")
+    assert 0 < len(rows) < 120 and rows["member"].is_unique
+    assert not list((out / "results").glob(".*")) and not (out / ".sweep.lock").exists()
+    deadline = time.monotonic() + 10
+    while True:  # the local cluster's worker and nanny processes are gone with it
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        assert time.monotonic() < deadline, "processes of the sweep's session outlived it"
+        time.sleep(0.1)
+
+
+def test_a_killed_sweep_resumes_without_recomputing_and_ends_with_every_row_once(tmp_path):
+    path = write(tmp_path, LONG)
+    out = tmp_path / "out"
+    proc = _start_sweep(path, out)
+    try:
+        _wait_for_a_part(proc, out)
         os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, with no chance to tidy up
         proc.wait()
     finally:
@@ -187,14 +224,14 @@ def test_a_killed_sweep_resumes_without_recomputing_and_ends_with_every_row_once
             os.killpg(proc.pid, signal.SIGKILL)
     before = {p.name: p.read_bytes() for p in (out / "results").glob("part-*.parquet")}
     finished = len(pd.concat([pd.read_parquet(out / "results" / name) for name in before]))
-    assert 0 < finished < 36
+    assert 0 < finished < 120
     result = invoke("sweep", path, "-o", out, "--resume", "--workers", "2")
     assert result.exit_code == 0, result.stderr
-    assert f"36 of 36 members have rows ({finished} before this run)" in result.stdout
+    assert f"120 of 120 members have rows ({finished} before this run)" in result.stdout
     after = {p.name: p.read_bytes() for p in (out / "results").glob("part-*.parquet")}
     assert all(after[name] == data for name, data in before.items())  # finished parts untouched
     table = pd.read_parquet(out / "results")
-    assert sorted(table["member"]) == list(range(36))  # every row exactly once
+    assert sorted(table["member"]) == list(range(120))  # every row exactly once
     assert not list((out / "results").glob(".*")) and not (out / ".sweep.lock").exists()
 
 
