@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike
 
 from .groups.base import Array, MatrixLieGroup
 from .groups.rn import RnGroup
+from .groups.so2 import SO2
 from .groups.so3 import SO3
 
 
@@ -136,10 +137,44 @@ class QuadraticErrorRn(ErrorFunction):
         return f"QuadraticErrorRn({self.group!r}, P={self.P.tolist()})"
 
 
+class CosineErrorSO2(ErrorFunction):
+    """``Psi(R) = p (1 - cos t)`` on SO(2), ``p > 0``: ``grad = p sin t``, ``hessvec = p cos t w``.
+
+    Its critical points are ``t = 0`` and ``t = pi``, where ``Psi = 2 p``: ``tau_L = 2 p``.
+    """
+
+    group = SO2
+
+    def __init__(self, P: ArrayLike = 1.0):
+        self.P = _positive_weights(P, 1, "the SO(2) cosine error function")
+
+    def value(self, g: ArrayLike) -> Array:
+        # 1 - cos t = sin^2 t / (1 + cos t) where cos t > 0: no cancellation near the identity
+        g = np.asarray(g, dtype=float)
+        c, s = g[..., 0, 0], g[..., 1, 0]
+        near = c > 0.0
+        return self.P[0] * np.where(near, s * s / np.where(near, 1.0 + c, 1.0), 1.0 - c)
+
+    def grad(self, g: ArrayLike) -> Array:
+        return self.P * np.asarray(g, dtype=float)[..., 1, 0][..., None]
+
+    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
+        return self.P * np.asarray(g, dtype=float)[..., 0, 0][..., None] * np.asarray(w, dtype=float)
+
+    @property
+    def tau_L(self) -> float:
+        return float(2 * self.P[0])
+
+    def __repr__(self) -> str:
+        return f"CosineErrorSO2(P={self.P.tolist()})"
+
+
 def default_error_function(group: MatrixLieGroup, P: ArrayLike | None = None) -> ErrorFunction:
-    """The error function lcons uses on ``group``: trace on SO(3), quadratic on R^n."""
+    """The error function lcons uses on ``group``: trace on SO(3), cosine on SO(2), quadratic on R^n."""
     if isinstance(group, RnGroup):
         return QuadraticErrorRn(group, 1.0 if P is None else P)
     if group == SO3:
         return TraceErrorSO3((1.0, 1.0, 1.0) if P is None else P)
+    if group == SO2:
+        return CosineErrorSO2(1.0 if P is None else P)
     raise ValueError(f"no error function is known for {group!r}")

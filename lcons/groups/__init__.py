@@ -3,12 +3,15 @@
 from .base import MatrixLieGroup
 from .euler import euler_deg_from_matrix, euler_from_matrix, matrix_from_euler, matrix_from_euler_deg
 from .rn import Rn, RnGroup
+from .so2 import SO2, SO2Group
 from .so3 import SO3, SO3Group
 
 __all__ = [
     "MatrixLieGroup",
     "SO3",
     "SO3Group",
+    "SO2",
+    "SO2Group",
     "Rn",
     "RnGroup",
     "matrix_from_euler",

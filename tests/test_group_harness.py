@@ -1,0 +1,95 @@
+"""lcons.testing, the public harness: every group and error function of lcons passes it, and groups
+broken in the ways libraries break (a wrong sign, a small-angle formula that loses digits, a
+gradient off by a factor) fail the check that names the fault."""
+
+import numpy as np
+import pytest
+
+from lcons.error_functions import CosineErrorSO2, TraceErrorSO3, default_error_function
+from lcons.groups import SO2, SO3, Rn
+from lcons.groups.so3 import SO3Group
+from lcons.testing import GroupCheckError, check_error_function, check_group, log_grid
+
+GROUPS = [SO3, SO2, Rn(1), Rn(3)]
+
+
+@pytest.mark.parametrize("group", GROUPS, ids=lambda g: g.name)
+def test_every_group_passes(group):
+    report = check_group(group)
+    assert report.passed, [c for c in report.failures()]
+    assert not report.skipped  # mpmath is in the test extra: the 40-digit checks ran
+    names = {c.name for c in report.checks}
+    assert "exp against a 40-digit matrix exponential on the log grid" in names
+    assert "dexpinv against its 40-digit Bernoulli series on the log grid" in names
+
+
+@pytest.mark.parametrize("psi", [TraceErrorSO3([1.0, 2.0, 3.0]), TraceErrorSO3(), CosineErrorSO2(2.5),
+                                 default_error_function(Rn(3), [1.0, 2.0, 0.5])],
+                         ids=repr)
+def test_every_error_function_passes(psi):
+    report = check_error_function(psi)
+    assert report.passed, report.failures()
+
+
+def test_the_log_grid_reaches_1e_9_and_the_injectivity_radius():
+    u = log_grid(SO3, np.random.default_rng(0))
+    n = np.linalg.norm(u, axis=-1)
+    assert n.min() == pytest.approx(1e-9) and np.pi * 0.998 < n.max() < np.pi
+    assert np.sum(n < 1e-6) >= 8 * 15  # every direction visits every small decade
+
+
+class WrongSignDexpinv(SO3Group):
+    def dexpinv(self, u, w):
+        return 2 * w - super().dexpinv(u, w)  # w - 1/2 u x w - ...: the other side's Jacobian
+
+
+class ArccosLog(SO3Group):
+    def log(self, g):  # angle from the trace alone: loses half the digits near 0
+        g = np.asarray(g, dtype=float)
+        t = np.arccos(np.clip((np.trace(g, axis1=-2, axis2=-1) - 1) / 2, -1, 1))
+        axis = self.vee(g - np.swapaxes(g, -1, -2)) / 2
+        s = np.linalg.norm(axis, axis=-1, keepdims=True)
+        return np.where(s > 0, axis / np.where(s > 0, s, 1) * t[..., None], 0.0)
+
+
+class HalfGradient(TraceErrorSO3):
+    def grad(self, g):
+        return 0.5 * super().grad(g)
+
+
+@pytest.mark.parametrize("group, failing", [
+    (WrongSignDexpinv(), {"dexpinv against a finite difference of exp", "dexpinv against its 40-digit Bernoulli series on the log grid",
+                          "J_l = Ad(exp u) J_r"}),
+    (ArccosLog(), {"log(exp u) = u on a log grid of |u| from 1e-9 (relative)"}),
+], ids=["wrong-sign-dexpinv", "arccos-log"])
+def test_a_broken_group_fails_the_check_that_names_its_fault(group, failing):
+    report = check_group(group)
+    assert failing <= {c.name for c in report.failures()}, report.failures()
+    with pytest.raises(GroupCheckError, match=r"^group SO3: .*: error .* above"):
+        report.raise_if_failed()
+
+
+def test_random_samples_alone_miss_a_small_angle_fault():
+    """The arccos log is right on random samples (its error grows only below ~1e-4 rad): only the
+    log grid sees it, which is why the harness has one."""
+    report = check_group(ArccosLog())
+    passed = {c.name for c in report.checks if c.passed}
+    assert "log inverts exp inside the injectivity radius" in passed and "exp inverts log" in passed
+    assert [c.name for c in report.failures()] == ["log(exp u) = u on a log grid of |u| from 1e-9 (relative)"]
+
+
+def test_a_broken_gradient_fails():
+    report = check_error_function(HalfGradient())
+    assert {c.name for c in report.failures()} == {"grad by finite differences", "hessvec by finite differences"}
+
+
+def test_so2_closed_forms():
+    t = np.array([[-3.0], [-1e-9], [0.0], [0.5], [np.pi]])
+    R = SO2.exp(t)
+    np.testing.assert_array_equal(R[:, 0, 0], np.cos(t[:, 0]))
+    np.testing.assert_array_equal(SO2.log(R)[:4], t[:4])  # atan2: exact to round-off at every angle
+    assert abs(SO2.log(R)[4, 0]) == pytest.approx(np.pi)
+    psi = CosineErrorSO2(2.0)
+    assert psi.tau_L == 4.0 and psi.value(SO2.exp([np.pi])) == pytest.approx(4.0)
+    assert psi.value(SO2.exp([1e-9])) == pytest.approx(2.0 * 0.5e-18, rel=1e-15)  # no cancellation
+    assert default_error_function(SO2).P.tolist() == [1.0]
