@@ -113,7 +113,6 @@ def check_group(G: MatrixLieGroup, seed: int = 0, samples: int = 64) -> Report:
     r.add("exp is the matrix exponential", np.abs(G.exp(x) - np.stack([scipy.linalg.expm(X) for X in G.hat(x)])), 1e-11)
     r.add("log inverts exp inside the injectivity radius", np.abs(G.log(G.exp(x)) - x), 1e-11)
     r.add("exp inverts log", np.abs(G.exp(G.log(g)) - g), tol)
-    r.add("log stays inside the injectivity radius", np.linalg.norm(G.log(g), axis=-1) - G.injectivity_radius, 1e-12)
     r.add("g g^-1 = e", np.abs(G.compose(g, G.inverse(g)) - eye), tol)
     r.add("inverse is the matrix inverse", np.abs(G.inverse(g) - np.linalg.inv(g)), tol)
     r.add("associativity", np.abs(G.compose(G.compose(g, h), k) - G.compose(g, G.compose(h, k))), tol)

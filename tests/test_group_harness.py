@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from lcons.error_functions import CosineErrorSO2, TraceErrorSO3, default_error_function
-from lcons.groups import SO2, SO3, Rn
+from lcons.groups import SE2, SO2, SO3, Rn
 from lcons.groups.so3 import SO3Group
 from lcons.testing import GroupCheckError, check_error_function, check_group, log_grid
 
-GROUPS = [SO3, SO2, Rn(1), Rn(3)]
+GROUPS = [SO3, SO2, SE2, Rn(1), Rn(3)]
 
 
 @pytest.mark.parametrize("group", GROUPS, ids=lambda g: g.name)
@@ -93,3 +93,25 @@ def test_so2_closed_forms():
     assert psi.tau_L == 4.0 and psi.value(SO2.exp([np.pi])) == pytest.approx(4.0)
     assert psi.value(SO2.exp([1e-9])) == pytest.approx(2.0 * 0.5e-18, rel=1e-15)  # no cancellation
     assert default_error_function(SO2).P.tolist() == [1.0]
+
+
+def test_se2_closed_forms_against_the_definition():
+    """exp(v, omega) of SE(2): the rotation by omega, translation V(omega) v; a quarter turn at unit
+    speed along x ends at (2/pi, 2/pi) * (1, 1)... (the arc of radius 2/pi: (sin, 1 - cos) / omega)."""
+    g = SE2.exp([1.0, 0.0, np.pi / 2])
+    np.testing.assert_allclose(g[:2, 2], [np.sin(np.pi / 2) / (np.pi / 2), (1 - np.cos(np.pi / 2)) / (np.pi / 2)], atol=1e-16)
+    np.testing.assert_allclose(g[:2, :2], [[0, -1], [1, 0]], atol=1e-16)
+    assert SE2.component_names == ("vx", "vy", "omega")
+    # dexpinv's one cancelling coefficient, (alpha - 1)/omega: a series below the switch (2 ulp of
+    # 40 digits), the closed form above, whose cancellation costs up to 4e-15 relative there but
+    # 1.6e-16 absolute (measured): the coefficient is O(0.1) and multiplies O(1) vectors
+    import mpmath
+
+    from lcons.groups.se2 import _SERIES_BELOW, _alpha_minus_one_over
+
+    x = np.concatenate([np.geomspace(1e-9, 3.1, 80), _SERIES_BELOW * (1 + np.array([-1e-9, 1e-9]))])
+    with mpmath.workdps(40):
+        ref = np.array([float(((mpmath.mpf(t) / 2) * mpmath.cot(mpmath.mpf(t) / 2) - 1) / mpmath.mpf(t)) for t in x])
+    np.testing.assert_allclose(_alpha_minus_one_over(x), ref, rtol=4.5e-16, atol=2e-16)
+    small = x < _SERIES_BELOW
+    np.testing.assert_allclose(_alpha_minus_one_over(x[small]), ref[small], rtol=4.5e-16, atol=0)
