@@ -16,6 +16,8 @@ from numpy.typing import ArrayLike
 
 from .groups.base import Array, MatrixLieGroup
 from .groups.rn import RnGroup
+from .groups.se2 import SE2
+from .groups.se3 import SE3
 from .groups.so2 import SO2
 from .groups.so3 import SO3
 
@@ -169,12 +171,108 @@ class CosineErrorSO2(ErrorFunction):
         return f"CosineErrorSO2(P={self.P.tolist()})"
 
 
+def _scalar_position_weight(k) -> float:
+    k_arr = np.array(k, dtype=float).reshape(-1)
+    if k_arr.size > 1 and not np.all(k_arr == k_arr[0]):
+        raise ValueError(f"the position weight must be one number, got {k_arr.tolist()}: an anisotropic weight "
+                         "breaks Psi(g^-1) = Psi(g), which the paper's error functions need")
+    value = float(k_arr[0])
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"the position weight must be positive, got {value}")
+    return value
+
+
+class PoseErrorSE3(ErrorFunction):
+    """``Psi(R, p) = 1/2 tr(P (I - R)) + k/2 |p|^2`` on SE(3), twists ``(v, omega)``.
+
+    ``grad = (k R^T p, vee(skew(P R)))``, ``hessvec(w) = (k (w_v + R^T p x w_omega), 1/2 (tr(P R) I - (P R)^T) w_omega)``.
+    Critical points: ``p = 0`` and ``R`` critical for the trace part, so ``tau_L`` is the trace
+    part's (the smallest sum of two weights). ``k`` is one number: ``Psi(g^-1) = Psi(g)`` needs it.
+    """
+
+    group = SE3
+
+    def __init__(self, P: ArrayLike = (1.0, 1.0, 1.0), k: ArrayLike = 1.0):
+        self.rotation = TraceErrorSO3(P)
+        self.P = self.rotation.P
+        self.k = _scalar_position_weight(k)
+
+    def value(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        p = g[..., :3, 3]
+        return self.rotation.value(g[..., :3, :3]) + 0.5 * self.k * np.sum(p * p, axis=-1)
+
+    def grad(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        R, p = g[..., :3, :3], g[..., :3, 3]
+        body_p = np.einsum("...ji,...j->...i", R, p)  # R^T p
+        return np.concatenate([self.k * body_p, self.rotation.grad(R)], axis=-1)
+
+    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
+        g, w = np.asarray(g, dtype=float), np.asarray(w, dtype=float)
+        R, p = g[..., :3, :3], g[..., :3, 3]
+        body_p = np.einsum("...ji,...j->...i", R, p)
+        top = self.k * (w[..., :3] + np.cross(body_p, w[..., 3:]))
+        return np.concatenate([top, self.rotation.hessvec(R, w[..., 3:])], axis=-1)
+
+    @property
+    def tau_L(self) -> float:
+        return self.rotation.tau_L
+
+    def __repr__(self) -> str:
+        return f"PoseErrorSE3(P={self.P.tolist()}, k={self.k:g})"
+
+
+class PoseErrorSE2(ErrorFunction):
+    """``Psi(R, p) = q (1 - cos t) + k/2 |p|^2`` on SE(2), twists ``(v_x, v_y, omega)``.
+
+    ``grad = (k R^T p, q sin t)``, ``hessvec(w) = (k (w_v - w_omega J R^T p), q cos t w_omega)``;
+    ``tau_L = 2 q`` (the critical point ``p = 0``, ``t = pi``).
+    """
+
+    group = SE2
+
+    def __init__(self, P: ArrayLike = 1.0, k: ArrayLike = 1.0):
+        self.rotation = CosineErrorSO2(P)
+        self.P = self.rotation.P
+        self.k = _scalar_position_weight(k)
+
+    def value(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        p = g[..., :2, 2]
+        return self.rotation.value(g[..., :2, :2]) + 0.5 * self.k * np.sum(p * p, axis=-1)
+
+    def grad(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        body_p = np.einsum("...ji,...j->...i", g[..., :2, :2], g[..., :2, 2])
+        return np.concatenate([self.k * body_p, self.rotation.grad(g[..., :2, :2])], axis=-1)
+
+    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
+        g, w = np.asarray(g, dtype=float), np.asarray(w, dtype=float)
+        body_p = np.einsum("...ji,...j->...i", g[..., :2, :2], g[..., :2, 2])
+        J_body_p = np.stack([-body_p[..., 1], body_p[..., 0]], axis=-1)
+        top = self.k * (w[..., :2] - w[..., 2:3] * J_body_p)
+        return np.concatenate([top, self.rotation.hessvec(g[..., :2, :2], w[..., 2:])], axis=-1)
+
+    @property
+    def tau_L(self) -> float:
+        return self.rotation.tau_L
+
+    def __repr__(self) -> str:
+        return f"PoseErrorSE2(P={self.P.tolist()}, k={self.k:g})"
+
+
 def default_error_function(group: MatrixLieGroup, P: ArrayLike | None = None) -> ErrorFunction:
-    """The error function lcons uses on ``group``: trace on SO(3), cosine on SO(2), quadratic on R^n."""
+    """The error function lcons uses on ``group``: trace on SO(3), cosine on SO(2), their pose
+    versions (position weight 1) on SE(3) and SE(2), quadratic on R^n."""
     if isinstance(group, RnGroup):
         return QuadraticErrorRn(group, 1.0 if P is None else P)
     if group == SO3:
         return TraceErrorSO3((1.0, 1.0, 1.0) if P is None else P)
     if group == SO2:
         return CosineErrorSO2(1.0 if P is None else P)
+    if group == SE3:
+        return PoseErrorSE3((1.0, 1.0, 1.0) if P is None else P)
+    if group == SE2:
+        return PoseErrorSE2(1.0 if P is None else P)
     raise ValueError(f"no error function is known for {group!r}")

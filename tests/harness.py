@@ -5,10 +5,10 @@ import pytest
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from lcons.groups import SE2, SO2, SO3, Rn
+from lcons.groups import SE2, SE3, SO2, SO3, Rn
 
 #: every group of lcons; a new group joins every harness test by being added here
-ALL_GROUPS = [SO3, SO2, SE2, Rn(1), Rn(3)]
+ALL_GROUPS = [SO3, SO2, SE2, SE3, Rn(1), Rn(3)]
 
 over_groups = pytest.mark.parametrize("group", ALL_GROUPS, ids=lambda g: g.name)
 

@@ -5,12 +5,12 @@ gradient off by a factor) fail the check that names the fault."""
 import numpy as np
 import pytest
 
-from lcons.error_functions import CosineErrorSO2, TraceErrorSO3, default_error_function
-from lcons.groups import SE2, SO2, SO3, Rn
+from lcons.error_functions import CosineErrorSO2, PoseErrorSE2, PoseErrorSE3, TraceErrorSO3, default_error_function
+from lcons.groups import SE2, SE3, SO2, SO3, Rn
 from lcons.groups.so3 import SO3Group
 from lcons.testing import GroupCheckError, check_error_function, check_group, log_grid
 
-GROUPS = [SO3, SO2, SE2, Rn(1), Rn(3)]
+GROUPS = [SO3, SO2, SE2, SE3, Rn(1), Rn(3)]
 
 
 @pytest.mark.parametrize("group", GROUPS, ids=lambda g: g.name)
@@ -24,6 +24,7 @@ def test_every_group_passes(group):
 
 
 @pytest.mark.parametrize("psi", [TraceErrorSO3([1.0, 2.0, 3.0]), TraceErrorSO3(), CosineErrorSO2(2.5),
+                                 PoseErrorSE3([1.0, 2.0, 3.0], 0.7), PoseErrorSE3(), PoseErrorSE2(1.5, 2.0),
                                  default_error_function(Rn(3), [1.0, 2.0, 0.5])],
                          ids=repr)
 def test_every_error_function_passes(psi):
@@ -115,3 +116,76 @@ def test_se2_closed_forms_against_the_definition():
     np.testing.assert_allclose(_alpha_minus_one_over(x), ref, rtol=4.5e-16, atol=2e-16)
     small = x < _SERIES_BELOW
     np.testing.assert_allclose(_alpha_minus_one_over(x[small]), ref[small], rtol=4.5e-16, atol=0)
+
+
+class HessianWithoutTransport(PoseErrorSE3):
+    def hessvec(self, g, w):  # the translational part without R^T p x w_omega
+        out = super().hessvec(g, w)
+        out[..., :3] = self.k * np.asarray(w)[..., :3]
+        return out
+
+
+def test_a_pose_error_missing_a_term_of_its_hessian_fails():
+    report = check_error_function(HessianWithoutTransport())
+    assert [c.name for c in report.failures()] == ["hessvec by finite differences"]
+
+
+def test_pose_errors_refuse_an_anisotropic_position_weight():
+    with pytest.raises(ValueError, match="breaks Psi"):
+        PoseErrorSE3(k=[1.0, 2.0, 3.0])
+    assert PoseErrorSE3([1.0, 2.0, 3.0], k=[2.0, 2.0, 2.0]).k == 2.0
+    assert PoseErrorSE3([1.0, 2.0, 3.0]).tau_L == 3.0 and PoseErrorSE2(1.5).tau_L == 3.0
+
+
+def test_se3_exp_and_log_agree_with_pytransform3d_on_a_log_grid():
+    """pytransform3d orders twists (omega, v); lcons (v, omega)."""
+    import pytransform3d.transformations as pt
+
+    u = log_grid(SE3, np.random.default_rng(3))
+    u[:, :3] *= 2.0  # translations up to 2 pi m, rotations to pi
+    for x in u[::7]:
+        T = pt.transform_from_exponential_coordinates(np.concatenate([x[3:], x[:3]]))
+        np.testing.assert_allclose(SE3.exp(x), T, rtol=0, atol=4e-15)
+        theirs = pt.exponential_coordinates_from_transform(T)
+        np.testing.assert_allclose(SE3.log(T), np.concatenate([theirs[3:], theirs[:3]]), rtol=1e-12, atol=1e-14)
+
+
+def test_se3_with_no_translation_is_so3():
+    """Exp, log and dexpinv of SE(3) restricted to twists (0, omega) are SO(3)'s, to round-off."""
+    rng = np.random.default_rng(4)
+    w, x = rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
+    u = np.concatenate([np.zeros((20, 3)), w], axis=-1)
+    np.testing.assert_allclose(SE3.exp(u)[:, :3, :3], SO3.exp(w), atol=1e-15)
+    np.testing.assert_array_equal(SE3.exp(u)[:, :3, 3], 0.0)
+    np.testing.assert_allclose(SE3.dexpinv(u, np.concatenate([np.zeros((20, 3)), x], -1))[:, 3:], SO3.dexpinv(w, x), atol=1e-15)
+
+
+@pytest.mark.parametrize("objective", [1, 2])
+def test_se3_runs_with_no_translation_reproduce_the_so3_runs(objective):
+    """The generic laws on SE(3), started with zero positions and translational velocities, stay
+    there and give the SO(3) run's attitudes, Lyapunov function and disagreement (same numbers up
+    to round-off: the two groups compute the rotation block with different products)."""
+    from lcons import graphs
+    from lcons.mechanics import Agents
+    from lcons.objectives import LAWS, Gains
+    from lcons.sampling import random_states
+    from lcons.simulate import Problem, simulate
+
+    n, J, m = 4, np.array([0.23, 0.28, 0.35]), 2.0
+    R0, w0 = random_states(SO3, n, 5, distribution="haar", max_angle_deg=90, max_omega_deg_s=20)
+    runs = {}
+    for G, inertia, psi, g0, v0 in (
+        (SO3, J, TraceErrorSO3(), R0, w0),
+        (SE3, np.concatenate([[m] * 3, J]), PoseErrorSE3(k=3.0), SE3.exp(np.concatenate([np.zeros((n, 3)), SO3.log(R0)], -1)),
+         np.concatenate([np.zeros((n, 3)), w0], -1)),
+    ):
+        law = LAWS[objective](Agents.build(G, n, inertia), graphs.path(n), psi, Gains.build(G.dim, 1.0, 2.0))
+        runs[G.name] = simulate(Problem(law, g0, v0, method="rk4", dt=0.01, t_final=3.0, record_every=10, backend="numpy"))
+    so3, se3 = runs["SO3"], runs["SE3"]
+    assert se3.status == so3.status == "completed"
+    np.testing.assert_array_equal(se3["agents/g"][..., :3, 3], 0.0)  # no translation, ever
+    np.testing.assert_array_equal(se3["agents/v"][..., :3], 0.0)
+    np.testing.assert_allclose(se3["agents/g"][..., :3, :3], so3["agents/g"], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(se3["agents/v"][..., 3:], so3["agents/v"], rtol=0, atol=1e-13)
+    for key in ("metrics/lyapunov", "metrics/disagreement"):
+        np.testing.assert_allclose(se3[key], so3[key], rtol=1e-12, atol=1e-14)

@@ -1,0 +1,164 @@
+"""SE(3), rigid motions ``[[R, p], [0, 1]]``, with body twists ordered ``(v, omega)``, translation first.
+
+The order of Sophus, manif, jaxlie and pinocchio (pytransform3d and GTSAM put omega first); the
+trace's component names spell it out (``vx vy vz wx wy wz``). Closed forms (Barfoot, *State
+Estimation for Robotics*, 7.1): ``exp`` has ``R = exp(omega)`` and ``p = J_l(omega) v``; the left
+Jacobian is ``[[J_l, Q], [0, J_l]]``, with Barfoot's ``Q(v, omega)``, and
+``dexpinv(u, w) = J_r(u)^-1 w = J_l(-u)^-1 w`` follows from it. Every coefficient that cancels
+near ``th = |omega| = 0`` is a Taylor series below ``th = 1.5`` (to ``th^22``: truncation below
+1e-20); the series' coefficients are computed exactly at import, not typed in.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .base import Array, MatrixLieGroup
+from .so3 import SO3
+
+#: below this rotation angle the cancelling coefficients are their series
+_SERIES_BELOW = 1.5
+_TERMS = 12
+
+
+def _series(offset: int, weight=lambda k: 1) -> np.ndarray:
+    """Coefficients of ``sum_k (-1)^k weight(k) th^(2k) / (2k + offset)!``, k = 0.._TERMS-1,
+    highest first (for Horner in th^2)."""
+    return np.array([float(Fraction((-1) ** k * weight(k), math.factorial(2 * k + offset))) for k in range(_TERMS)])[::-1]
+
+
+_B_SERIES = _series(3)  # (th - sin th) / th^3
+_C2_SERIES = _series(4)  # (th^2/2 + cos th - 1) / th^4
+_C3_SERIES = _series(5, lambda k: k + 1)  # (2 th - 3 sin th + th cos th) / (2 th^5)
+
+
+def _coefficients(th: Array) -> tuple[Array, Array, Array]:
+    """``(th - sin th)/th^3``, ``(th^2/2 + cos th - 1)/th^4`` and ``(2 th - 3 sin th + th cos th)/(2 th^5)``."""
+    small = th < _SERIES_BELOW
+    t = np.where(small, 1.0, th)
+    t2 = th * th
+    b = np.where(small, np.polyval(_B_SERIES, t2), (t - np.sin(t)) / t**3)
+    c2 = np.where(small, np.polyval(_C2_SERIES, t2), (0.5 * t * t + np.cos(t) - 1.0) / t**4)
+    c3 = np.where(small, np.polyval(_C3_SERIES, t2), (2 * t - 3 * np.sin(t) + t * np.cos(t)) / (2 * t**5))
+    return b, c2, c3
+
+
+def _Q(v: Array, w: Array) -> Array:
+    """Barfoot's ``Q(v, omega)`` (eq. 102 of the 2014 paper; 7.86 of the book), ``(..., 3, 3)``."""
+    th = np.linalg.norm(w, axis=-1)
+    b, c2, c3 = _coefficients(th)
+    V, W = SO3.hat(v), SO3.hat(w)
+    WV, VW = W @ V, V @ W
+    WVW = WV @ W
+    WW = W @ W
+    e = (..., None, None)
+    return (0.5 * V + b[e] * (WV + VW + WVW) + c2[e] * (WW @ V + V @ WW - 3.0 * WVW)
+            + c3[e] * (WVW @ W + W @ WVW))
+
+
+def _left_jacobian_so3(w: Array) -> Array:
+    """``J_l(omega) = I + (1 - cos th)/th^2 W + (th - sin th)/th^3 W^2``."""
+    th = np.linalg.norm(w, axis=-1)
+    a = 0.5 * np.sinc(th / (2 * np.pi)) ** 2  # (1 - cos th)/th^2 = 2 sin^2(th/2)/th^2
+    b, _, _ = _coefficients(th)
+    W = SO3.hat(w)
+    return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+
+
+class SE3Group(MatrixLieGroup):
+    """Rigid motions as ``4 x 4`` homogeneous matrices; twists ``(v, omega)``."""
+
+    matrix_dim = 4
+    dim = 6
+    name = "SE3"
+    #: exp is injective for |omega| < pi whatever v, so on the ball of twists of norm < pi
+    injectivity_radius = np.pi
+
+    @property
+    def component_names(self) -> tuple[str, ...]:
+        return ("vx", "vy", "vz", "wx", "wy", "wz")
+
+    def hat(self, xi: ArrayLike) -> Array:
+        xi = np.asarray(xi, dtype=float)
+        X = np.zeros(xi.shape[:-1] + (4, 4))
+        X[..., :3, :3] = SO3.hat(xi[..., 3:])
+        X[..., :3, 3] = xi[..., :3]
+        return X
+
+    def vee(self, X: ArrayLike) -> Array:
+        X = np.asarray(X, dtype=float)
+        return np.concatenate([X[..., :3, 3], SO3.vee(X[..., :3, :3])], axis=-1)
+
+    def ad(self, xi: ArrayLike) -> Array:
+        xi = np.asarray(xi, dtype=float)
+        A = np.zeros(xi.shape[:-1] + (6, 6))
+        W = SO3.hat(xi[..., 3:])
+        A[..., :3, :3] = W
+        A[..., 3:, 3:] = W
+        A[..., :3, 3:] = SO3.hat(xi[..., :3])
+        return A
+
+    def exp(self, xi: ArrayLike) -> Array:
+        xi = np.asarray(xi, dtype=float)
+        g = np.zeros(xi.shape[:-1] + (4, 4))
+        g[..., :3, :3] = SO3.exp(xi[..., 3:])
+        g[..., :3, 3] = np.einsum("...ij,...j->...i", _left_jacobian_so3(xi[..., 3:]), xi[..., :3])
+        g[..., 3, 3] = 1.0
+        return g
+
+    def log(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        w = SO3.log(g[..., :3, :3])
+        v = SO3.dexpinv(-w, g[..., :3, 3])  # J_l(omega)^-1 p = J_r(-omega)^-1 p
+        return np.concatenate([v, w], axis=-1)
+
+    def inverse(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        Rt = np.swapaxes(g[..., :3, :3], -1, -2)
+        out = np.zeros_like(g)
+        out[..., :3, :3] = Rt
+        out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, g[..., :3, 3])
+        out[..., 3, 3] = 1.0
+        return out
+
+    def Ad(self, g: ArrayLike) -> Array:
+        g = np.asarray(g, dtype=float)
+        R = g[..., :3, :3]
+        A = np.zeros(g.shape[:-2] + (6, 6))
+        A[..., :3, :3] = R
+        A[..., 3:, 3:] = R
+        A[..., :3, 3:] = SO3.hat(g[..., :3, 3]) @ R
+        return A
+
+    def act(self, g: ArrayLike, xi: ArrayLike) -> Array:
+        g, xi = np.asarray(g, dtype=float), np.asarray(xi, dtype=float)
+        R, p = g[..., :3, :3], g[..., :3, 3]
+        w = np.einsum("...ij,...j->...i", R, xi[..., 3:])
+        v = np.einsum("...ij,...j->...i", R, xi[..., :3]) + np.cross(p, w)
+        return np.concatenate([v, w], axis=-1)
+
+    def dexpinv(self, u: ArrayLike, w: ArrayLike) -> Array:
+        """``J_r(u)^-1 w = J_l(-u)^-1 w``: with ``A = J_l(-omega)^-1`` (SO(3)'s ``dexpinv(omega, .)``),
+        ``J_l(-u)^-1 = [[A, -A Q(-v, -omega) A], [0, A]]``."""
+        u, w = np.broadcast_arrays(np.asarray(u, dtype=float), np.asarray(w, dtype=float))
+        v, om = u[..., :3], u[..., 3:]
+        rot = SO3.dexpinv(om, w[..., 3:])
+        q = np.einsum("...ij,...j->...i", _Q(-v, -om), rot)
+        return np.concatenate([SO3.dexpinv(om, w[..., :3] - q), rot], axis=-1)
+
+    def constraint_error(self, g: ArrayLike) -> Array:
+        """Frobenius norm of ``R^T R - I``, or the last row's deviation from ``(0, 0, 0, 1)`` if larger."""
+        g = np.asarray(g, dtype=float)
+        orth = SO3.constraint_error(g[..., :3, :3])
+        row = np.max(np.abs(g[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])), axis=-1)
+        return np.maximum(orth, row)
+
+    def __repr__(self) -> str:
+        return "SE3"
+
+
+SE3 = SE3Group()
