@@ -90,3 +90,11 @@ def deferred() -> Iterator[None]:
         if _state["depth"] == 0 and _state["pending"] is not None:
             signum, _state["pending"] = _state["pending"], None
             _raise_for(signum)
+
+
+def raise_pending() -> None:
+    """Raise a held stop signal now, inside a :func:`deferred` block: for a wait there that must
+    stay interruptible (a lock held by another process), before anything needs cleaning up."""
+    if _state["pending"] is not None:
+        signum, _state["pending"] = _state["pending"], None
+        _raise_for(signum)

@@ -215,3 +215,22 @@ def test_recorded_metrics_are_evaluates_without_the_solve(objective):
     np.testing.assert_array_equal(lyapunov, ev.lyapunov)
     np.testing.assert_array_equal(disagreement, ev.disagreement)
     assert lyapunov.shape == (6,) and np.all(lyapunov > 0)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+@pytest.mark.parametrize("method", ["dop853", "dopri5"])
+def test_a_non_finite_member_makes_the_error_norm_non_finite(backend, method):
+    """A NaN in one member must reach the controller (which refuses the step), not vanish in a max."""
+    from lcons.simulate import stepper_for
+
+    problem = load_scenario(CONFIGS[1], ADAPTIVE).problem
+    g, v = members(problem, 3, seed=2)
+    v[1, 2, 0] = np.nan
+    B = 3
+    law = problem.law.copies(B) if backend == "compiled" else problem.law
+    state = State(g.reshape(-1, 3, 3), v.reshape(-1, 3)) if backend == "compiled" else State(g, v)
+    tableau = get_tableau(method)
+    stepper, rhs = stepper_for(law, tableau, backend)
+    for members_ in (1, B):
+        integ = AdaptiveRKMK(law.group, tableau, rtol=1e-8, atol=1e-11, stepper=stepper, members=members_)
+        assert np.isnan(integ.attempt(rhs, 0.0, 0.1, state).error), members_

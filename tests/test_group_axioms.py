@@ -50,6 +50,8 @@ def test_log_inverts_exp_inside_the_injectivity_radius(group, data):
 def test_exp_inverts_log(group, data):
     g = data.draw(elements(group))
     np.testing.assert_allclose(group.exp(group.log(g)), g, rtol=0, atol=TOL)
+    if group.name in ("SO3", "SO2"):  # compact: log's image is the ball (on SE(n) translations leave it)
+        assert np.all(np.linalg.norm(group.log(g), axis=-1) <= group.injectivity_radius + 1e-12)
 
 
 @over_groups

@@ -424,3 +424,33 @@ def test_set_reaches_axes_by_their_dotted_keys(tmp_path):
     assert plan.axes == ["controller.Kp"] and len(plan) == 2
     err = one_line_error(invoke("validate", path, "--set", "grid.controller.Kp=[-1, 2]"), f"{path}: --set grid.controller.Kp")
     assert "member 0 (controller.Kp = -1, controller.KD = 1.0)" in err
+
+
+def test_adaptive_records_every_k_steps_batch_and_a_failing_batch_costs_at_most_b_2_plus_log_b(tmp_path, monkeypatch):
+    text = SWEEP.replace("count: 2", "count: 16").replace(
+        "{integrator.t_final: 0.5, output.every: 50}",
+        "{integrator.t_final: 0.5, integrator.method: rkmk-dop853, integrator.dt: null, integrator.rtol: 1.0e-6, output.every: 5}")
+    plan = load_plan(write(tmp_path, text))
+    rows = run_members(plan, list(range(16)))  # records every 5 accepted steps: the batch size needs no dt
+    assert [r["batch"] for r in rows] == [16] * 16 and {r["status"] for r in rows} == {"completed"}
+    import lcons.sweep.members as members
+    from lcons.ensemble import EnsembleResult
+
+    calls = []
+
+    def one_at_a_time(problem, g0, v0, backend, batched_law=None):  # every batch names its first member, then fails
+        calls.append(len(g0))
+        return EnsembleResult(time=np.zeros(0), metrics={}, status="diverged", message="x", wall_time_s=0.0,
+                              attrs={"members": len(g0)}, at_fault=np.array([0]))
+
+    monkeypatch.setattr(members, "simulate_ensemble", one_at_a_time)
+    rows = run_members(plan, list(range(16)))
+    assert sorted(r["member"] for r in rows) == list(range(16)) and {r["batch"] for r in rows} == {1}
+    assert sum(calls) <= 16 * (2 + 4)  # B (2 + log2 B), not B^2 / 2 = 128
+    assert calls[0] == 16 and calls[1] == 15  # named once, then halving
+
+
+def test_set_null_names_an_axis_that_exists(tmp_path):
+    path = write(tmp_path, SWEEP)
+    err = one_line_error(invoke("validate", path, "--set", "grid.controller.kp=null"), f"{path}: --set grid.controller.kp")
+    assert "no axis controller.kp in grid" in err and "controller.Kp" in err

@@ -88,6 +88,30 @@ def test_a_signal_while_the_output_is_claimed_leaves_nothing(tmp_path, monkeypat
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_signal_while_waiting_for_the_directory_lock_stops_the_wait(tmp_path):
+    """Claiming waits (up to 30 s) for another process's directory lock with signals held; a stop
+    signal must still end the wait at once, leaving nothing (the partial file is not made yet)."""
+    import signal
+    import threading
+    import time
+
+    from lcons.interrupts import Terminated, stop_handlers
+
+    lock = tmp_path / ".t.h5.lock"
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # as another run would hold it (another open file: it conflicts)
+    try:
+        timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM))
+        start = time.monotonic()
+        with stop_handlers(), pytest.raises(Terminated):
+            timer.start()
+            TraceWriter(tmp_path / "t.h5", {"time": "s"})
+        assert time.monotonic() - start < 5.0
+    finally:
+        os.close(fd)
+    assert [p.name for p in tmp_path.iterdir()] == [".t.h5.lock"]  # the other run's lock, nothing of ours
+
+
 def test_interrupted_simulation_keeps_complete_records(rng):
     calls = []
 

@@ -59,7 +59,8 @@ class SO2Group(MatrixLieGroup):
         return np.ones(np.shape(g)[:-2] + (1, 1))
 
     def act(self, g: ArrayLike, xi: ArrayLike) -> Array:
-        return np.broadcast_to(np.asarray(xi, dtype=float), np.shape(g)[:-2] + (1,)).copy()
+        xi = np.asarray(xi, dtype=float)
+        return np.broadcast_to(xi, np.broadcast_shapes(np.shape(g)[:-2], xi.shape[:-1]) + (1,)).copy()
 
     def dexpinv(self, u: ArrayLike, w: ArrayLike) -> Array:
         u, w = np.asarray(u, dtype=float), np.asarray(w, dtype=float)

@@ -156,9 +156,10 @@ class AdaptiveRKMK:
             return float(np.sqrt(np.max(total) / size))
         e5, size = self._member_squares(self._parts(st, vectors[0]), scales)
         e3, _ = self._member_squares(self._parts(st, vectors[1]), scales)
-        denominator = np.sqrt((e5 + 0.01 * e3) * size)
-        norms = np.divide(abs(h) * e5, denominator, out=np.zeros_like(e5), where=denominator > 0)
-        return float(np.max(norms))
+        exact = (e5 == 0.0) & (e3 == 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            norms = np.where(exact, 0.0, abs(h) * e5 / np.sqrt((e5 + 0.01 * e3) * size))
+        return float(np.max(norms))  # NaN if any member's is: the step is then refused as non-finite
 
     # -- one step ----------------------------------------------------------------------------
     def attempt(self, rhs: VectorField, t: float, h: float, state: State, driven_velocity=None, first=None) -> Step:

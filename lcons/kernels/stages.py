@@ -128,5 +128,7 @@ def error_norm(E, dop853, h, v0, v1, K, L, KD, driven, rtol, atol, members):
             e5 = _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol, a0, a1)
             e3 = _scaled_square(E[1], K, L, KD, driven, v0, v1, rtol, atol, a0, a1)
             norm = 0.0 if e5 == 0.0 and e3 == 0.0 else abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * size)
+        if norm != norm:  # NaN: max() would drop it, and a non-finite step must not look exact
+            return norm
         worst = max(worst, norm)
     return worst

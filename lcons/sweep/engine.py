@@ -118,12 +118,12 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
             except Exception as exc:  # noqa: BLE001 - e.g. a worker killed twice: its members are failure rows
                 rows = [failure_row(plan, i, f"task failed: {type(exc).__name__}: {exc}") for i in ids]
             counts.parts.append(directory.write_part(rows))
-            spent = 0.0
+            timed = [row["wall_time_s"] for row in rows if row.get("wall_time_s")]
             for row in rows:
                 status = row["status"] if row["status"] in ("completed", "diverged") else "failed"
                 setattr(counts, status, getattr(counts, status) + 1)
-                spent += row.get("wall_time_s") or 0.0
-            per_member = spent / max(len(rows), 1)
+            if timed:  # a failed task's rows have no times: keep the last estimate, do not size the next at 4096
+                per_member = sum(timed) / len(timed)
             if on_progress is not None:
                 on_progress(counts)
             fill()

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..ensemble import settle_times, simulate_ensemble
-from ..groups.so3 import SO3Group
+from ..groups.parts import parts_of
 from ..integrators.tableau import get_tableau
 from ..runner import certificate, certificate_terms, run_record, settle_time, utc_now
 from ..simulate import simulate, trace_coordinates, trace_units
@@ -90,22 +90,55 @@ def batch_size(plan: Plan, point: int) -> int:
     """How many members of ``point`` run together: bounded in members, agents and kept values."""
     try:
         problem = plan.build_point(point).problem
+        span = problem.t_final - problem.t0
+        if problem.output_dt:
+            records = span / problem.output_dt + 1
+        elif problem.adaptive:
+            records = 1e4  # records every k accepted steps: their number is unknown beforehand
+        else:
+            records = span / problem.dt / problem.record_every + 1
+        limit = min(MAX_BATCH_MEMBERS, MAX_BATCH_AGENTS // problem.law.agents.n, MAX_BATCH_VALUES / max(records, 1.0))
     except Exception:  # noqa: BLE001 - the members' rows will say what is wrong, one by one
         return 1
-    span = problem.t_final - problem.t0
-    records = span / problem.output_dt + 1 if problem.output_dt else span / problem.dt / problem.record_every + 1
-    if problem.adaptive and not problem.output_dt:
-        records = 1e4  # records every k accepted steps: their number is unknown beforehand
-    limit = min(MAX_BATCH_MEMBERS, MAX_BATCH_AGENTS // problem.law.agents.n, MAX_BATCH_VALUES / max(records, 1.0))
     return max(1, int(limit))
 
 
 def run_batch(plan: Plan, members: list[Member], traces_dir: str | None = None) -> dict[int, dict]:
-    """Members of one grid point integrated together. When the batch diverges, the members it names
-    run alone and the others together again; when it names no one, it is halved. A member at fault
-    thus ends with its solo run's row, and the others with a batch's."""
-    if len(members) == 1:
-        return {members[0].index: run_member(plan, members[0], traces_dir)}
+    """Members of one grid point integrated together, each ending with one row.
+
+    When a batch diverges and names the members at fault, they run alone (their rows are their
+    solo runs') and the others together again, once; a batch that fails again, or names no one
+    (a collapsed step size, an exception), is halved. So the work stays below about
+    ``B (2 + log2 B)`` member runs whatever diverges, and a failure to summarise a finished batch
+    falls back to its members alone.
+    """
+    rows: dict[int, dict] = {}
+    pending: list[tuple[list[Member], bool]] = [(members, True)]  # (members, may still name and rerun)
+    while pending:
+        batch, may_name = pending.pop()
+        if len(batch) == 1:
+            rows[batch[0].index] = run_member(plan, batch[0], traces_dir)
+            continue
+        done = _batch_rows(plan, batch)
+        if isinstance(done, dict):
+            rows.update(done)
+            continue
+        fault = done
+        if may_name and fault:
+            for b in sorted(fault):
+                rows[batch[b].index] = run_member(plan, batch[b], traces_dir)
+            rest = [m for b, m in enumerate(batch) if b not in fault]
+            if rest:
+                pending.append((rest, False))
+            continue
+        half = len(batch) // 2
+        pending += [(batch[:half], False), (batch[half:], False)]
+    return rows
+
+
+def _batch_rows(plan: Plan, members: list[Member]) -> dict[int, dict] | set[int]:
+    """The rows of ``members`` run as one batch, or, when it did not complete, the members it
+    names as at fault (an empty set when it names no one)."""
     start = time.perf_counter()
     try:
         built = plan.build_point(members[0].point)
@@ -114,34 +147,30 @@ def run_batch(plan: Plan, members: list[Member], traces_dir: str | None = None) 
         with np.errstate(all="ignore"):
             result = simulate_ensemble(problem, g0, v0, problem.backend, plan.batched_law(members[0].point, len(members), problem.backend))
     except Exception:  # noqa: BLE001 - alone, each member's row says what went wrong
-        result = None
-    if result is None or result.status != "completed":
-        fault = set() if result is None else set(result.at_fault.tolist())
-        if fault and len(fault) < len(members):  # the members at fault alone, the others again together
-            rows = {}
-            for b in sorted(fault):
-                rows[members[b].index] = run_member(plan, members[b], traces_dir)
-            return {**rows, **run_batch(plan, [m for b, m in enumerate(members) if b not in fault], traces_dir)}
-        half = len(members) // 2  # no one to blame (a collapsed step size, an exception): halve
-        return {**run_batch(plan, members[:half], traces_dir), **run_batch(plan, members[half:], traces_dir)}
-    law = problem.law
-    angular = isinstance(law.group, SO3Group)
-    threshold = criterion(plan, angular)
-    terms, bound = certificate_terms(law, g0, v0)
-    cert = terms if terms.ndim == 1 else np.max(terms, axis=-1)
-    settle = settle_times(result.time, result.metrics["disagreement"], threshold)
-    share = (time.perf_counter() - start) / len(members)
-    rows = {}
-    for b, member in enumerate(members):
-        row = base_row(plan, member)
-        row["uid"] = plan.uid(member, built)
-        row.update(_summary(result.time, result.metrics["disagreement"][:, b], result.metrics["lyapunov"][:, b],
-                            result.metrics["constraint"][:, b], result.status, result.message, threshold, angular,
-                            settle=settle[b]))
-        row.update(rhs_evaluations=result.attrs["rhs_evaluations"], wall_time_s=share, backend=result.attrs["backend"],
-                   batch=len(members), certified=bool(cert[b] <= bound), certificate_value=float(cert[b]),
-                   tau_L=float(law.psi.tau_L))
-        rows[member.index] = {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}
+        return set()
+    if result.status != "completed":
+        return set(result.at_fault.tolist())
+    try:
+        law = problem.law
+        angular = parts_of(law.group).angular_distance
+        threshold = criterion(plan, angular)
+        terms, bound = certificate_terms(law, g0, v0)
+        cert = terms if terms.ndim == 1 else np.max(terms, axis=-1)
+        settle = settle_times(result.time, result.metrics["disagreement"], threshold)
+        share = (time.perf_counter() - start) / len(members)
+        rows = {}
+        for b, member in enumerate(members):
+            row = base_row(plan, member)
+            row["uid"] = plan.uid(member, built)
+            row.update(_summary(result.time, result.metrics["disagreement"][:, b], result.metrics["lyapunov"][:, b],
+                                result.metrics["constraint"][:, b], result.status, result.message, threshold, angular,
+                                settle=settle[b]))
+            row.update(rhs_evaluations=result.attrs["rhs_evaluations"], wall_time_s=share, backend=result.attrs["backend"],
+                       batch=len(members), certified=bool(cert[b] <= bound), certificate_value=float(cert[b]),
+                       tau_L=float(law.psi.tau_L))
+            rows[member.index] = {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}
+    except Exception:  # noqa: BLE001 - members alone then, where a failure is one member's row
+        return set(range(len(members)))
     return rows
 
 
@@ -153,7 +182,7 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
         row["uid"] = plan.uid(member, built)
         problem = plan.member_problem(member, built)
         law = problem.law
-        angular = isinstance(law.group, SO3Group)
+        angular = parts_of(law.group).angular_distance
         keep = plan.spec.keep_traces
         writer = None
         if traces_dir is not None and keep:

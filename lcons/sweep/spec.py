@@ -111,7 +111,11 @@ def _set_entry(source: Source, section: str, key: str, text: str) -> None:
         raise ScenarioError(source.file, None, f"{section}.{key}" if section != "set" else key,
                             f"value is not valid YAML ({exc})", from_override=True) from None
     if value is None and section in ("grid", "zip"):
-        source.data[section].pop(key, None)  # drop an axis
+        if key not in source.data[section]:
+            raise ScenarioError(source.file, None, f"{section}.{key}",
+                                f"no axis {key} in {section} to drop (axes: {', '.join(source.data[section]) or 'none'})",
+                                from_override=True)
+        source.data[section].pop(key)  # drop an axis
         return
     source.data[section][key] = value
     source.overridden.append((section, key))

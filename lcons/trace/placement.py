@@ -22,6 +22,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from ..interrupts import raise_pending
+
 #: how long to wait for another process's short critical section before giving up
 LOCK_TIMEOUT_S = 30.0
 
@@ -81,6 +83,7 @@ def _flock_within(fd: int, path: Path, deadline: float) -> bool:
         except BlockingIOError:
             if time.monotonic() > deadline:
                 return False
+            raise_pending()  # Ctrl-C while another process holds the lock: stop waiting (nothing made yet)
             time.sleep(0.005)
 
 
