@@ -262,9 +262,9 @@ class PoseErrorSE2(ErrorFunction):
         return f"PoseErrorSE2(P={self.P.tolist()}, k={self.k:g})"
 
 
-def default_error_function(group: MatrixLieGroup, P: ArrayLike | None = None) -> ErrorFunction:
+def default_error_function(group: MatrixLieGroup, P: ArrayLike | None = None, position_weight: float = 1.0) -> ErrorFunction:
     """The error function lcons uses on ``group``: trace on SO(3), cosine on SO(2), their pose
-    versions (position weight 1) on SE(3) and SE(2), quadratic on R^n."""
+    versions (``position_weight`` k) on SE(3) and SE(2), quadratic on R^n."""
     if isinstance(group, RnGroup):
         return QuadraticErrorRn(group, 1.0 if P is None else P)
     if group == SO3:
@@ -272,7 +272,7 @@ def default_error_function(group: MatrixLieGroup, P: ArrayLike | None = None) ->
     if group == SO2:
         return CosineErrorSO2(1.0 if P is None else P)
     if group == SE3:
-        return PoseErrorSE3((1.0, 1.0, 1.0) if P is None else P)
+        return PoseErrorSE3((1.0, 1.0, 1.0) if P is None else P, position_weight)
     if group == SE2:
-        return PoseErrorSE2(1.0 if P is None else P)
+        return PoseErrorSE2(1.0 if P is None else P, position_weight)
     raise ValueError(f"no error function is known for {group!r}")

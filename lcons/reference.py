@@ -67,6 +67,19 @@ def sinusoid(amplitude: ArrayLike, frequency_hz: ArrayLike, phase: ArrayLike = 0
 
 
 @dataclass(frozen=True)
+class StackedVelocity(VelocityProfile):
+    """Profiles side by side: a twist ``(v(t), omega(t))`` from its linear and angular parts."""
+
+    parts: tuple[VelocityProfile, ...]
+
+    def value(self, t: float) -> Array:
+        return np.concatenate([np.asarray(p.value(t), dtype=float).reshape(-1) for p in self.parts])
+
+    def derivative(self, t: float) -> Array:
+        return np.concatenate([np.asarray(p.derivative(t), dtype=float).reshape(-1) for p in self.parts])
+
+
+@dataclass(frozen=True)
 class Reference:
     """The reference of objective III: initial element ``g0`` and body velocity profile."""
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .groups.so3 import SO3Group
+from .groups.parts import parts_of
 from .interrupts import deferred, signal_of
 from .objectives import ConsensusLaw
 from .scenario import BuiltScenario
@@ -160,7 +160,7 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
         settle_time=settle_time(result["time"], d, np.deg2rad(AGREEMENT_DEG)) if len(d) else None,
         wall_time_s=result.wall_time_s,
         trace=path,
-        angular=isinstance(law.group, SO3Group),
+        angular=parts_of(law.group).angular_distance,
         backend=str(result.attrs.get("backend", "numpy")),
         interrupt_signal=result.attrs.get("interrupt_signal"),
         kernel_load_s=float(result.attrs.get("kernel_load_s", 0.0)),

@@ -60,8 +60,30 @@ def random_states(group: MatrixLieGroup, count: int, seed: int, *, max_angle_deg
     if group.name == "SO3":
         g = random_rotations(rng, count, np.deg2rad(max_angle_deg), distribution)
         return g, np.deg2rad(max_omega_deg_s) * rng.uniform(-1, 1, (count, m))
+    if group.name in ("SO2", "SE2", "SE3"):
+        return _random_poses(group, rng, count, max_angle_deg, max_omega_deg_s, max_position, max_velocity, distribution)
     x = max_position * rng.uniform(-1, 1, (count, m))
     return group.exp(x), max_velocity * rng.uniform(-1, 1, (count, m))
+
+
+def _random_poses(group, rng, count, max_angle_deg, max_omega_deg_s, max_position, max_velocity, distribution):
+    """SO(2), SE(2), SE(3): the rotation as SO(3)'s or a heading uniform in [-max, max] (the Haar
+    measure of SO(2) restricted, so both distributions agree there), positions and body velocities
+    uniform in their boxes, body angular velocities uniform per axis."""
+    from .groups import SO2
+
+    if group.name == "SE3":
+        R = random_rotations(rng, count, np.deg2rad(max_angle_deg), distribution)
+        k, angular = 3, 3
+    else:
+        R = SO2.exp(np.deg2rad(max_angle_deg) * rng.uniform(-1, 1, (count, 1)))
+        k, angular = (0, 1) if group.name == "SO2" else (2, 1)
+    omega = np.deg2rad(max_omega_deg_s) * rng.uniform(-1, 1, (count, angular))
+    if not k:
+        return R, omega
+    g = group.identity((count,))
+    g[:, :k, :k], g[:, :k, k] = R, max_position * rng.uniform(-1, 1, (count, k))
+    return g, np.concatenate([max_velocity * rng.uniform(-1, 1, (count, k)), omega], axis=-1)
 
 
 def random_states_batch(group: MatrixLieGroup, count: int, seeds, **settings) -> tuple[Array, Array]:

@@ -18,7 +18,7 @@ from typing import Protocol
 import numpy as np
 
 from .groups.base import Array
-from .groups.euler import euler_deg_from_matrix
+from .groups.parts import parts_of
 from .groups.so3 import SO3Group
 from .integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall
 from .integrators.rkmk import RKMK, State, StepGrid, iterate, step_times
@@ -116,16 +116,31 @@ class MemoryRecorder:
 _SUMMARY_KEYS = ("time", "metrics/lyapunov", "metrics/disagreement", "metrics/constraint", "metrics/coupling_residual")
 
 
+def _mixed(group, linear: str, angular: str) -> str:
+    """The unit of an SE(n) twist-shaped vector, component by component."""
+    names = group.component_names
+    k = len(names) - (3 if group.name == "SE3" else 1)
+    return f"{linear} for {' '.join(names[:k])}, {angular} for {' '.join(names[k:])}"
+
+
 def trace_units(law: ConsensusLaw) -> dict[str, str]:
-    """The ``units`` attribute of every dataset a run of ``law`` records."""
-    rot = isinstance(law.group, SO3Group)
-    vel, inp, dist = ("rad/s", "N m", "rad") if rot else ("1/s", "1", "1")
+    """The ``units`` attribute of every dataset a run of ``law`` records (SI: the inertia in
+    kg and kg m^2, lengths in m, angles in rad, except the ``_deg`` views)."""
+    G = law.group
+    parts = parts_of(G)
+    if parts.orientation is None:  # R^n: no units of its own
+        vel, inp, dist, energy, acc = "1/s", "1", "1", "1", "1/s^2"
+    elif not parts.translation:  # SO(n)
+        vel, inp, dist, energy, acc = "rad/s", "N m", "rad", "J", "rad/s^2"
+    else:
+        vel, inp, acc = _mixed(G, "m/s", "rad/s"), _mixed(G, "N", "N m"), _mixed(G, "m/s^2", "rad/s^2")
+        dist, energy = "1 (norm of a twist's coordinates: m and rad)", "J"
     units = {
         "time": "s",
-        "agents/g": "1",
+        "agents/g": "1" if not parts.translation else "1 (rotation block), m (translation column)",
         "agents/v": vel,
         "agents/u": inp,
-        "metrics/lyapunov": "J" if rot else "1",
+        "metrics/lyapunov": energy,
         "metrics/disagreement": dist,
         "metrics/constraint": "1",
         "graph/edges": "1",
@@ -133,22 +148,28 @@ def trace_units(law: ConsensusLaw) -> dict[str, str]:
     if law.objective in (2, 3):
         units["metrics/lyapunov_agent"] = units["metrics/lyapunov"]
     if law.objective in (1, 3):
-        units["metrics/lyapunov_rate"] = "W" if rot else "1/s"
+        units["metrics/lyapunov_rate"] = "W" if energy == "J" else "1/s"
     if law.objective == 2:
-        units["metrics/coupling_residual"] = "rad/s^2" if rot else "1/s^2"
-    if rot:
-        units["agents/euler_deg"] = "deg"
+        units["metrics/coupling_residual"] = acc
+    derived = {"euler_deg": "deg", "heading_deg": "deg", "position": "m"}
+    views = [k for k in derived if k in parts.derived(G.identity())] if parts.orientation else []
+    for key in views:
+        units[f"agents/{key}"] = derived[key]
     if law.reference is not None:
-        units["reference/g"] = "1"
+        units["reference/g"] = units["agents/g"]
         units["reference/v"] = vel
-        if rot:
-            units["reference/euler_deg"] = "deg"
+        for key in views:
+            units[f"reference/{key}"] = derived[key]
     return units
 
 
 def trace_coordinates(law: ConsensusLaw) -> dict[str, tuple[str, ...]]:
     """Labels of the trace's named dimensions that are not plain indices (see lcons.trace.layout)."""
-    return {"component": law.group.component_names}
+    out = {"component": law.group.component_names}
+    translation = parts_of(law.group).translation
+    if translation and parts_of(law.group).orientation:
+        out["axis"] = ("x", "y", "z")[:translation]
+    return out
 
 
 def _check_initial_state(law: ConsensusLaw, state: State) -> None:
@@ -381,7 +402,8 @@ def simulate(
 def _run(law, trajectory, sink, summary, on_record) -> tuple[str, str]:
     """Evaluate and record each state of ``trajectory``; return ``(status, message)``."""
     G, ref = law.group, law.reference
-    so3 = "agents/euler_deg" in trace_units(law)
+    parts = parts_of(G)
+    views = parts.orientation is not None  # Euler angles or heading, and positions on SE(n)
     for _, t, s in trajectory:
         finite = bool(np.all(np.isfinite(s.g)) and np.all(np.isfinite(s.v)))
         if not finite:
@@ -401,8 +423,8 @@ def _run(law, trajectory, sink, summary, on_record) -> tuple[str, str]:
             "metrics/disagreement": ev.disagreement,
             "metrics/constraint": np.float64(constraint),
         }
-        if so3:
-            record["agents/euler_deg"] = euler_deg_from_matrix(s.g)
+        if views:
+            record.update({f"agents/{k}": v for k, v in parts.derived(s.g).items()})
         for key, value in (
             ("metrics/lyapunov_agent", ev.lyapunov_agent),
             ("metrics/lyapunov_rate", ev.lyapunov_rate),
@@ -413,8 +435,8 @@ def _run(law, trajectory, sink, summary, on_record) -> tuple[str, str]:
         if ref is not None:
             record["reference/g"] = s.g_driven
             record["reference/v"] = ref.velocity.value(t)
-            if so3:
-                record["reference/euler_deg"] = euler_deg_from_matrix(s.g_driven)
+            if views:
+                record.update({f"reference/{k}": v for k, v in parts.derived(s.g_driven).items()})
         sink.append({k: np.asarray(v, dtype=float) for k, v in record.items()})
         for key, values in summary.items():
             values.append(float(record[key]))

@@ -455,4 +455,4 @@ def test_haar_initial_states_from_a_scenario(tmp_path):
         assert yaml.safe_load(f.attrs["config"])["agents"]["initial"]["random"]["distribution"] == "haar"
     rn = text.replace("group: SO3", "group: Rn\ndimension: 3").replace("max_angle_deg: 90, ", "")
     assert_one_line_error(invoke("run", write(tmp_path, rn, "rn.yaml")), tmp_path / "rn.yaml", 8,
-                          "agents.initial.random.distribution", "distribution is for SO3 rotations")
+                          "agents.initial.random.distribution", "Rn random states take max_position, max_velocity")

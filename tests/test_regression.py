@@ -31,10 +31,14 @@ def _scenario(config: str) -> dict:
     return s
 
 
-@pytest.mark.parametrize("backend", ["numpy", "compiled"])
-@pytest.mark.parametrize("name", ["obj1", "obj2", "obj3"])
-def test_shipped_config_matches_its_reference_trace(name, backend, tmp_path):
-    args = ["run", str(ROOT / "configs" / f"{name}.yaml"), "-o", str(tmp_path), "--set", "output.every=100",
+#: config -> its decimating override (as scripts/regen_references.py made the reference) and backends
+CASES = [(name, "output.every=100", backend) for name in ("obj1", "obj2", "obj3") for backend in ("numpy", "compiled")]
+CASES += [("so2-obj1", "output.every=100", "numpy"), ("se3-obj2", "output.dt=0.5", "numpy"), ("se2-obj3", "output.dt=0.5", "numpy")]
+
+
+@pytest.mark.parametrize("name, decimate, backend", CASES, ids=[f"{n}-{b}" for n, _, b in CASES])
+def test_shipped_config_matches_its_reference_trace(name, decimate, backend, tmp_path):
+    args = ["run", str(ROOT / "configs" / f"{name}.yaml"), "-o", str(tmp_path), "--set", decimate,
             "--set", f"integrator.backend={backend}"]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.stderr

@@ -38,8 +38,33 @@ STYLE = {
 }
 
 
-def _is_so3(trace: Trace) -> bool:
-    return trace.attrs.get("group") == "SO3"
+def _group(trace: Trace) -> str:
+    return str(trace.attrs.get("group", ""))
+
+
+def _angular(trace: Trace) -> bool:
+    """Whether the trace's disagreement and velocities are angles (SO(3), SO(2))."""
+    return _group(trace) in ("SO3", "SO2")
+
+
+def _twist_panels(trace: Trace, key: str) -> tuple[list[str], list[str], list[float]]:
+    """Labels, units and scales of the panels of a twist-shaped dataset (``agents/v``, ``agents/u``)."""
+    m = trace[key].shape[2]
+    group = _group(trace)
+    force = key.endswith("/u")
+    if group in ("SE3", "SE2"):
+        k = 3 if group == "SE3" else 2
+        names = ["x", "y", "z"][:k] + (["x", "y", "z"] if group == "SE3" else ["z"])
+        if force:
+            return ([f"$f_{a}$" for a in names[:k]] + [f"$\\tau_{a}$" for a in names[k:]],
+                    ["N"] * k + ["N m"] * (m - k), [1.0] * m)
+        return ([f"$v_{a}$" for a in names[:k]] + [f"$\\omega_{a}$" for a in names[k:]],
+                ["m/s"] * k + ["deg/s"] * (m - k), [1.0] * k + [float(np.rad2deg(1.0))] * (m - k))
+    if group in ("SO3", "SO2"):
+        if force:
+            return [f"$u_{i + 1}$" for i in range(m)], ["N m"] * m, [1.0] * m
+        return [f"$\\omega_{i + 1}$" for i in range(m)], ["deg/s"] * m, [float(np.rad2deg(1.0))] * m
+    return [f"${'u' if force else 'v'}_{i + 1}$" for i in range(m)], [trace.units.get(key, "1")] * m, [1.0] * m
 
 
 def _agents_shown(n: int) -> tuple[int, str]:
@@ -47,12 +72,18 @@ def _agents_shown(n: int) -> tuple[int, str]:
     return shown, "" if shown == n else f" (first {shown} of {n} agents)"
 
 
-def _component_panels(trace: Trace, key: str, labels: list[str], unit: str, scale: float, title: str, reference: str | None):
-    data = trace[key] * scale
+def _component_panels(trace: Trace, key: str, labels: list[str], unit, scale, title: str, reference: str | None):
+    """One panel per component; ``unit`` and ``scale`` are one for all panels or one per panel."""
+    data = np.asarray(trace[key])
+    if data.ndim == 2:
+        data = data[..., None]
     t = trace["time"]
     n = data.shape[1]
     shown, note = _agents_shown(n)
     m = data.shape[2]
+    units = list(unit) if isinstance(unit, (list, tuple)) else [unit] * m
+    scales = np.asarray(scale, dtype=float) * np.ones(m)
+    data = data * scales
     fig, axes = plt.subplots(m, 1, sharex=True, figsize=(3.5, 1.15 * m + 0.7), squeeze=False, layout="constrained")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k in range(m):
@@ -60,8 +91,9 @@ def _component_panels(trace: Trace, key: str, labels: list[str], unit: str, scal
         for i in range(shown):
             ax.plot(t, data[:, i, k], color=colors[i % len(colors)], label=f"agent {i + 1}")
         if reference is not None and reference in trace:
-            ax.plot(t, trace[reference][:, k] * scale, "k--", label="reference")
-        ax.set_ylabel(f"{labels[k]} [{unit}]")
+            ref = np.asarray(trace[reference]).reshape(len(t), -1)
+            ax.plot(t, ref[:, k] * scales[k], "k--", label="reference")
+        ax.set_ylabel(f"{labels[k]} [{units[k]}]")
     axes[-1, 0].set_xlabel("time [s]")
     axes[0, 0].set_title(title + note)
     handles, names = axes[0, 0].get_legend_handles_labels()
@@ -72,10 +104,12 @@ def _component_panels(trace: Trace, key: str, labels: list[str], unit: str, scal
 
 
 def attitude_figure(trace: Trace):
-    """Euler angles (SO(3)) or positions (R^n) against time."""
-    if _is_so3(trace):
+    """Euler angles (SO(3), SE(3)), headings (SO(2), SE(2)) or positions (R^n) against time."""
+    if "agents/euler_deg" in trace:
         return _component_panels(trace, "agents/euler_deg", ["$\\phi$", "$\\theta$", "$\\psi$"], "deg", 1.0,
                                  "Euler angles (ZYX)", "reference/euler_deg")
+    if "agents/heading_deg" in trace:
+        return _component_panels(trace, "agents/heading_deg", ["heading"], "deg", 1.0, "Headings", "reference/heading_deg")
     m = trace["agents/v"].shape[2]
     pos = np.asarray(trace["agents/g"])[..., :-1, -1]
     view = Trace(trace.path, {"time": trace["time"], "agents/x": pos, **(
@@ -84,22 +118,71 @@ def attitude_figure(trace: Trace):
                              "Positions", "reference/x")
 
 
+def position_figure(trace: Trace):
+    """Positions of SE(n) bodies against time (m); None for other groups."""
+    if "agents/position" not in trace:
+        return None
+    k = trace["agents/position"].shape[2]
+    return _component_panels(trace, "agents/position", ["$x$", "$y$", "$z$"][:k], "m", 1.0, "Positions",
+                             "reference/position")
+
+
+def path_figure(trace: Trace):
+    """Paths in space: planar with heading marks (SE(2)), 3-D (SE(3)); the reference dashed."""
+    if "agents/position" not in trace:
+        return None
+    p = np.asarray(trace["agents/position"])
+    n = p.shape[1]
+    shown, note = _agents_shown(n)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    ref = np.asarray(trace["reference/position"]) if "reference/position" in trace else None
+    if p.shape[2] == 2:
+        fig, ax = plt.subplots(figsize=(3.5, 3.0), layout="constrained")
+        heading = np.deg2rad(np.asarray(trace["agents/heading_deg"]))
+        marks = np.linspace(0, len(p) - 1, 6).astype(int)
+        span = float(np.ptp(p[..., :2])) or 1.0
+        for i in range(shown):
+            c = colors[i % len(colors)]
+            ax.plot(p[:, i, 0], p[:, i, 1], color=c, label=f"agent {i + 1}")
+            ax.quiver(p[marks, i, 0], p[marks, i, 1], np.cos(heading[marks, i]), np.sin(heading[marks, i]), color=c,
+                      angles="xy", scale_units="xy", scale=12.0 / span, width=0.006)
+            ax.plot(p[0, i, 0], p[0, i, 1], "o", color=c, ms=3)
+        if ref is not None:
+            ax.plot(ref[:, 0], ref[:, 1], "k--", label="reference")
+        ax.set_xlabel("$x$ [m]")
+        ax.set_ylabel("$y$ [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+    else:
+        fig = plt.figure(figsize=(3.5, 3.2), layout="constrained")
+        ax = fig.add_subplot(projection="3d")
+        for i in range(shown):
+            c = colors[i % len(colors)]
+            ax.plot(p[:, i, 0], p[:, i, 1], p[:, i, 2], color=c, label=f"agent {i + 1}")
+            ax.plot([p[0, i, 0]], [p[0, i, 1]], [p[0, i, 2]], "o", color=c, ms=3)
+        if ref is not None:
+            ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", label="reference")
+        ax.set_xlabel("$x$ [m]")
+        ax.set_ylabel("$y$ [m]")
+        ax.set_zlabel("$z$ [m]")
+    ax.set_title("Paths (circles: start)" + note)
+    handles, names = ax.get_legend_handles_labels()
+    fig.legend(handles, names, loc="outside lower center", ncol=min(len(names), 4), frameon=False, handlelength=1.5,
+               columnspacing=1.0)
+    return fig
+
+
 def velocity_figure(trace: Trace):
-    """Body angular velocities (SO(3), deg/s) or velocities (R^n)."""
-    if _is_so3(trace):
-        return _component_panels(trace, "agents/v", ["$\\omega_1$", "$\\omega_2$", "$\\omega_3$"], "deg/s", np.rad2deg(1.0),
-                                 "Body angular velocities", "reference/v")
-    m = trace["agents/v"].shape[2]
-    return _component_panels(trace, "agents/v", [f"$v_{k + 1}$" for k in range(m)], trace.units["agents/v"], 1.0,
-                             "Velocities", "reference/v")
+    """Body velocities: angular in deg/s, linear in m/s on SE(n); R^n's in its unit."""
+    labels, units, scales = _twist_panels(trace, "agents/v")
+    return _component_panels(trace, "agents/v", labels, units, scales,
+                             "Body angular velocities" if _angular(trace) else "Body velocities", "reference/v")
 
 
 def input_figure(trace: Trace):
-    """Control inputs (torques on SO(3), N m)."""
-    m = trace["agents/u"].shape[2]
-    names = ["$u_1$", "$u_2$", "$u_3$"] if m == 3 else [f"$u_{k + 1}$" for k in range(m)]
-    return _component_panels(trace, "agents/u", names, trace.units["agents/u"], 1.0,
-                             "Control torques" if _is_so3(trace) else "Control inputs", None)
+    """Control inputs: torques (N m) and, on SE(n), forces (N)."""
+    labels, units, scales = _twist_panels(trace, "agents/u")
+    title = "Control torques" if _angular(trace) else "Control forces and torques" if "agents/position" in trace else "Control inputs"
+    return _component_panels(trace, "agents/u", labels, units, scales, title, None)
 
 
 def _positive(x: np.ndarray) -> np.ndarray:
@@ -115,7 +198,7 @@ def metrics_figure(trace: Trace):
     fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(3.5, 1.3 * len(panels) + 0.4), squeeze=False,
                              layout="constrained")
     ax = axes[0, 0]
-    if _is_so3(trace):
+    if _angular(trace):
         ax.semilogy(t, _positive(np.rad2deg(trace["metrics/disagreement"])), "k")
         ax.set_ylabel("max edge distance [deg]")
     else:
@@ -170,6 +253,8 @@ def graph_figure(trace: Trace):
 
 FIGURES = {
     "attitude": attitude_figure,
+    "position": position_figure,
+    "path": path_figure,
     "velocity": velocity_figure,
     "input": input_figure,
     "metrics": metrics_figure,

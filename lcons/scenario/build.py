@@ -17,15 +17,16 @@ from pydantic import ValidationError
 from .. import graphs as gb
 from ..error_functions import default_error_function
 from ..graphs import CommunicationGraph
-from ..groups import SO3, Rn, matrix_from_euler_deg
+from ..groups import Rn
+from ..groups.parts import PARTS
 from ..groups.base import MatrixLieGroup
 from ..integrators.tableau import get_tableau
 from ..mechanics import Agents
 from ..objectives import LAWS, Gains
-from ..reference import ConstantVelocity, Reference, SinusoidVelocity, VelocityProfile
+from ..reference import ConstantVelocity, Reference, SinusoidVelocity, StackedVelocity, VelocityProfile
 from ..sampling import random_states
 from ..simulate import Problem, resolve_backend
-from .schema import Scenario, schema_has_path
+from .schema import MassInertia, Scenario, schema_has_path
 from .source import Source, apply_override, load_source
 
 
@@ -137,10 +138,10 @@ def _vector(source: Source, loc: tuple, value, length: int, what: str) -> np.nda
 
 
 def _group(s: Scenario, source: Source) -> MatrixLieGroup:
-    if s.group == "SO3":
-        if s.dimension not in (None, 3):
-            raise source.error(("dimension",), "SO3 has dimension 3; leave the key out")
-        return SO3
+    if s.group != "Rn":
+        if s.dimension is not None:
+            raise source.error(("dimension",), f"{s.group} has a fixed dimension; leave the key out")
+        return PARTS[s.group].group(None)
     if s.dimension is None:
         raise source.error(("group",), "group Rn needs `dimension: n`")
     return Rn(s.dimension)
@@ -162,10 +163,29 @@ def _agent_count(s: Scenario, source: Source) -> int:
 
 
 def _inertia(s: Scenario, source: Source, n: int, m: int) -> np.ndarray:
-    """``(n, m, m)`` inertia; an ``m x m`` nested list is one shared matrix, even when ``n = m``."""
+    """``(n, m, m)`` inertia; an ``m x m`` nested list is one shared matrix, even when ``n = m``.
+    SE(n) bodies may give ``{mass, J}``: ``diag(m I, J)`` in the twist order ``(v, omega)``."""
     loc = ("agents", "inertia")
+    spec = s.agents.inertia
+    if isinstance(spec, MassInertia):
+        parts = PARTS[s.group]
+        if not parts.translation or s.group == "Rn":
+            raise source.error(loc, f"{{mass, J}} is for SE3 and SE2; {s.group} takes the inertia as numbers")
+        k = parts.translation
+        mass = np.asarray(spec.mass, dtype=float).reshape(-1)
+        if mass.size not in (1, n) or not np.all(np.isfinite(mass)) or np.any(mass <= 0):
+            raise source.error(loc + ("mass",), f"mass must be one positive number or {n} (one per agent)")
+        J = _inertia_values(source, loc + ("J",), spec.J if isinstance(spec.J, list) else [spec.J], n, m - k)
+        I = np.zeros((n, m, m))
+        I[:, :k, :k] = np.broadcast_to(mass, (n,))[:, None, None] * np.eye(k)
+        I[:, k:, k:] = J
+        return I
+    return _inertia_values(source, loc, spec, n, m)
+
+
+def _inertia_values(source: Source, loc: tuple, value, n: int, m: int) -> np.ndarray:
     try:
-        raw = np.asarray(s.agents.inertia, dtype=float)
+        raw = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise source.error(loc, "inertia must be numbers: a diagonal, a matrix, or one per agent") from None
     if raw.shape == (m,):
@@ -213,39 +233,46 @@ def random_settings(r) -> dict:
 
 def _initial_states(s: Scenario, source: Source, G: MatrixLieGroup, n: int):
     init = s.agents.initial
-    m = G.dim
-    so3 = s.group == "SO3"
+    parts = PARTS[s.group]
     if not isinstance(init, list):
         r = init.random
         where = ("agents", "initial", "random")
-        if so3 and (r.max_position is not None or r.max_velocity):
-            raise source.error(where, "SO3 takes max_angle_deg and max_omega_deg_s")
-        if not so3 and (r.max_angle_deg is not None or r.max_omega_deg_s):
-            raise source.error(where, "Rn takes max_position and max_velocity")
-        if not so3 and r.distribution is not None:
-            raise source.error(where + ("distribution",), "distribution is for SO3 rotations")
+        rotation_keys = {"max_angle_deg": r.max_angle_deg is not None, "max_omega_deg_s": bool(r.max_omega_deg_s),
+                         "distribution": r.distribution is not None}
+        translation_keys = {"max_position": r.max_position is not None, "max_velocity": bool(r.max_velocity)}
+        allowed = (set(rotation_keys) if parts.orientation else set()) | (set(translation_keys) if parts.translation != 0 else set())
+        for key, given in {**rotation_keys, **translation_keys}.items():
+            if given and key not in allowed:
+                raise source.error(where + (key,), f"{s.group} random states take {', '.join(sorted(allowed - {'distribution'}))}")
         return random_states(G, n, r.seed, **random_settings(r))
     gs, vs = [], []
     for k, st in enumerate(init):
         loc = ("agents", "initial", k)
-        if so3:
-            if st.position is not None or st.velocity is not None:
-                raise source.error(loc, "SO3 initial states are euler_deg and omega_deg_s")
-            if st.euler_deg is None:
-                raise source.error(loc + ("euler_deg",), "required key is missing")
-            eul = _vector(source, loc + ("euler_deg",), st.euler_deg, 3, "euler_deg")
-            om = np.zeros(3) if st.omega_deg_s is None else _vector(source, loc + ("omega_deg_s",), st.omega_deg_s, 3, "omega_deg_s")
-            gs.append(matrix_from_euler_deg(eul))
-            vs.append(np.deg2rad(om))
-        else:
-            if st.euler_deg is not None or st.omega_deg_s is not None:
-                raise source.error(loc, "Rn initial states are position and velocity")
+        given = {key for key in ("euler_deg", "heading_deg", "omega_deg_s", "position", "velocity") if getattr(st, key) is not None}
+        extra = sorted(given - set(parts.keys))
+        if extra:
+            raise source.error(loc + (extra[0],), f"{s.group} initial states are {', '.join(parts.keys)}")
+        rotation = position = omega = linear = None
+        if parts.orientation:
+            value = getattr(st, parts.orientation)
+            if value is None:
+                raise source.error(loc + (parts.orientation,), "required key is missing")
+            if parts.orientation == "euler_deg":
+                value = _vector(source, loc + ("euler_deg",), value, 3, "euler_deg")
+            elif not np.isfinite(value):
+                raise source.error(loc + ("heading_deg",), "heading_deg must be finite")
+            rotation = parts.rotation(value)
+            om = st.omega_deg_s if isinstance(st.omega_deg_s, list) or st.omega_deg_s is None else [st.omega_deg_s]
+            omega = np.deg2rad(np.zeros(parts.angular) if om is None else
+                               _vector(source, loc + ("omega_deg_s",), om, parts.angular, "omega_deg_s"))
+        if parts.translation != 0:
+            size = G.dim if parts.translation is None else parts.translation
             if st.position is None:
                 raise source.error(loc + ("position",), "required key is missing")
-            x = _vector(source, loc + ("position",), st.position, m, "position")
-            vel = np.zeros(m) if st.velocity is None else _vector(source, loc + ("velocity",), st.velocity, m, "velocity")
-            gs.append(G.exp(x))
-            vs.append(vel)
+            position = _vector(source, loc + ("position",), st.position, size, "position")
+            linear = np.zeros(size) if st.velocity is None else _vector(source, loc + ("velocity",), st.velocity, size, "velocity")
+        gs.append(parts.element(G, rotation, position))
+        vs.append(parts.velocity(omega, linear))
     return np.stack(gs), np.stack(vs)
 
 
@@ -331,19 +358,32 @@ def _reference(s: Scenario, source: Source, G: MatrixLieGroup) -> Reference | No
     if s.reference is None:
         raise source.error(("objective",), "objective 3 needs a `reference` (initial element and velocity)")
     r = s.reference
-    if s.group == "SO3":
-        if r.position is not None or r.velocity is not None:
-            raise source.error(("reference",), "an SO3 reference is euler_deg and omega_deg_s")
-        eul = np.zeros(3) if r.euler_deg is None else _vector(source, ("reference", "euler_deg"), r.euler_deg, 3, "euler_deg")
-        if r.omega_deg_s is None:
+    parts = PARTS[s.group]
+    allowed = ([parts.orientation, "omega_deg_s"] if parts.orientation else []) + (["position", "velocity"] if parts.translation != 0 else [])
+    for key in ("euler_deg", "heading_deg", "omega_deg_s", "position", "velocity"):
+        if getattr(r, key) is not None and key not in allowed:
+            raise source.error(("reference", key), f"an {s.group} reference is {', '.join(allowed)}")
+    rotation = position = None
+    profiles = []
+    if parts.translation != 0:
+        size = G.dim if parts.translation is None else parts.translation
+        position = np.zeros(size) if r.position is None else _vector(source, ("reference", "position"), r.position, size, "position")
+        if r.velocity is None and not parts.orientation:
+            raise source.error(("reference", "velocity"), "required key is missing")
+        profiles.append(ConstantVelocity(np.zeros(size)) if r.velocity is None
+                        else _profile(source, ("reference", "velocity"), r.velocity, size, False))
+    if parts.orientation:
+        if parts.orientation == "euler_deg":
+            value = np.zeros(3) if r.euler_deg is None else _vector(source, ("reference", "euler_deg"), r.euler_deg, 3, "euler_deg")
+        else:
+            value = 0.0 if r.heading_deg is None else r.heading_deg
+        rotation = parts.rotation(value)
+        if r.omega_deg_s is None and parts.translation == 0:
             raise source.error(("reference", "omega_deg_s"), "required key is missing")
-        return Reference(matrix_from_euler_deg(eul), _profile(source, ("reference", "omega_deg_s"), r.omega_deg_s, 3, True))
-    if r.euler_deg is not None or r.omega_deg_s is not None:
-        raise source.error(("reference",), "an Rn reference is position and velocity")
-    x = np.zeros(G.dim) if r.position is None else _vector(source, ("reference", "position"), r.position, G.dim, "position")
-    if r.velocity is None:
-        raise source.error(("reference", "velocity"), "required key is missing")
-    return Reference(G.exp(x), _profile(source, ("reference", "velocity"), r.velocity, G.dim, False))
+        profiles.append(ConstantVelocity(np.zeros(parts.angular)) if r.omega_deg_s is None
+                        else _profile(source, ("reference", "omega_deg_s"), r.omega_deg_s, parts.angular, True))
+    profile = profiles[0] if len(profiles) == 1 else StackedVelocity(tuple(profiles))
+    return Reference(parts.element(G, rotation, position), profile)
 
 
 #: beyond these a scenario is a typo, not a study (10^12 steps of 4 agents: ~3 months compiled;
@@ -419,10 +459,14 @@ def build(source: Source) -> BuiltScenario:
     if not check.runnable:
         raise source.error(("graph",), "; ".join(check.problems))
     c = s.controller
-    P = np.ones(m) if c.P is None else _vector(source, ("controller", "P"), c.P, m, "P")
+    parts = PARTS[s.group]
+    weights = parts.rotation_weights or m
+    P = np.ones(weights) if c.P is None else _vector(source, ("controller", "P"), c.P, weights, "P")
     if np.any(P <= 0):
         raise source.error(("controller", "P"), "P must be positive")
-    psi = default_error_function(G, P)
+    if c.position_weight is not None and not (parts.translation and s.group != "Rn"):
+        raise source.error(("controller", "position_weight"), "position_weight is for SE3 and SE2")
+    psi = default_error_function(G, P, position_weight=1.0 if c.position_weight is None else c.position_weight)
     try:
         gains = Gains.build(m, c.Kp, c.KD, c.R_diss)
     except ValueError as exc:

@@ -24,12 +24,16 @@ class _Strict(BaseModel):
 
 
 class InitialState(_Strict):
-    """One agent's initial state: SO(3) ``euler_deg`` + ``omega_deg_s``; R^n ``position`` + ``velocity``."""
+    """One agent's initial state by named parts (lcons.groups.parts): SO(3) ``euler_deg`` +
+    ``omega_deg_s``; SO(2) ``heading_deg`` + ``omega_deg_s``; SE(3) ``euler_deg``, ``position``,
+    ``omega_deg_s``, ``velocity``; SE(2) ``heading_deg``, ``position``, ``omega_deg_s``,
+    ``velocity``; R^n ``position`` + ``velocity``."""
 
     euler_deg: list[float] | None = None  #: ZYX (phi, theta, psi), deg
-    omega_deg_s: list[float] | None = None  #: body angular velocity, deg/s (default 0)
-    position: list[float] | None = None  #: R^n
-    velocity: list[float] | None = None  #: R^n (default 0)
+    heading_deg: float | None = None  #: SO(2), SE(2), deg
+    omega_deg_s: list[float] | float | None = None  #: body angular velocity, deg/s (default 0)
+    position: list[float] | None = None  #: m on SE(n); R^n's coordinates
+    velocity: list[float] | None = None  #: body linear velocity, m/s on SE(n) (default 0)
 
 
 class RandomInitial(_Strict):
@@ -49,11 +53,19 @@ class RandomInitialSpec(_Strict):
     random: RandomInitial
 
 
+class MassInertia(_Strict):
+    """SE(n) bodies: ``mass`` (kg, one or one per agent) and rotational inertia ``J`` (kg m^2; SE(3):
+    as SO(3)'s inertia, SE(2): one number or one per agent); the twist inertia is ``diag(m I, J)``."""
+
+    mass: float | list[float]
+    J: list[Any] | float
+
+
 class AgentsSpec(_Strict):
     count: int | None = Field(default=None, ge=1, le=MAX_AGENTS)
     #: diagonal (m,), full (m, m), or one of those per agent; kg m^2 on SO(3). Shapes are
-    #: checked while building (a nested m x m list is read as one full matrix).
-    inertia: list[Any]
+    #: checked while building (a nested m x m list is read as one full matrix). SE(n): also {mass, J}.
+    inertia: list[Any] | MassInertia
     alpha: float | list[float] = 1.0
     initial: list[InitialState] | RandomInitialSpec
 
@@ -70,7 +82,8 @@ class GraphSpec(_Strict):
 class ControllerSpec(_Strict):
     Kp: float = Field(gt=0)
     KD: float = Field(ge=0)
-    P: list[float] | None = None  #: weights of the error function, default all 1
+    P: list[float] | None = None  #: weights of the error function's rotation part (R^n: of its coordinates), default all 1
+    position_weight: float | None = Field(default=None, gt=0)  #: SE(n): k of k/2 |p|^2 (1/m^2 scale), default 1
     R_diss: list[list[float]] | None = None  #: dissipation matrix, default KD * I
 
 
@@ -90,10 +103,11 @@ Profile = Annotated[Union[ConstantProfile, SinusoidProfile], Field(discriminator
 
 
 class ReferenceSpec(_Strict):
-    euler_deg: list[float] | None = None  #: SO(3) R_r(0), ZYX deg, default 0
-    omega_deg_s: Profile | None = None  #: SO(3) w_r(t), deg/s
-    position: list[float] | None = None  #: R^n x_r(0), default 0
-    velocity: Profile | None = None  #: R^n v_r(t)
+    euler_deg: list[float] | None = None  #: SO(3), SE(3): R_r(0), ZYX deg, default 0
+    heading_deg: float | None = None  #: SO(2), SE(2): heading at 0, deg, default 0
+    omega_deg_s: Profile | None = None  #: body angular velocity w_r(t), deg/s
+    position: list[float] | None = None  #: SE(n), R^n: p_r(0), default 0
+    velocity: Profile | None = None  #: body linear velocity v_r(t) (m/s on SE(n))
 
 
 class IntegratorSpec(_Strict):
@@ -114,7 +128,7 @@ class OutputSpec(_Strict):
 class Scenario(_Strict):
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=100)
     description: str = ""
-    group: Literal["SO3", "Rn"]
+    group: Literal["SO3", "SO2", "SE3", "SE2", "Rn"]
     dimension: int | None = Field(default=None, ge=1, le=MAX_DIMENSION)  #: n of R^n
     objective: Literal[1, 2, 3]
     agents: AgentsSpec

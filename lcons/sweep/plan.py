@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ..groups.parts import PARTS
 from ..scenario.build import BuiltScenario, build, random_settings, scenario_yaml
 from ..scenario.schema import schema_has_path
 from ..scenario.source import ScenarioError, Source, load_source, set_value
@@ -68,10 +69,11 @@ class Plan:
             raise source.error(("base",), f"{self.base_file}: {exc.message}") from None
         self.base_data, self.base_lines = base.data, base.lines
         group = self.base_data.get("group") if isinstance(self.base_data, dict) else None
-        wrong = "disagreement" if group == "SO3" else "disagreement_deg"
-        if group in ("SO3", "Rn") and getattr(spec.converged, wrong) is not None:
-            right = "disagreement_deg" if group == "SO3" else "disagreement"
-            raise source.error(("converged", wrong), f"the base scenario is on {group}: give converged.{right}")
+        if group in PARTS:
+            angular = PARTS[group].angular_distance
+            wrong, right = ("disagreement", "disagreement_deg") if angular else ("disagreement_deg", "disagreement")
+            if getattr(spec.converged, wrong) is not None:
+                raise source.error(("converged", wrong), f"the base scenario is on {group}: give converged.{right}")
         self.grid_axes = [(key, axis_values(axis)) for key, axis in spec.grid.items()]
         self.zip_keys = list(spec.zip)
         rows = list(zip(*spec.zip.values())) if spec.zip else [()]
@@ -115,10 +117,9 @@ class Plan:
         for key, value in point.items():
             if key.startswith(MC_PREFIX):
                 mc[key[len(MC_PREFIX):]] = value
-        if group == "SO3":
-            keep = ("distribution", "max_angle_deg", "max_omega_deg_s")
-        else:
-            keep = ("max_position", "max_velocity")
+        parts = PARTS.get(group, PARTS["Rn"])
+        keep = (("distribution", "max_angle_deg", "max_omega_deg_s") if parts.orientation else ()) + \
+            (("max_position", "max_velocity") if parts.translation != 0 else ())
         return {"random": {"seed": seed, **{k: mc[k] for k in keep}}}
 
     def point_source(self, point_index: int) -> Source:

@@ -23,9 +23,13 @@ DIMENSIONS: dict[str, tuple[str, ...]] = {
     "agents/v": ("time", "agent", "component"),
     "agents/u": ("time", "agent", "component"),
     "agents/euler_deg": ("time", "agent", "euler_angle"),
+    "agents/heading_deg": ("time", "agent"),
+    "agents/position": ("time", "agent", "axis"),
     "reference/g": ("time", "row", "col"),
     "reference/v": ("time", "component"),
     "reference/euler_deg": ("time", "euler_angle"),
+    "reference/heading_deg": ("time",),
+    "reference/position": ("time", "axis"),
     "metrics/lyapunov": ("time",),
     "metrics/lyapunov_agent": ("time", "agent"),
     "metrics/disagreement": ("time",),
@@ -46,6 +50,7 @@ COORDINATE_DESCRIPTIONS = {
     "col": "column of the group element's matrix, 0-based",
     "component": "body-velocity (and input) component, in the group's algebra coordinates",
     "euler_angle": "ZYX Euler angle: R = Rz(psi) Ry(theta) Rx(phi)",
+    "axis": "axis of the inertial frame (positions of SE(n) elements)",
     "edge": "edge index",
     "end": "end of an edge: the receiver i takes information from the sender j",
 }
@@ -53,6 +58,7 @@ COORDINATE_DESCRIPTIONS = {
 COORDINATE_LABELS = {
     "euler_angle": ("phi", "theta", "psi"),
     "end": ("receiver", "sender"),
+    # "axis": ("x", "y", "z") or ("x", "y"), given per trace (lcons.simulate.trace_coordinates)
 }
 
 #: root attributes and datasets without which a file is not an lcons trace
@@ -60,7 +66,8 @@ REQUIRED_ATTRIBUTES = ("lcons_version", "group", "objective", "status", "config"
 REQUIRED_DATASETS = ("time", "agents/g", "agents/v", "agents/u", "metrics/lyapunov", "metrics/disagreement",
                      "metrics/constraint", "graph/edges")
 #: and those a trace of a given group or objective must have as well
-REQUIRED_FOR_GROUP = {"SO3": ("agents/euler_deg",)}
+REQUIRED_FOR_GROUP = {"SO3": ("agents/euler_deg",), "SO2": ("agents/heading_deg",),
+                      "SE3": ("agents/euler_deg", "agents/position"), "SE2": ("agents/heading_deg", "agents/position")}
 REQUIRED_FOR_OBJECTIVE = {3: ("reference/g", "reference/v")}
 
 
