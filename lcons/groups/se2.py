@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .base import Array, MatrixLieGroup
+from .rigid import rigid_constraint_error, rigid_inverse
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -107,13 +108,7 @@ class SE2Group(MatrixLieGroup):
         return np.stack([al * tx + 0.5 * th * ty, -0.5 * th * tx + al * ty, th], axis=-1)
 
     def inverse(self, g: ArrayLike) -> Array:
-        g = np.asarray(g, dtype=float)
-        Rt = np.swapaxes(g[..., :2, :2], -1, -2)
-        out = np.zeros_like(g)
-        out[..., :2, :2] = Rt
-        out[..., :2, 2] = -np.einsum("...ij,...j->...i", Rt, g[..., :2, 2])
-        out[..., 2, 2] = 1.0
-        return out
+        return rigid_inverse(g)
 
     def Ad(self, g: ArrayLike) -> Array:
         g = np.asarray(g, dtype=float)
@@ -140,12 +135,8 @@ class SE2Group(MatrixLieGroup):
         return np.concatenate([top, ww[..., None]], axis=-1)
 
     def constraint_error(self, g: ArrayLike) -> Array:
-        """Frobenius norm of ``R^T R - I``, or the last row's deviation from ``(0, 0, 1)`` if larger."""
-        g = np.asarray(g, dtype=float)
-        R = g[..., :2, :2]
-        orth = np.linalg.norm(np.swapaxes(R, -1, -2) @ R - np.eye(2), axis=(-2, -1))
-        row = np.max(np.abs(g[..., 2, :] - np.array([0.0, 0.0, 1.0])), axis=-1)
-        return np.maximum(orth, row)
+        """Frobenius norm of ``R^T R - I``, or the last row's deviation from ``(0, ..., 0, 1)`` if larger."""
+        return rigid_constraint_error(g)
 
     def __repr__(self) -> str:
         return "SE2"

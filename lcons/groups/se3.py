@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .base import Array, MatrixLieGroup
+from .rigid import rigid_constraint_error, rigid_inverse
 from .so3 import SO3
 
 #: below this rotation angle the cancelling coefficients are their series
@@ -117,13 +118,7 @@ class SE3Group(MatrixLieGroup):
         return np.concatenate([v, w], axis=-1)
 
     def inverse(self, g: ArrayLike) -> Array:
-        g = np.asarray(g, dtype=float)
-        Rt = np.swapaxes(g[..., :3, :3], -1, -2)
-        out = np.zeros_like(g)
-        out[..., :3, :3] = Rt
-        out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, g[..., :3, 3])
-        out[..., 3, 3] = 1.0
-        return out
+        return rigid_inverse(g)
 
     def Ad(self, g: ArrayLike) -> Array:
         g = np.asarray(g, dtype=float)
@@ -151,11 +146,8 @@ class SE3Group(MatrixLieGroup):
         return np.concatenate([SO3.dexpinv(om, w[..., :3] - q), rot], axis=-1)
 
     def constraint_error(self, g: ArrayLike) -> Array:
-        """Frobenius norm of ``R^T R - I``, or the last row's deviation from ``(0, 0, 0, 1)`` if larger."""
-        g = np.asarray(g, dtype=float)
-        orth = SO3.constraint_error(g[..., :3, :3])
-        row = np.max(np.abs(g[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])), axis=-1)
-        return np.maximum(orth, row)
+        """Frobenius norm of ``R^T R - I``, or the last row's deviation from ``(0, ..., 0, 1)`` if larger."""
+        return rigid_constraint_error(g)
 
     def __repr__(self) -> str:
         return "SE3"
