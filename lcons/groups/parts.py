@@ -29,10 +29,13 @@ class GroupParts:
     orientation: str | None  #: "euler_deg", "heading_deg" or None (R^n)
     translation: int | None  #: position components; None: R^n's dimension
     angular: int  #: components of omega (3, 1 or 0)
+    generic: bool = False  #: a user's group: g = exp(algebra), v its body velocity
 
     @property
     def keys(self) -> tuple[str, ...]:
         """The initial-state keys this group takes."""
+        if self.generic:
+            return ("algebra", "velocity")
         out = []
         if self.orientation:
             out += [self.orientation, "omega_deg_s"]
@@ -99,5 +102,13 @@ PARTS = {
 }
 
 
+#: a group lcons does not know (a user's): algebra coordinates and body velocity, no named views
+GENERIC = GroupParts("user", None, 0, 0, generic=True)
+
+
 def parts_of(group: MatrixLieGroup) -> GroupParts:
-    return PARTS["Rn" if group.name.startswith("R") else group.name]
+    if group.name in PARTS:
+        return PARTS[group.name]
+    from .rn import RnGroup
+
+    return PARTS["Rn"] if isinstance(group, RnGroup) else GENERIC

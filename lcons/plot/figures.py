@@ -110,6 +110,8 @@ def attitude_figure(trace: Trace):
                                  "Euler angles (ZYX)", "reference/euler_deg")
     if "agents/heading_deg" in trace:
         return _component_panels(trace, "agents/heading_deg", ["heading"], "deg", 1.0, "Headings", "reference/heading_deg")
+    if not _group(trace).startswith("R"):
+        return None  # a user's group: no coordinates of its own to draw (velocities and metrics are)
     m = trace["agents/v"].shape[2]
     pos = np.asarray(trace["agents/g"])[..., :-1, -1]
     view = Trace(trace.path, {"time": trace["time"], "agents/x": pos, **(

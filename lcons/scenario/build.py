@@ -18,7 +18,8 @@ from .. import graphs as gb
 from ..error_functions import default_error_function
 from ..graphs import CommunicationGraph
 from ..groups import Rn
-from ..groups.parts import PARTS
+from ..groups.parts import GENERIC, PARTS, GroupParts
+from ..groups.user import UserGroupError, load_user_group
 from ..groups.base import MatrixLieGroup
 from ..integrators.tableau import get_tableau
 from ..mechanics import Agents
@@ -26,7 +27,7 @@ from ..objectives import LAWS, Gains
 from ..reference import ConstantVelocity, Reference, SinusoidVelocity, StackedVelocity, VelocityProfile
 from ..sampling import random_states
 from ..simulate import Problem, resolve_backend
-from .schema import MassInertia, Scenario, schema_has_path
+from .schema import MassInertia, PythonGroup, Scenario, schema_has_path
 from .source import Source, apply_override, load_source
 
 
@@ -137,7 +138,23 @@ def _vector(source: Source, loc: tuple, value, length: int, what: str) -> np.nda
     return arr
 
 
+def _parts(s: Scenario) -> GroupParts:
+    """How the scenario's group writes its states (a user's group: algebra coordinates)."""
+    return PARTS[s.group] if isinstance(s.group, str) else GENERIC
+
+
+def _label(s: Scenario) -> str:
+    return s.group if isinstance(s.group, str) else s.group.python
+
+
 def _group(s: Scenario, source: Source) -> MatrixLieGroup:
+    if isinstance(s.group, PythonGroup):
+        if s.dimension is not None:
+            raise source.error(("dimension",), "a group of your own fixes its dimension; leave the key out")
+        try:
+            return load_user_group(s.group.python, Path(source.file).resolve().parent)
+        except UserGroupError as exc:
+            raise source.error(("group", "python"), str(exc)) from None
     if s.group != "Rn":
         if s.dimension is not None:
             raise source.error(("dimension",), f"{s.group} has a fixed dimension; leave the key out")
@@ -168,9 +185,9 @@ def _inertia(s: Scenario, source: Source, n: int, m: int) -> np.ndarray:
     loc = ("agents", "inertia")
     spec = s.agents.inertia
     if isinstance(spec, MassInertia):
-        parts = PARTS[s.group]
+        parts = _parts(s)
         if not parts.translation or s.group == "Rn":
-            raise source.error(loc, f"{{mass, J}} is for SE3 and SE2; {s.group} takes the inertia as numbers")
+            raise source.error(loc, f"{{mass, J}} is for SE3 and SE2; {_label(s)} takes the inertia as numbers")
         k = parts.translation
         mass = np.asarray(spec.mass, dtype=float).reshape(-1)
         if mass.size not in (1, n) or not np.all(np.isfinite(mass)) or np.any(mass <= 0):
@@ -233,25 +250,34 @@ def random_settings(r) -> dict:
 
 def _initial_states(s: Scenario, source: Source, G: MatrixLieGroup, n: int):
     init = s.agents.initial
-    parts = PARTS[s.group]
+    parts = _parts(s)
     if not isinstance(init, list):
         r = init.random
         where = ("agents", "initial", "random")
         rotation_keys = {"max_angle_deg": r.max_angle_deg is not None, "max_omega_deg_s": bool(r.max_omega_deg_s),
                          "distribution": r.distribution is not None}
         translation_keys = {"max_position": r.max_position is not None, "max_velocity": bool(r.max_velocity)}
-        allowed = (set(rotation_keys) if parts.orientation else set()) | (set(translation_keys) if parts.translation != 0 else set())
+        # a user's group: exp of algebra coordinates in the box max_position, velocities in max_velocity
+        allowed = (set(rotation_keys) if parts.orientation else set()) | (
+            set(translation_keys) if parts.translation != 0 or parts.generic else set())
         for key, given in {**rotation_keys, **translation_keys}.items():
             if given and key not in allowed:
-                raise source.error(where + (key,), f"{s.group} random states take {', '.join(sorted(allowed - {'distribution'}))}")
+                raise source.error(where + (key,), f"{_label(s)} random states take {', '.join(sorted(allowed - {'distribution'}))}")
         return random_states(G, n, r.seed, **random_settings(r))
     gs, vs = [], []
     for k, st in enumerate(init):
         loc = ("agents", "initial", k)
-        given = {key for key in ("euler_deg", "heading_deg", "omega_deg_s", "position", "velocity") if getattr(st, key) is not None}
+        given = {key for key in ("euler_deg", "heading_deg", "omega_deg_s", "position", "velocity", "algebra")
+                 if getattr(st, key) is not None}
         extra = sorted(given - set(parts.keys))
         if extra:
-            raise source.error(loc + (extra[0],), f"{s.group} initial states are {', '.join(parts.keys)}")
+            raise source.error(loc + (extra[0],), f"{_label(s)} initial states are {', '.join(parts.keys)}")
+        if parts.generic:
+            if st.algebra is None:
+                raise source.error(loc + ("algebra",), "required key is missing")
+            gs.append(G.exp(_vector(source, loc + ("algebra",), st.algebra, G.dim, "algebra")))
+            vs.append(np.zeros(G.dim) if st.velocity is None else _vector(source, loc + ("velocity",), st.velocity, G.dim, "velocity"))
+            continue
         rotation = position = omega = linear = None
         if parts.orientation:
             value = getattr(st, parts.orientation)
@@ -358,11 +384,16 @@ def _reference(s: Scenario, source: Source, G: MatrixLieGroup) -> Reference | No
     if s.reference is None:
         raise source.error(("objective",), "objective 3 needs a `reference` (initial element and velocity)")
     r = s.reference
-    parts = PARTS[s.group]
-    allowed = ([parts.orientation, "omega_deg_s"] if parts.orientation else []) + (["position", "velocity"] if parts.translation != 0 else [])
-    for key in ("euler_deg", "heading_deg", "omega_deg_s", "position", "velocity"):
+    parts = _parts(s)
+    allowed = list(parts.keys)
+    for key in ("euler_deg", "heading_deg", "omega_deg_s", "position", "velocity", "algebra"):
         if getattr(r, key) is not None and key not in allowed:
-            raise source.error(("reference", key), f"an {s.group} reference is {', '.join(allowed)}")
+            raise source.error(("reference", key), f"an {_label(s)} reference is {', '.join(allowed)}")
+    if parts.generic:
+        x = np.zeros(G.dim) if r.algebra is None else _vector(source, ("reference", "algebra"), r.algebra, G.dim, "algebra")
+        if r.velocity is None:
+            raise source.error(("reference", "velocity"), "required key is missing")
+        return Reference(G.exp(x), _profile(source, ("reference", "velocity"), r.velocity, G.dim, False))
     rotation = position = None
     profiles = []
     if parts.translation != 0:
@@ -459,14 +490,20 @@ def build(source: Source) -> BuiltScenario:
     if not check.runnable:
         raise source.error(("graph",), "; ".join(check.problems))
     c = s.controller
-    parts = PARTS[s.group]
+    parts = _parts(s)
     weights = parts.rotation_weights or m
     P = np.ones(weights) if c.P is None else _vector(source, ("controller", "P"), c.P, weights, "P")
     if np.any(P <= 0):
         raise source.error(("controller", "P"), "P must be positive")
     if c.position_weight is not None and not (parts.translation and s.group != "Rn"):
         raise source.error(("controller", "position_weight"), "position_weight is for SE3 and SE2")
-    psi = default_error_function(G, P, position_weight=1.0 if c.position_weight is None else c.position_weight)
+    if parts.generic:
+        try:
+            psi = G.error_function(P)
+        except Exception as exc:  # noqa: BLE001 - the user's code: one line, not a traceback
+            raise source.error(("controller", "P"), f"{_label(s)}.error_function(P) failed: {type(exc).__name__}: {exc}") from None
+    else:
+        psi = default_error_function(G, P, position_weight=1.0 if c.position_weight is None else c.position_weight)
     try:
         gains = Gains.build(m, c.Kp, c.KD, c.R_diss)
     except ValueError as exc:

@@ -33,7 +33,8 @@ class InitialState(_Strict):
     heading_deg: float | None = None  #: SO(2), SE(2), deg
     omega_deg_s: list[float] | float | None = None  #: body angular velocity, deg/s (default 0)
     position: list[float] | None = None  #: m on SE(n); R^n's coordinates
-    velocity: list[float] | None = None  #: body linear velocity, m/s on SE(n) (default 0)
+    velocity: list[float] | None = None  #: body linear velocity, m/s on SE(n) (default 0); a user group's body velocity
+    algebra: list[float] | None = None  #: a user group: g = exp(algebra)
 
 
 class RandomInitial(_Strict):
@@ -107,7 +108,8 @@ class ReferenceSpec(_Strict):
     heading_deg: float | None = None  #: SO(2), SE(2): heading at 0, deg, default 0
     omega_deg_s: Profile | None = None  #: body angular velocity w_r(t), deg/s
     position: list[float] | None = None  #: SE(n), R^n: p_r(0), default 0
-    velocity: Profile | None = None  #: body linear velocity v_r(t) (m/s on SE(n))
+    velocity: Profile | None = None  #: body linear velocity v_r(t) (m/s on SE(n)); a user group's body velocity
+    algebra: list[float] | None = None  #: a user group: g_r(0) = exp(algebra), default the identity
 
 
 class IntegratorSpec(_Strict):
@@ -125,10 +127,16 @@ class OutputSpec(_Strict):
     dt: float | None = Field(default=None, gt=0)  #: s, record at t0 + k dt (default 0.01 s when adaptive)
 
 
+class PythonGroup(_Strict):
+    """A group the user brings: ``{python: "package.module:ClassName"}`` (lcons.groups.user)."""
+
+    python: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.]*:[A-Za-z_][A-Za-z0-9_]*$")
+
+
 class Scenario(_Strict):
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=100)
     description: str = ""
-    group: Literal["SO3", "SO2", "SE3", "SE2", "Rn"]
+    group: Literal["SO3", "SO2", "SE3", "SE2", "Rn"] | PythonGroup
     dimension: int | None = Field(default=None, ge=1, le=MAX_DIMENSION)  #: n of R^n
     objective: Literal[1, 2, 3]
     agents: AgentsSpec

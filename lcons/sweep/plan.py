@@ -69,7 +69,7 @@ class Plan:
             raise source.error(("base",), f"{self.base_file}: {exc.message}") from None
         self.base_data, self.base_lines = base.data, base.lines
         group = self.base_data.get("group") if isinstance(self.base_data, dict) else None
-        if group in PARTS:
+        if isinstance(group, str) and group in PARTS:
             angular = PARTS[group].angular_distance
             wrong, right = ("disagreement", "disagreement_deg") if angular else ("disagreement_deg", "disagreement")
             if getattr(spec.converged, wrong) is not None:
@@ -117,7 +117,7 @@ class Plan:
         for key, value in point.items():
             if key.startswith(MC_PREFIX):
                 mc[key[len(MC_PREFIX):]] = value
-        parts = PARTS.get(group, PARTS["Rn"])
+        parts = PARTS.get(group, PARTS["Rn"]) if isinstance(group, str) else PARTS["Rn"]  # a user's group: boxes, as R^n
         keep = (("distribution", "max_angle_deg", "max_omega_deg_s") if parts.orientation else ()) + \
             (("max_position", "max_velocity") if parts.translation != 0 else ())
         return {"random": {"seed": seed, **{k: mc[k] for k in keep}}}
