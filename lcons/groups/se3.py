@@ -48,26 +48,34 @@ def _coefficients(th: Array) -> tuple[Array, Array, Array]:
     return b, c2, c3
 
 
-def _Q(v: Array, w: Array) -> Array:
-    """Barfoot's ``Q(v, omega)`` (eq. 102 of the 2014 paper; 7.86 of the book), ``(..., 3, 3)``."""
-    th = np.linalg.norm(w, axis=-1)
-    b, c2, c3 = _coefficients(th)
-    V, W = SO3.hat(v), SO3.hat(w)
-    WV, VW = W @ V, V @ W
-    WVW = WV @ W
-    WW = W @ W
-    e = (..., None, None)
-    return (0.5 * V + b[e] * (WV + VW + WVW) + c2[e] * (WW @ V + V @ WW - 3.0 * WVW)
-            + c3[e] * (WVW @ W + W @ WVW))
+def _cross(a: Array, b: Array) -> Array:
+    """``a x b`` over the last axis (np.cross's moveaxis overhead is most of its cost here)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-def _left_jacobian_so3(w: Array) -> Array:
-    """``J_l(omega) = I + (1 - cos th)/th^2 W + (th - sin th)/th^3 W^2``."""
+def _Q_apply(v: Array, w: Array, x: Array) -> Array:
+    """Barfoot's ``Q(v, omega) x`` (eq. 102 of the 2014 paper; 7.86 of the book), with ``V = hat(v)``
+    and ``W = hat(omega)`` applied as cross products rather than formed as matrices:
+    ``1/2 V x + b (WV + VW + WVW) x + c2 (WWV + VWW - 3 WVW) x + c3 (WVWW + WWVW) x``."""
     th = np.linalg.norm(w, axis=-1)
-    a = 0.5 * np.sinc(th / (2 * np.pi)) ** 2  # (1 - cos th)/th^2 = 2 sin^2(th/2)/th^2
-    b, _, _ = _coefficients(th)
-    W = SO3.hat(w)
-    return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+    b, c2, c3 = (c[..., None] for c in _coefficients(th))
+    Vx, Wx = _cross(v, x), _cross(w, x)
+    WVx, VWx = _cross(w, Vx), _cross(v, Wx)
+    WVWx = _cross(w, VWx)
+    WWVx, VWWx = _cross(w, WVx), _cross(v, _cross(w, Wx))
+    return (0.5 * Vx + b * (WVx + VWx + WVWx) + c2 * (WWVx + VWWx - 3.0 * WVWx)
+            + c3 * (_cross(w, VWWx) + _cross(w, WVWx)))
+
+
+def _left_jacobian_so3_apply(w: Array, x: Array) -> Array:
+    """``J_l(omega) x = x + (1 - cos th)/th^2 omega x x + (th - sin th)/th^3 omega x (omega x x)``."""
+    th = np.linalg.norm(w, axis=-1)
+    a = (0.5 * np.sinc(th / (2 * np.pi)) ** 2)[..., None]  # (1 - cos th)/th^2 = 2 sin^2(th/2)/th^2
+    b = _coefficients(th)[0][..., None]
+    wx = _cross(w, x)
+    return x + a * wx + b * _cross(w, wx)
 
 
 class SE3Group(MatrixLieGroup):
@@ -107,7 +115,7 @@ class SE3Group(MatrixLieGroup):
         xi = np.asarray(xi, dtype=float)
         g = np.zeros(xi.shape[:-1] + (4, 4))
         g[..., :3, :3] = SO3.exp(xi[..., 3:])
-        g[..., :3, 3] = np.einsum("...ij,...j->...i", _left_jacobian_so3(xi[..., 3:]), xi[..., :3])
+        g[..., :3, 3] = _left_jacobian_so3_apply(xi[..., 3:], xi[..., :3])
         g[..., 3, 3] = 1.0
         return g
 
@@ -133,7 +141,7 @@ class SE3Group(MatrixLieGroup):
         g, xi = np.asarray(g, dtype=float), np.asarray(xi, dtype=float)
         R, p = g[..., :3, :3], g[..., :3, 3]
         w = np.einsum("...ij,...j->...i", R, xi[..., 3:])
-        v = np.einsum("...ij,...j->...i", R, xi[..., :3]) + np.cross(p, w)
+        v = np.einsum("...ij,...j->...i", R, xi[..., :3]) + _cross(p, w)
         return np.concatenate([v, w], axis=-1)
 
     def dexpinv(self, u: ArrayLike, w: ArrayLike) -> Array:
@@ -142,7 +150,7 @@ class SE3Group(MatrixLieGroup):
         u, w = np.broadcast_arrays(np.asarray(u, dtype=float), np.asarray(w, dtype=float))
         v, om = u[..., :3], u[..., 3:]
         rot = SO3.dexpinv(om, w[..., 3:])
-        q = np.einsum("...ij,...j->...i", _Q(-v, -om), rot)
+        q = _Q_apply(-v, -om, rot)
         return np.concatenate([SO3.dexpinv(om, w[..., :3] - q), rot], axis=-1)
 
     def constraint_error(self, g: ArrayLike) -> Array:
