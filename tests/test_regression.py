@@ -31,20 +31,28 @@ def _scenario(config: str) -> dict:
     return s
 
 
-#: config -> its decimating override (as scripts/regen_references.py made the reference) and backends
-CASES = [(name, "output.every=100", backend) for name in ("obj1", "obj2", "obj3") for backend in ("numpy", "compiled")]
-CASES += [("so2-obj1", "output.every=100", "numpy"), ("se3-obj2", "output.dt=0.5", "numpy"), ("se2-obj3", "output.dt=0.5", "numpy")]
+#: Adaptive configs (rtol 1e-8): a round-off change anywhere can flip a step's acceptance at the
+#: margin, after which two equally valid runs differ by up to their global error, ~rtol (measured:
+#: 1.4e-8 on se3-obj2's torques after reordering SE(3)'s Q products). 100x rtol, absolute and
+#: relative, still catches a changed formula (a 1e-4 change of Kp moves torques by ~1e-5).
+ADAPTIVE_RTOL, ADAPTIVE_ATOL = 1e-6, 1e-6
+
+#: config -> its decimating override (as scripts/regen_references.py made the reference), backend, tolerances
+CASES = [(name, "output.every=100", backend, RTOL, ATOL) for name in ("obj1", "obj2", "obj3") for backend in ("numpy", "compiled")]
+CASES += [("so2-obj1", "output.every=100", "numpy", RTOL, ATOL),
+          ("se3-obj2", "output.dt=0.5", "numpy", ADAPTIVE_RTOL, ADAPTIVE_ATOL),
+          ("se2-obj3", "output.dt=0.5", "numpy", ADAPTIVE_RTOL, ADAPTIVE_ATOL)]
 
 
-@pytest.mark.parametrize("name, decimate, backend", CASES, ids=[f"{n}-{b}" for n, _, b in CASES])
-def test_shipped_config_matches_its_reference_trace(name, decimate, backend, tmp_path):
+@pytest.mark.parametrize("name, decimate, backend, rtol, atol", CASES, ids=[f"{c[0]}-{c[2]}" for c in CASES])
+def test_shipped_config_matches_its_reference_trace(name, decimate, backend, rtol, atol, tmp_path):
     args = ["run", str(ROOT / "configs" / f"{name}.yaml"), "-o", str(tmp_path), "--set", decimate,
             "--set", f"integrator.backend={backend}"]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.stderr
     trace = read_trace(tmp_path / "trace.h5")
     reference = read_trace(ROOT / "tests" / "reference" / f"{name}.h5")
-    comparisons = compare_traces(trace, reference, RTOL, ATOL)
+    comparisons = compare_traces(trace, reference, rtol, atol)
     assert len(comparisons) >= 10
     bad = [c for c in comparisons if not c.ok]
     assert not bad, "\n".join(f"{c.name}: {c.max_abs:.3g} at {c.where} {c.note}" for c in bad)
