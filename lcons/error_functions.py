@@ -182,7 +182,53 @@ def _scalar_position_weight(k) -> float:
     return value
 
 
-class PoseErrorSE3(ErrorFunction):
+class _PoseError(ErrorFunction):
+    """A rotation part plus ``k/2 |p|^2`` on SE(k), twists ``(v, omega)``: the position term's
+    gradient is ``k R^T p`` and its Hessian along ``w`` is ``k (w_v - omega_w x R^T p)`` (the body
+    position turns against the rotation); ``tau_L`` is the rotation part's (``p = 0`` there)."""
+
+    k_dim: int  #: translation components
+
+    def __init__(self, rotation: ErrorFunction, k: ArrayLike):
+        self.rotation = rotation
+        self.P = rotation.P
+        self.k = _scalar_position_weight(k)
+
+    def _parts(self, g: ArrayLike) -> tuple[Array, Array]:
+        g = np.asarray(g, dtype=float)
+        k = self.k_dim
+        return g[..., :k, :k], g[..., :k, k]
+
+    def _turn(self, w_omega: Array, body_p: Array) -> Array:
+        """``omega_w x R^T p`` in the plane or in space."""
+        raise NotImplementedError
+
+    def value(self, g: ArrayLike) -> Array:
+        R, p = self._parts(g)
+        return self.rotation.value(R) + 0.5 * self.k * np.sum(p * p, axis=-1)
+
+    def grad(self, g: ArrayLike) -> Array:
+        R, p = self._parts(g)
+        body_p = np.einsum("...ji,...j->...i", R, p)  # R^T p
+        return np.concatenate([self.k * body_p, self.rotation.grad(R)], axis=-1)
+
+    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
+        R, p = self._parts(g)
+        w = np.asarray(w, dtype=float)
+        k = self.k_dim
+        body_p = np.einsum("...ji,...j->...i", R, p)
+        top = self.k * (w[..., :k] - self._turn(w[..., k:], body_p))
+        return np.concatenate([top, self.rotation.hessvec(R, w[..., k:])], axis=-1)
+
+    @property
+    def tau_L(self) -> float:
+        return self.rotation.tau_L
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(P={self.P.tolist()}, k={self.k:g})"
+
+
+class PoseErrorSE3(_PoseError):
     """``Psi(R, p) = 1/2 tr(P (I - R)) + k/2 |p|^2`` on SE(3), twists ``(v, omega)``.
 
     ``grad = (k R^T p, vee(skew(P R)))``, ``hessvec(w) = (k (w_v + R^T p x w_omega), 1/2 (tr(P R) I - (P R)^T) w_omega)``.
@@ -191,39 +237,16 @@ class PoseErrorSE3(ErrorFunction):
     """
 
     group = SE3
+    k_dim = 3
 
     def __init__(self, P: ArrayLike = (1.0, 1.0, 1.0), k: ArrayLike = 1.0):
-        self.rotation = TraceErrorSO3(P)
-        self.P = self.rotation.P
-        self.k = _scalar_position_weight(k)
+        super().__init__(TraceErrorSO3(P), k)
 
-    def value(self, g: ArrayLike) -> Array:
-        g = np.asarray(g, dtype=float)
-        p = g[..., :3, 3]
-        return self.rotation.value(g[..., :3, :3]) + 0.5 * self.k * np.sum(p * p, axis=-1)
-
-    def grad(self, g: ArrayLike) -> Array:
-        g = np.asarray(g, dtype=float)
-        R, p = g[..., :3, :3], g[..., :3, 3]
-        body_p = np.einsum("...ji,...j->...i", R, p)  # R^T p
-        return np.concatenate([self.k * body_p, self.rotation.grad(R)], axis=-1)
-
-    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
-        g, w = np.asarray(g, dtype=float), np.asarray(w, dtype=float)
-        R, p = g[..., :3, :3], g[..., :3, 3]
-        body_p = np.einsum("...ji,...j->...i", R, p)
-        top = self.k * (w[..., :3] + np.cross(body_p, w[..., 3:]))
-        return np.concatenate([top, self.rotation.hessvec(R, w[..., 3:])], axis=-1)
-
-    @property
-    def tau_L(self) -> float:
-        return self.rotation.tau_L
-
-    def __repr__(self) -> str:
-        return f"PoseErrorSE3(P={self.P.tolist()}, k={self.k:g})"
+    def _turn(self, w_omega, body_p):
+        return np.cross(w_omega, body_p)
 
 
-class PoseErrorSE2(ErrorFunction):
+class PoseErrorSE2(_PoseError):
     """``Psi(R, p) = q (1 - cos t) + k/2 |p|^2`` on SE(2), twists ``(v_x, v_y, omega)``.
 
     ``grad = (k R^T p, q sin t)``, ``hessvec(w) = (k (w_v - w_omega J R^T p), q cos t w_omega)``;
@@ -231,35 +254,13 @@ class PoseErrorSE2(ErrorFunction):
     """
 
     group = SE2
+    k_dim = 2
 
     def __init__(self, P: ArrayLike = 1.0, k: ArrayLike = 1.0):
-        self.rotation = CosineErrorSO2(P)
-        self.P = self.rotation.P
-        self.k = _scalar_position_weight(k)
+        super().__init__(CosineErrorSO2(P), k)
 
-    def value(self, g: ArrayLike) -> Array:
-        g = np.asarray(g, dtype=float)
-        p = g[..., :2, 2]
-        return self.rotation.value(g[..., :2, :2]) + 0.5 * self.k * np.sum(p * p, axis=-1)
-
-    def grad(self, g: ArrayLike) -> Array:
-        g = np.asarray(g, dtype=float)
-        body_p = np.einsum("...ji,...j->...i", g[..., :2, :2], g[..., :2, 2])
-        return np.concatenate([self.k * body_p, self.rotation.grad(g[..., :2, :2])], axis=-1)
-
-    def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
-        g, w = np.asarray(g, dtype=float), np.asarray(w, dtype=float)
-        body_p = np.einsum("...ji,...j->...i", g[..., :2, :2], g[..., :2, 2])
-        J_body_p = np.stack([-body_p[..., 1], body_p[..., 0]], axis=-1)
-        top = self.k * (w[..., :2] - w[..., 2:3] * J_body_p)
-        return np.concatenate([top, self.rotation.hessvec(g[..., :2, :2], w[..., 2:])], axis=-1)
-
-    @property
-    def tau_L(self) -> float:
-        return self.rotation.tau_L
-
-    def __repr__(self) -> str:
-        return f"PoseErrorSE2(P={self.P.tolist()}, k={self.k:g})"
+    def _turn(self, w_omega, body_p):
+        return w_omega * np.stack([-body_p[..., 1], body_p[..., 0]], axis=-1)  # omega J R^T p
 
 
 def default_error_function(group: MatrixLieGroup, P: ArrayLike | None = None, position_weight: float = 1.0) -> ErrorFunction:

@@ -152,7 +152,7 @@ def trace_units(law: ConsensusLaw) -> dict[str, str]:
     if law.objective == 2:
         units["metrics/coupling_residual"] = acc
     derived = {"euler_deg": "deg", "heading_deg": "deg", "position": "m"}
-    views = [k for k in derived if k in parts.derived(G.identity())] if parts.orientation else []
+    views = parts.views
     for key in views:
         units[f"agents/{key}"] = derived[key]
     if law.reference is not None:

@@ -80,6 +80,11 @@ class GroupParts:
         return np.concatenate([np.asarray(p, dtype=float).reshape(-1) for p in parts])
 
     # -- what traces add ---------------------------------------------------------------------
+    @property
+    def views(self) -> tuple[str, ...]:
+        """The names :meth:`derived` returns."""
+        return (((self.orientation,) if self.orientation else ()) + (("position",) if self.translation and self.orientation else ()))
+
     def derived(self, g: Array) -> dict[str, Array]:
         """Readable views of elements ``(..., d, d)``: Euler angles or heading (deg), position."""
         out: dict[str, Array] = {}
