@@ -204,7 +204,8 @@ def certificate_terms(law: ConsensusLaw, g0: np.ndarray, v0: np.ndarray) -> tupl
 
 def certificate(law: ConsensusLaw, g0: np.ndarray, v0: np.ndarray) -> Certificate:
     """``S^1``: ``V1(0) <= Kp/2 tau_L``; ``S^2``/``S^3``: ``Kp Psi_ij + 1/2 alpha_i sigma_i.I sigma_i <= tau_L`` per edge."""
-    terms, bound = certificate_terms(law, g0, v0)
+    with np.errstate(over="ignore", invalid="ignore"):  # an extreme gain or state: inf says "outside", no numpy warning
+        terms, bound = certificate_terms(law, g0, v0)
     if law.objective == 1:
         V1 = float(terms)
         return Certificate("S^1", V1, bound, V1 <= bound, "V1(0) against Kp tau_L / 2")
