@@ -19,12 +19,12 @@ import numpy as np
 
 from .groups.base import Array
 from .groups.parts import parts_of
-from .groups.so3 import SO3Group
 from .integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall
 from .integrators.rkmk import RKMK, State, StepGrid, iterate, step_times
 from .integrators.tableau import get_tableau
 from .interrupts import signal_of
 from .objectives.base import ConsensusLaw
+from .units import ComponentUnits
 
 #: values of ``Problem.backend``
 BACKENDS = ("auto", "numpy", "compiled")
@@ -116,11 +116,12 @@ class MemoryRecorder:
 _SUMMARY_KEYS = ("time", "metrics/lyapunov", "metrics/disagreement", "metrics/constraint", "metrics/coupling_residual")
 
 
-def _mixed(group, linear: str, angular: str) -> str:
+def _mixed(group, linear: str, angular: str) -> ComponentUnits:
     """The unit of an SE(n) twist-shaped vector, component by component."""
     names = group.component_names
-    k = len(names) - (3 if group.name == "SE3" else 1)
-    return f"{linear} for {' '.join(names[:k])}, {angular} for {' '.join(names[k:])}"
+    k = parts_of(group).translation
+    return ComponentUnits(f"{linear} for {' '.join(names[:k])}, {angular} for {' '.join(names[k:])}",
+                          (linear,) * k + (angular,) * (len(names) - k))
 
 
 def trace_units(law: ConsensusLaw) -> dict[str, str]:
@@ -239,7 +240,9 @@ def numpy_seconds_estimate(problem: Problem, state: State) -> float:
 
 def choose_backend(problem: Problem, state: State) -> tuple[str, str]:
     """The backend ``problem`` runs on, and why when ``auto`` took numpy for a short run."""
-    if problem.backend == "auto" and isinstance(problem.law.group, SO3Group):  # elsewhere numpy is the only path
+    from .kernels import COMPILED_GROUPS  # imports no numba
+
+    if problem.backend == "auto" and isinstance(problem.law.group, COMPILED_GROUPS):  # elsewhere numpy is the only path
         estimate = numpy_seconds_estimate(problem, state)
         if estimate < SMALL_RUN_S:
             return "numpy", f"auto: a short run (about {estimate:.2g} s on numpy, less than loading the compiled kernels)"
@@ -292,7 +295,7 @@ def load_stepper(problem: Problem, state: State, backend: str, notify: Callable[
     if backend == "compiled":
         from .kernels import cache_is_warm
 
-        if notify is not None and cache_is_warm(problem.adaptive) is False:
+        if notify is not None and cache_is_warm(problem.adaptive, problem.law.group.dim) is False:
             notify("compiling kernels, once, about 15 s (cached for later runs)")
         stepper.warm_up(state, problem.adaptive)
     return stepper, rhs

@@ -19,16 +19,17 @@ from harness import algebra, elements
 from hypothesis import given
 
 from lcons import graphs
-from lcons.error_functions import TraceErrorSO3
+from lcons.error_functions import PoseErrorSE3, TraceErrorSO3
 from lcons.graphs import CommunicationGraph
-from lcons.groups import SO3, Rn
+from lcons.groups import SE3, SO3, Rn
 from lcons.integrators import RKMK, AdaptiveRKMK, State, get_tableau
-from lcons.kernels import so3_ops
+from lcons.kernels import se3_ops, so3_ops
 from lcons.kernels.law import CompiledLaw, unsupported
 from lcons.kernels.stepper import FusedRKMK
 from lcons.mechanics import Agents
 from lcons.objectives import Gains, PositionConsensus, ReferenceTracking, VelocityConsensus
 from lcons.reference import ConstantVelocity, Reference, sinusoid
+from lcons.testing import log_grid
 from lcons.simulate import Problem, resolve_backend, simulate
 
 REL = 1e-13
@@ -93,6 +94,37 @@ def test_trace_error_gradient_and_hessvec_match(rng):
         np.testing.assert_allclose(g, 2 * psi.grad(R), rtol=0, atol=1e-15)
 
 
+def test_se3_primitives_match_the_group_on_a_log_grid(rng):
+    """SE(3)'s element functions against lcons.groups.se3 on rotation angles from 1e-9 to pi
+    (both sides of the series switch at 1.5 rad) with translations of every size."""
+    us = log_grid(SE3, rng, directions=4, points=30)
+    us[::3, :3] *= 50.0  # long translations too
+    gs = SE3.exp(rng.normal(size=(us.shape[0], 6)))
+    ws = rng.normal(size=(us.shape[0], 6))
+    psi = PoseErrorSE3((0.5, 1.0, 2.0), 0.7)
+    out_g, out_w, out_x = np.empty((4, 4)), np.empty(6), np.empty(6)
+    for g, u, w in zip(gs, us, ws):
+        se3_ops.exp_compose(g, u, out_g)
+        close(out_g, SE3.compose(g, SE3.exp(u)), rel=4e-15)
+        se3_ops.dexpinv(u, w, out_w)
+        close(out_w, SE3.dexpinv(u, w), rel=1e-14)
+        h = SE3.exp(rng.normal(size=6))
+        rel = np.empty((4, 4))
+        se3_ops.between(h, g, rel)
+        close(rel, SE3.between(g, h), rel=1e-15)
+        se3_ops.act(g, w, out_x)
+        close(out_x, SE3.act(g, w))
+        se3_ops.act_inverse(g, w, out_x)
+        close(out_x, SE3.act(SE3.inverse(g), w))
+        se3_ops.bracket(u, w, out_x)
+        close(out_x, SE3.ad(u) @ w)
+        grad, hess = np.zeros(6), np.zeros(6)
+        se3_ops.pose_grad_add(psi.P, psi.k, g, grad)
+        se3_ops.pose_hessvec_add(psi.P, psi.k, g, w, hess)
+        close(grad, psi.grad(g))
+        close(hess, psi.hessvec(g, w))
+
+
 # -- closed loops ------------------------------------------------------------------------------
 
 
@@ -113,30 +145,57 @@ LAWS = {
 }
 
 
-def make_law(cls, graph, n, rng, full_inertia=True, reference=None):
-    inertia = J_FULL if full_inertia else [0.23, 0.28, 0.35]
-    agents = Agents.build(SO3, n, inertia, rng.uniform(0.5, 2.0, size=n))
+#: SE(3)'s full inertia couples translation and rotation (mass 2 kg, a small first moment);
+#: its dissipation couples them too, so every block of every matrix is exercised
+_C = np.array([[0.0, -0.05, 0.02], [0.05, 0.0, -0.03], [-0.02, 0.03, 0.0]])
+SE3_FULL = np.block([[2.0 * np.eye(3) + np.diag([0.0, 0.1, -0.1]), _C], [_C.T, J_FULL]])
+SE3_DISS = np.block([[np.diag([1.5, 1.0, 2.0]), 0.1 * np.eye(3)], [0.1 * np.eye(3), R_DISS]])
+SETUPS = {  # per group: full inertia, diagonal inertia, error function, dissipation
+    "SO3": (SO3, J_FULL, [0.23, 0.28, 0.35], TraceErrorSO3((0.7, 1.0, 1.6)), R_DISS),
+    "SE3": (SE3, SE3_FULL, [2.0, 2.0, 2.0, 0.23, 0.28, 0.35], PoseErrorSE3((0.7, 1.0, 1.6), 0.8), SE3_DISS),
+}
+
+
+def make_law(cls, graph, n, rng, full_inertia=True, reference=None, group="SO3"):
+    G, full, diagonal, psi, R_diss = SETUPS[group]
+    agents = Agents.build(G, n, full if full_inertia else diagonal, rng.uniform(0.5, 2.0, size=n))
     if cls is ReferenceTracking and reference is None:
-        reference = Reference(SO3.exp(rng.normal(size=3)), sinusoid([0.2, 0.1, 0.3], [0.125, 0.3, 0.2], [0.0, 1.5, 0.4]))
-    return cls(agents, graph, TraceErrorSO3((0.7, 1.0, 1.6)), Gains.build(3, 1.7, 2.0, R_DISS), reference)
+        m = G.dim
+        reference = Reference(G.exp(rng.normal(size=m)), sinusoid(rng.uniform(0.1, 0.3, m), rng.uniform(0.1, 0.3, m),
+                                                                   rng.uniform(0, 2, m)))
+    return cls(agents, graph, psi, Gains.build(G.dim, 1.7, 2.0, R_diss), reference)
 
 
 def random_state(law, n, rng):
-    g = SO3.exp(rng.normal(size=(n, 3)) * 1.2)
-    gd = None if law.reference is None else SO3.exp(rng.normal(size=3))
-    return State(g, rng.normal(size=(n, 3)), gd)
+    G = law.group
+    g = G.exp(rng.normal(size=(n, G.dim)) * 1.2)
+    gd = None if law.reference is None else G.exp(rng.normal(size=G.dim))
+    return State(g, rng.normal(size=(n, G.dim)), gd)
 
 
+@pytest.mark.parametrize("group", SETUPS)
 @pytest.mark.parametrize("full_inertia", [True, False], ids=["full inertia", "diagonal inertia"])
 @pytest.mark.parametrize("name", LAWS)
-def test_compiled_accelerations_match_the_numpy_law(name, full_inertia, rng):
+def test_compiled_accelerations_match_the_numpy_law(name, full_inertia, group, rng):
     cls, graph = LAWS[name]
     n = 9
-    law = make_law(cls, graph(n), n, rng, full_inertia)
+    law = make_law(cls, graph(n), n, rng, full_inertia, group=group)
     compiled = CompiledLaw(law)
     for t in (0.0, 0.37, 2.5):
         state = random_state(law, n, rng)
         close(compiled.acceleration(t, state), law.acceleration(t, state))
+
+
+def test_se3_reference_twists_stacked_from_constant_and_sinusoidal_parts(rng):
+    """What an SE(3) scenario's reference is (a constant linear and a sinusoidal angular part)."""
+    from lcons.reference import StackedVelocity
+
+    twist = StackedVelocity((ConstantVelocity(np.array([0.2, -0.1, 0.05])), sinusoid([0.1, 0.2, 0.3], 0.25, [0, 1, 2])))
+    law = make_law(ReferenceTracking, dag(5), 5, rng, reference=Reference(SE3.exp(rng.normal(size=6)), twist), group="SE3")
+    assert unsupported(law) is None
+    for t in (0.0, 0.9):
+        state = random_state(law, 5, rng)
+        close(CompiledLaw(law).acceleration(t, state), law.acceleration(t, state))
 
 
 def test_constant_reference_and_large_graphs(rng):
@@ -153,7 +212,7 @@ def test_only_supported_laws_compile(rng):
     from lcons.error_functions import QuadraticErrorRn
 
     rn_law = PositionConsensus(agents, graphs.path(3), QuadraticErrorRn(Rn(2)), Gains.build(2, 1.0, 1.0))
-    assert "SO(3)" in unsupported(rn_law)
+    assert "SO(3) and SE(3)" in unsupported(rn_law)
     assert resolve_backend(rn_law, "auto") == "numpy"
     with pytest.raises(ValueError, match="backend 'compiled' is not available"):
         resolve_backend(rn_law, "compiled")
@@ -166,25 +225,26 @@ def test_only_supported_laws_compile(rng):
 # -- steps and runs ------------------------------------------------------------------------------
 
 
-def stepping_case(name, n, method, rng):
+def stepping_case(name, n, method, rng, group="SO3"):
     """A law of ``LAWS[name]`` on ``n`` agents, its compiled form, the tableau, a state, the driven velocity."""
     cls, graph = LAWS[name]
-    law = make_law(cls, graph(n), n, rng)
+    law = make_law(cls, graph(n), n, rng, group=group)
     driven = None if law.reference is None else law.reference.velocity.value
     return law, CompiledLaw(law), get_tableau(method), random_state(law, n, rng), driven
 
 
+@pytest.mark.parametrize("group", SETUPS)
 @pytest.mark.parametrize("method", ["lie-euler", "heun", "kutta3", "rk4", "dopri5", "dop853"])
 @pytest.mark.parametrize("name", ["II random tree", "III in-degree 2"])
-def test_one_fused_step_matches_the_numpy_step(name, method, rng):
-    law, compiled, tab, state, driven = stepping_case(name, 7, method, rng)
-    expected = RKMK(SO3, tab).step(law.rhs, 0.3, 0.02, state, driven)
+def test_one_fused_step_matches_the_numpy_step(name, method, group, rng):
+    law, compiled, tab, state, driven = stepping_case(name, 7, method, rng, group)
+    expected = RKMK(law.group, tab).step(law.rhs, 0.3, 0.02, state, driven)
     got = FusedRKMK(compiled, tab).step(compiled.rhs, 0.3, 0.02, state, driven)
     close(got.g, expected.g)
     close(got.v, expected.v)
     if law.reference is not None:
         close(got.g_driven, expected.g_driven)
-    assert SO3.constraint_error(got.g).max() < 1e-14
+    assert law.group.constraint_error(got.g).max() < 1e-14
 
 
 def test_fused_stepper_refuses_another_vector_field(rng):
@@ -194,16 +254,17 @@ def test_fused_stepper_refuses_another_vector_field(rng):
         stepper.step(law.rhs, 0.0, 0.01, random_state(law, 3, rng))
 
 
+@pytest.mark.parametrize("group", SETUPS)
 @pytest.mark.parametrize("method", ["dopri5", "dop853"])
 @pytest.mark.parametrize("name", ["I path", "II random tree", "III in-degree 2"])
-def test_adaptive_runs_take_the_same_steps_and_agree(name, method, rng):
+def test_adaptive_runs_take_the_same_steps_and_agree(name, method, group, rng):
     """Step control, FSAL, the compiled error norm and dense output (DOP853's extra stages)."""
-    law, compiled, tab, state, driven = stepping_case(name, 6, method, rng)
+    law, compiled, tab, state, driven = stepping_case(name, 6, method, rng, group)
     state = State(state.g, 0.3 * state.v, state.g_driven)
     outs = np.linspace(0.0, 2.0, 41)
     runs = []
     for stepper, rhs in ((None, law.rhs), (FusedRKMK(compiled, tab), compiled.rhs)):
-        integ = AdaptiveRKMK(SO3, tab, rtol=1e-7, atol=1e-10, stepper=stepper)
+        integ = AdaptiveRKMK(law.group, tab, rtol=1e-7, atol=1e-10, stepper=stepper)
         runs.append((list(integ.iterate(rhs, state, 0.0, 2.0, outs, driven)), integ.stats))
     (numpy_run, numpy_stats), (fused_run, fused_stats) = runs
     assert fused_stats == numpy_stats and numpy_stats.accepted > 5
@@ -226,19 +287,21 @@ def test_simulate_records_the_backend_and_both_backends_agree(rng):
         close(results["compiled"][key], results["numpy"][key], rel=1e-10)
 
 
+@pytest.mark.parametrize("group", SETUPS)
 @pytest.mark.parametrize("driven", [False, True])
 @pytest.mark.parametrize("method", ["dopri5", "dop853"])
-def test_compiled_error_norm_matches(method, driven, rng):
+def test_compiled_error_norm_matches(method, driven, group, rng):
     """On random stage slopes (no cancellation, every part of the same size) the compiled norm
     equals the numpy one: a part left out or scaled wrongly shows at ~1/(2n + 1)."""
     n, tab = 3, get_tableau(method)
-    law = make_law(ReferenceTracking if driven else PositionConsensus, dag(n) if driven else graphs.path(n), n, rng)
+    law = make_law(ReferenceTracking if driven else PositionConsensus, dag(n) if driven else graphs.path(n), n, rng,
+                   group=group)
     fused = FusedRKMK(CompiledLaw(law), tab)
     st = fused.stages(fused.law.rhs, 0.0, 0.01, random_state(law, n, rng))
     for buf in (st.k.buf, st.l.buf, st.kd.buf):
         buf[:] = rng.normal(size=buf.shape)
     start, end = random_state(law, n, rng), random_state(law, n, rng)
-    numpy_integ = AdaptiveRKMK(SO3, tab, rtol=1e-3, atol=1e-2)
+    numpy_integ = AdaptiveRKMK(law.group, tab, rtol=1e-3, atol=1e-2)
     close(fused.error_norm(0.3, start, end, st, 1e-3, 1e-2), numpy_integ.error_norm(0.3, start, end, st))
 
 
@@ -291,3 +354,5 @@ def test_cache_state_is_read_before_anything_compiles(tmp_path, rng):
     result = simulate(problem)  # loads (or compiles, and caches) what an adaptive run calls
     assert result.attrs["kernel_load_s"] > 0
     assert lcons.kernels.cache_is_warm(False) is True and lcons.kernels.cache_is_warm(True) is True
+    # per group: each has its own compiled loops (no group of dimension 7 was ever compiled)
+    assert lcons.kernels.cache_is_warm(True, 7) is False

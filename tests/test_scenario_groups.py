@@ -48,6 +48,12 @@ def test_shipped_configs_run_and_their_traces_name_every_part(group, tmp_path):
     assert list(agents["component"].values) == list({"SE3": SE3, "SE2": SE2, "SO2": SO2}[group].component_names)
     if group != "SO2":
         assert list(agents["axis"].values) == ["x", "y", "z"][: 3 if group == "SE3" else 2]
+        # per component, machine-readable, aligned with the component coordinate
+        k = 3 if group == "SE3" else 2
+        assert list(agents["v"].attrs["component_units"]) == ["m/s"] * k + ["rad/s"] * (agents.sizes["component"] - k)
+        assert list(agents["u"].attrs["component_units"]) == ["N"] * k + ["N m"] * (agents.sizes["component"] - k)
+    else:
+        assert "component_units" not in agents["v"].attrs  # one unit for all: the units string says it
     plots = invoke("plot", tmp_path / "trace.h5", "-o", tmp_path / "plots")
     assert plots.exit_code == 0, plots.stderr
     names = {p.stem for p in (tmp_path / "plots").iterdir()}

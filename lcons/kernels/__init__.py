@@ -1,4 +1,4 @@
-"""Compiled (numba) kernels for SO(3): the closed loops and the fused RKMK stages.
+"""Compiled (numba) kernels for SO(3) and SE(3): the closed loops and the fused RKMK stages.
 
 The numpy code in ``lcons.groups``/``lcons.objectives``/``lcons.integrators`` is the
 definition; these kernels compute the same formulas agent by agent, in one pass, and are
@@ -7,6 +7,12 @@ missing or broken; ``backend: auto`` then uses the numpy path.
 """
 
 from __future__ import annotations
+
+from ..groups.se3 import SE3Group
+from ..groups.so3 import SO3Group
+
+#: the groups the kernels compute (``so3_ops``, ``se3_ops``)
+COMPILED_GROUPS = (SO3Group, SE3Group)
 
 try:  # numba is a dependency, but a broken or missing install must not break lcons
     import numba  # noqa: F401
@@ -21,23 +27,34 @@ def unavailable_reason() -> str | None:
     return _IMPORT_ERROR
 
 
-def cache_is_warm(adaptive: bool) -> bool | None:
-    """Whether numba's cache holds the kernels a run calls, for this CPU; None if it cannot tell.
+def cache_is_warm(adaptive: bool, dim: int = 3) -> bool | None:
+    """Whether numba's cache holds the kernels a run calls on a group of dimension ``dim`` (3:
+    SO(3), 6: SE(3)), for this CPU; None if it cannot tell.
 
     Reads numba's cache index (not a public API: any surprise means "cannot tell"), so that the
-    command line can say *before* a 10-20 s compilation that it is about to happen.
+    command line can say *before* a 10-20 s compilation that it is about to happen. Each group
+    has its own compiled loops, told apart by the law's dimension marker in the signature.
     """
     if _IMPORT_ERROR is not None:
         return None
     try:
+        from numba.core import types
+
         from . import stages
 
+        marker = types.UniTuple(types.int64, dim)
         entry_points = [stages.stage_range, stages.combine] + ([stages.error_norm] if adaptive else [])
         for dispatcher in entry_points:
             magic = dispatcher.targetctx.codegen().magic_tuple()
             index = dispatcher._cache._cache_file._load_index()
-            if not any(key[1] == magic for key in index):
+            group_free = dispatcher is stages.error_norm  # the norm's loops do not depend on the group
+            if not any(key[1] == magic and (group_free or _mentions(key[0], marker)) for key in index):
                 return False
         return True
     except Exception:  # noqa: BLE001 - numba internals moved: say nothing rather than something wrong
         return None
+
+
+def _mentions(signature, marker) -> bool:
+    """Whether ``marker`` is among a signature's argument types, or inside a tuple argument."""
+    return any(t == marker or (hasattr(t, "types") and marker in t.types) for t in signature)

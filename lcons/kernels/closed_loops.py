@@ -1,8 +1,12 @@
-"""The three closed loops on SO(3), compiled: body accelerations of every agent from one state.
+"""The three closed loops on SO(3) and SE(3), compiled: body accelerations of every agent from one state.
 
 Each loop is the numpy law of ``lcons.objectives`` (position.py, velocity.py, tracking.py)
 written agent by agent over the receiver-sorted edge list, so one pass over an agent's edges
-builds every per-edge sum the law needs. The parameters arrive as one tuple built by
+builds every per-edge sum the law needs. ``m`` is the algebra's dimension, 3 (SO(3)) or 6 (SE(3)),
+read from the length of the law's dimension marker, so numba compiles each group's loops with
+``m`` a constant; each group operation is called as ``so3_ops.f`` or ``se3_ops.f`` under a branch
+on ``m`` at the call site, which the compiler removes (through a dispatching wrapper function,
+inlined, the loops ran 2-3x slower: measured). The parameters arrive as one tuple built by
 ``lcons.kernels.law.CompiledLaw`` (its docstring lists the fields).
 """
 
@@ -13,48 +17,57 @@ import math
 import numpy as np
 
 from .jit import inline_kernel, kernel
-from .so3_ops import act, act_inverse, trace_grad_add, trace_hessvec_add, transpose_times
+from . import se3_ops, so3_ops
 
 
 @inline_kernel
 def reference_velocity(ref, t, out):
     """``v_r(t) = c + A sin(omega t + phase)`` per component (a constant has ``A = 0``)."""
-    for k in range(3):
+    for k in range(ref.shape[1]):
         out[k] = ref[0, k] + ref[1, k] * math.sin(ref[2, k] * t + ref[3, k])
 
 
 @inline_kernel
 def reference_acceleration(ref, t, out):
     """``v_r'(t) = A omega cos(omega t + phase)``."""
-    for k in range(3):
+    for k in range(ref.shape[1]):
         out[k] = ref[1, k] * ref[2, k] * math.cos(ref[2, k] * t + ref[3, k])
 
 
 @inline_kernel
-def _apply3(M, x, out):
-    for r in range(3):
-        out[r] = M[r, 0] * x[0] + M[r, 1] * x[1] + M[r, 2] * x[2]
+def _apply(m, M, x, out):
+    """``out = M x`` for an ``m x m`` matrix (inertia, dissipation)."""
+    for r in range(m):
+        s = 0.0
+        for c in range(m):
+            s += M[r, c] * x[c]
+        out[r] = s
 
 
 @kernel
 def position_consensus(g, v, law, acc):
     """Objective I: ``v_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss v_i)``."""
     _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender = law[:9]
-    n = g.shape[0]
-    rel = np.empty((3, 3))
-    grad = np.empty(3)
-    force = np.empty(3)
-    damp = np.empty(3)
+    k_pos = law[24]
+    n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    rel = np.empty_like(g[0])
+    grad = np.empty(m)
+    force = np.empty(m)
+    damp = np.empty(m)
     for i in range(n):
         grad[:] = 0.0
         for e in range(offsets[i], offsets[i + 1]):
-            transpose_times(g[sender[e]], g[i], rel)  # g_ij = g_j^{-1} g_i
-            trace_grad_add(P, rel, grad)
-        _apply3(R_diss, v[i], damp)
-        for k in range(3):
+            if m == 3:  # g_ij = g_j^{-1} g_i and its gradient
+                so3_ops.transpose_times(g[sender[e]], g[i], rel)
+                so3_ops.trace_grad_add(P, rel, grad)
+            else:
+                se3_ops.between(g[sender[e]], g[i], rel)
+                se3_ops.pose_grad_add(P, k_pos, rel, grad)
+        _apply(m, R_diss, v[i], damp)
+        for k in range(m):
             force[k] = Kp * grad[k] + damp[k]
-        _apply3(Iinv[i], force, damp)
-        for k in range(3):
+        _apply(m, Iinv[i], force, damp)
+        for k in range(m):
             acc[i, k] = -damp[k] / alpha[i]
 
 
@@ -62,12 +75,13 @@ def position_consensus(g, v, law, acc):
 def sigma_rhs(t, g, v, gd, law, b):
     """``b_i`` of the sigma-based loops (II, III), SPEC section 2; node ``n`` is the reference."""
     _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender, _, ref = law[:11]
-    n = g.shape[0]
-    v_ref = np.empty(3)
+    k_pos = law[24]
+    n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    v_ref = np.empty(m)
     reference_velocity(ref, t, v_ref)
-    rel = np.empty((3, 3))
-    grad, wsum, moved_sum, hess = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    moved, w, tmp, sigma, tmp2 = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    rel = np.empty_like(g[0])
+    grad, wsum, moved_sum, hess = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    moved, w, tmp, sigma, tmp2, gyro = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     for i in range(n):
         grad[:] = 0.0
         wsum[:] = 0.0
@@ -77,40 +91,50 @@ def sigma_rhs(t, g, v, gd, law, b):
             j = sender[e]
             gj = gd if j == n else g[j]
             vj = v_ref if j == n else v[j]
-            transpose_times(gj, g[i], rel)  # g_ij = g_j^{-1} g_i
-            trace_grad_add(P, rel, grad)
-            act_inverse(rel, vj, moved)  # Ad(g_i^{-1} g_j) v_j = g_ij^T v_j
-            for k in range(3):
+            if m == 3:  # g_ij = g_j^{-1} g_i, its gradient, Ad(g_i^{-1} g_j) v_j = Ad(g_ij^{-1}) v_j
+                so3_ops.transpose_times(gj, g[i], rel)
+                so3_ops.trace_grad_add(P, rel, grad)
+                so3_ops.act_inverse(rel, vj, moved)
+            else:
+                se3_ops.between(gj, g[i], rel)
+                se3_ops.pose_grad_add(P, k_pos, rel, grad)
+                se3_ops.act_inverse(rel, vj, moved)
+            for k in range(m):
                 w[k] = v[i, k] - moved[k]
                 wsum[k] += w[k]
                 moved_sum[k] += moved[k]
-            trace_hessvec_add(P, rel, w, hess)
+            if m == 3:
+                so3_ops.trace_hessvec_add(P, rel, w, hess)
+            else:
+                se3_ops.pose_hessvec_add(P, k_pos, rel, w, hess)
         # sigma_i = sum w_ij + Kp I^{-1} sum grad_ij
-        _apply3(Iinv[i], grad, tmp)
-        for k in range(3):
+        _apply(m, Iinv[i], grad, tmp)
+        for k in range(m):
             sigma[k] = wsum[k] + Kp * tmp[k]
         # target_i = -(1/alpha_i) I^{-1} (Kp sum grad_ij + R_diss sigma_i)
-        _apply3(R_diss, sigma, tmp)
-        for k in range(3):
+        _apply(m, R_diss, sigma, tmp)
+        for k in range(m):
             tmp[k] = Kp * grad[k] + tmp[k]
-        _apply3(Iinv[i], tmp, tmp2)
-        _apply3(Iinv[i], hess, tmp)
-        vi = v[i]
-        # b_i = target_i - v_i x sum Ad(.) v_j - Kp I^{-1} sum hessvec(g_ij, w_ij)
-        b[i, 0] = -tmp2[0] / alpha[i] - (vi[1] * moved_sum[2] - vi[2] * moved_sum[1]) - Kp * tmp[0]
-        b[i, 1] = -tmp2[1] / alpha[i] - (vi[2] * moved_sum[0] - vi[0] * moved_sum[2]) - Kp * tmp[1]
-        b[i, 2] = -tmp2[2] / alpha[i] - (vi[0] * moved_sum[1] - vi[1] * moved_sum[0]) - Kp * tmp[2]
+        _apply(m, Iinv[i], tmp, tmp2)
+        _apply(m, Iinv[i], hess, tmp)
+        # b_i = target_i - ad(v_i) sum Ad(.) v_j - Kp I^{-1} sum hessvec(g_ij, w_ij)
+        if m == 3:
+            so3_ops.bracket(v[i], moved_sum, gyro)
+        else:
+            se3_ops.bracket(v[i], moved_sum, gyro)
+        for k in range(m):
+            b[i, k] = -tmp2[k] / alpha[i] - gyro[k] - Kp * tmp[k]
 
 
-@kernel
-def _center(x, labels, inv_size, sums):
+@inline_kernel
+def _center(m, x, labels, inv_size, sums):
     """``x`` minus its mean over each connected component (in place)."""
     sums[:] = 0.0
     for a in range(x.shape[0]):
-        for k in range(3):
+        for k in range(m):
             sums[labels[a], k] += x[a, k]
     for a in range(x.shape[0]):
-        for k in range(3):
+        for k in range(m):
             x[a, k] -= sums[labels[a], k] * inv_size[labels[a]]
 
 
@@ -121,75 +145,87 @@ def laplacian_pinv(x, law, y):
     ``Pr A Pc = L U`` with unit-diagonal ``L``; diagonals are held apart from the CSC arrays.
     """
     labels, inv_size, keep, Lp, Li, Lx, Ld, Up, Ui, Ux, Ud, perm_r, perm_c = law[11:24]
-    sums = np.empty((inv_size.size, 3))
-    _center(x, labels, inv_size, sums)
+    m = len(law[25])
+    sums = np.empty((inv_size.size, m))
+    _center(m, x, labels, inv_size, sums)
     nk = keep.size
-    z = np.empty((nk, 3))
+    z = np.empty((nk, m))
     for p in range(nk):
-        for k in range(3):
+        for k in range(m):
             z[perm_r[p], k] = x[keep[p], k]
     for j in range(nk):  # forward: L z = Pr x
-        for k in range(3):
+        for k in range(m):
             z[j, k] /= Ld[j]
         for q in range(Lp[j], Lp[j + 1]):
-            for k in range(3):
+            for k in range(m):
                 z[Li[q], k] -= Lx[q] * z[j, k]
     for j in range(nk - 1, -1, -1):  # backward: U z = .
-        for k in range(3):
+        for k in range(m):
             z[j, k] /= Ud[j]
         for q in range(Up[j], Up[j + 1]):
-            for k in range(3):
+            for k in range(m):
                 z[Ui[q], k] -= Ux[q] * z[j, k]
     y[:] = 0.0
     for p in range(nk):
-        for k in range(3):
+        for k in range(m):
             y[keep[p], k] = z[perm_c[p], k]
-    _center(y, labels, inv_size, sums)
+    _center(m, y, labels, inv_size, sums)
 
 
 @kernel
 def velocity_consensus(t, g, v, law, acc):
-    """Objective II: spatial accelerations ``y = L^+ D b``, ``v_i' = g_i^{-1} y_i`` (errata 3)."""
-    n = g.shape[0]
-    b = np.empty((n, 3))
+    """Objective II: spatial accelerations ``y = L^+ D b``, ``v_i' = Ad(g_i^{-1}) y_i`` (errata 3)."""
+    n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    b = np.empty((n, m))
     sigma_rhs(t, g, v, g[0], law, b)  # no reference node: g[0] is never read
-    x = np.empty((n, 3))
+    x = np.empty((n, m))
     for i in range(n):
-        act(g[i], b[i], x[i])
-    y = np.empty((n, 3))
+        if m == 3:
+            so3_ops.act(g[i], b[i], x[i])
+        else:
+            se3_ops.act(g[i], b[i], x[i])
+    y = np.empty((n, m))
     laplacian_pinv(x, law, y)
     for i in range(n):
-        act_inverse(g[i], y[i], acc[i])
+        if m == 3:
+            so3_ops.act_inverse(g[i], y[i], acc[i])
+        else:
+            se3_ops.act_inverse(g[i], y[i], acc[i])
 
 
 @kernel
 def reference_tracking(t, g, v, gd, law, acc):
     """Objective III: ``v_i' = (b_i + sum_j a_ij Ad(g_i^{-1} g_j) v_j') / delta_i`` in solve order."""
     degree, offsets, sender, order, ref = law[6], law[7], law[8], law[9], law[10]
-    n = g.shape[0]
-    b = np.empty((n, 3))
+    n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    b = np.empty((n, m))
     sigma_rhs(t, g, v, gd, law, b)
-    a_ref = np.empty(3)
+    a_ref = np.empty(m)
     reference_acceleration(ref, t, a_ref)
-    tmp, moved = np.empty(3), np.empty(3)
+    tmp, moved = np.empty(m), np.empty(m)
     for q in range(n):
         i = order[q]  # every sender of i is solved before i (generations from the reference)
-        for k in range(3):
+        for k in range(m):
             acc[i, k] = b[i, k]
         for e in range(offsets[i], offsets[i + 1]):
             j = sender[e]
             gj = gd if j == n else g[j]
-            act(gj, a_ref if j == n else acc[j], tmp)
-            act_inverse(g[i], tmp, moved)
-            for k in range(3):
+            aj = a_ref if j == n else acc[j]
+            if m == 3:
+                so3_ops.act(gj, aj, tmp)
+                so3_ops.act_inverse(g[i], tmp, moved)
+            else:
+                se3_ops.act(gj, aj, tmp)
+                se3_ops.act_inverse(g[i], tmp, moved)
+            for k in range(m):
                 acc[i, k] += moved[k]
-        for k in range(3):
+        for k in range(m):
             acc[i, k] /= degree[i]
 
 
 @kernel
 def acceleration(t, g, v, gd, law, acc):
-    """Body accelerations ``acc (n, 3)`` of the law's objective (``law[0]``)."""
+    """Body accelerations ``acc (n, m)`` of the law's objective (``law[0]``)."""
     objective = law[0]
     if objective == 1:
         position_consensus(g, v, law, acc)

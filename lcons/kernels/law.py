@@ -10,35 +10,51 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..error_functions import TraceErrorSO3
+from ..error_functions import PoseErrorSE3, TraceErrorSO3
 from ..groups.so3 import SO3Group
 from ..integrators.rkmk import State
 from ..objectives.base import ConsensusLaw
-from ..reference import ConstantVelocity, SinusoidVelocity
-from . import closed_loops
+from ..reference import ConstantVelocity, SinusoidVelocity, StackedVelocity
+from . import COMPILED_GROUPS, closed_loops
+
+
+def _profiles(velocity) -> list | None:
+    """The constant and sinusoidal pieces of a reference velocity, side by side (a stacked twist
+    ``(v(t), omega(t))`` is two), or None if some piece is neither."""
+    parts = list(velocity.parts) if isinstance(velocity, StackedVelocity) else [velocity]
+    return parts if all(isinstance(p, (ConstantVelocity, SinusoidVelocity)) for p in parts) else None
 
 
 def unsupported(law: ConsensusLaw) -> str | None:
     """Why ``law`` cannot run compiled, or None if it can."""
-    if not isinstance(law.group, SO3Group):
-        return f"compiled kernels are for SO(3); {law.group.name} uses numpy"
-    if not isinstance(law.psi, TraceErrorSO3):
-        return f"compiled kernels know the trace error function only, not {law.psi!r}"
-    if law.reference is not None and not isinstance(law.reference.velocity, (ConstantVelocity, SinusoidVelocity)):
-        return "compiled kernels know constant and sinusoidal reference velocities only"
+    if not isinstance(law.group, COMPILED_GROUPS):
+        return f"compiled kernels are for SO(3) and SE(3); {law.group.name} uses numpy"
+    known = TraceErrorSO3 if isinstance(law.group, SO3Group) else PoseErrorSE3
+    if type(law.psi) is not known:
+        return f"compiled kernels know the {known.__name__} error function on {law.group.name}, not {law.psi!r}"
+    if law.reference is not None and _profiles(law.reference.velocity) is None:
+        return "compiled kernels know constant and sinusoidal reference velocities (or twists of them) only"
     return None
 
 
 def _reference_parameters(law: ConsensusLaw) -> np.ndarray:
-    """``(4, 3)``: offset ``c``, amplitude ``A``, angular frequency ``omega``, phase."""
-    out = np.zeros((4, 3))
-    prof = None if law.reference is None else law.reference.velocity
-    if isinstance(prof, ConstantVelocity):
-        out[0] = prof.velocity
-    elif isinstance(prof, SinusoidVelocity):
-        out[1] = prof.amplitude
-        out[2] = 2 * np.pi * np.asarray(prof.frequency_hz)  # as SinusoidVelocity computes it
-        out[3] = prof.phase
+    """``(4, m)``: offset ``c``, amplitude ``A``, angular frequency ``omega``, phase."""
+    out = np.zeros((4, law.group.dim))
+    if law.reference is None:
+        return out
+    start = 0
+    for prof in _profiles(law.reference.velocity):
+        size = np.size(prof.value(0.0))
+        cols = slice(start, start + size)
+        if isinstance(prof, ConstantVelocity):
+            out[0, cols] = prof.velocity
+        else:
+            out[1, cols] = prof.amplitude
+            out[2, cols] = 2 * np.pi * np.asarray(prof.frequency_hz)  # as SinusoidVelocity computes it
+            out[3, cols] = prof.phase
+        start += size
+    if start != law.group.dim:
+        raise ValueError(f"the reference velocity has {start} components, the group {law.group.dim}")
     return out
 
 
@@ -76,12 +92,16 @@ def _laplacian_factors(law: ConsensusLaw) -> tuple:
 class CompiledLaw:
     """``law`` evaluated by the compiled kernels: a :data:`~lcons.integrators.rkmk.VectorField`.
 
-    The parameter tuple ``params`` holds, in order: objective, ``Kp``, ``P`` (3,),
-    ``R_diss`` (3, 3), ``I^{-1}`` (n, 3, 3), ``alpha`` (n,), in-degree (n,), receiver offsets
-    (n + 1,) and senders (E,) of the receiver-sorted edge list, the solve order of the agents
-    (n,), the reference velocity (4, 3); then, for objective II, component labels, inverse
-    component sizes, grounded nodes and the grounded Laplacian's LU factors (CSC without
-    diagonal, diagonal, for L and U) and permutations.
+    The parameter tuple ``params`` holds, in order: objective, ``Kp``, ``P`` (3,) (the trace
+    weights of the rotation), ``R_diss`` (m, m), ``I^{-1}`` (n, m, m), ``alpha`` (n,), in-degree
+    (n,), receiver offsets (n + 1,) and senders (E,) of the receiver-sorted edge list, the solve
+    order of the agents (n,), the reference velocity (4, m); then, for objective II, component
+    labels, inverse component sizes, grounded nodes and the grounded Laplacian's LU factors (CSC
+    without diagonal, diagonal, for L and U) and permutations; last, the pose error's position
+    weight ``k`` (SE(3); 0 on SO(3)) and the dimension marker ``(0,) * m``, ``m`` = 3 on SO(3), 6 on
+    SE(3): its length is a compile-time constant to numba, so every group gets its own compiled
+    loops with ``m`` known (unrolled, the other group's branches removed) from one source, and
+    the marker's type selects them at each call.
     """
 
     def __init__(self, law: ConsensusLaw):
@@ -113,8 +133,10 @@ class CompiledLaw:
             solve_order,
             _reference_parameters(law),
             *_laplacian_factors(law),
+            float(getattr(law.psi, "k", 0.0)),
+            (0,) * law.group.dim,
         )
-        self._no_driven = np.eye(3)
+        self._no_driven = np.eye(law.group.matrix_dim)
 
     @property
     def driven_velocity(self):
@@ -125,7 +147,7 @@ class CompiledLaw:
         g = np.ascontiguousarray(state.g, dtype=float)
         v = np.ascontiguousarray(state.v, dtype=float)
         if g.ndim != 3:
-            raise ValueError("compiled kernels take one scenario at a time: g must be (n, 3, 3)")
+            raise ValueError("compiled kernels take one scenario at a time: g must be (n, d, d)")
         gd = self._no_driven if state.g_driven is None else np.ascontiguousarray(state.g_driven, dtype=float)
         acc = np.empty_like(v)
         closed_loops.acceleration(float(t), g, v, gd, self.params, acc)

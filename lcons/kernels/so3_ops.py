@@ -17,9 +17,10 @@ _DEXPINV_SERIES_BELOW = 0.05
 
 
 @inline_kernel
-def exp_compose(g, u, out):
-    """``out = g exp(hat(u))`` by Rodrigues, coefficients ``sin t / t`` and ``2 sin^2(t/2) / t^2``."""
-    t = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+def rodrigues(x, y, z):
+    """Entries of ``E = exp(hat(u))`` row by row, then ``a = sin t / t`` and ``b = 2 sin^2(t/2) / t^2``
+    (``b = (1 - cos t) / t^2`` without cancellation; SE(3)'s ``J_l`` reuses both)."""
+    t = math.sqrt(x * x + y * y + z * z)
     if t == 0.0:
         a = 1.0
         b = 0.5
@@ -27,17 +28,16 @@ def exp_compose(g, u, out):
         a = math.sin(t) / t
         s = math.sin(0.5 * t) / (0.5 * t)
         b = 0.5 * s * s
-    x, y, z = u[0], u[1], u[2]
     # E = I + a K + b K^2 with K = hat(u); K^2 = u u^T - t^2 I, diagonal written without cancellation
-    e00 = 1.0 - b * (y * y + z * z)
-    e11 = 1.0 - b * (x * x + z * z)
-    e22 = 1.0 - b * (x * x + y * y)
-    e01 = -a * z + b * x * y
-    e10 = a * z + b * x * y
-    e02 = a * y + b * x * z
-    e20 = -a * y + b * x * z
-    e12 = -a * x + b * y * z
-    e21 = a * x + b * y * z
+    return (1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z,
+            a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z,
+            -a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y), a, b)
+
+
+@inline_kernel
+def exp_compose(g, u, out):
+    """``out = g exp(hat(u))`` by Rodrigues (the rotation block of ``g`` and ``out`` if larger)."""
+    e00, e01, e02, e10, e11, e12, e20, e21, e22, _, _ = rodrigues(u[0], u[1], u[2])
     for r in range(3):
         g0, g1, g2 = g[r, 0], g[r, 1], g[r, 2]
         out[r, 0] = g0 * e00 + g1 * e10 + g2 * e20
@@ -85,6 +85,14 @@ def act_inverse(g, x, out):
     """``out = Ad(g^{-1}) x = g^T x``."""
     for r in range(3):
         out[r] = g[0, r] * x[0] + g[1, r] * x[1] + g[2, r] * x[2]
+
+
+@inline_kernel
+def bracket(x, y, out):
+    """``out = ad(x) y = x x y``."""
+    out[0] = x[1] * y[2] - x[2] * y[1]
+    out[1] = x[2] * y[0] - x[0] * y[2]
+    out[2] = x[0] * y[1] - x[1] * y[0]
 
 
 @inline_kernel

@@ -1,9 +1,9 @@
-"""RKMK stages, combinations and error norms on SO(3), compiled and fused with the closed loop.
+"""RKMK stages, combinations and error norms on SO(3) and SE(3), compiled and fused with the closed loop.
 
 One call evaluates a run of stages: for stage ``i``, ``u = h sum_j a_ij k_j``, the stage state
 ``(g exp(u), v + h sum_j a_ij l_j)``, the law's accelerations there, and ``k_i = dexpinv(u, v)``
 -- the numpy ``RKMK.add_stage`` (lcons/integrators/rkmk.py) agent by agent, with no
-intermediate arrays per operation. The stepper in ``lcons.kernels.stepper`` drives them.
+intermediate arrays per operation; group operations branch on ``m`` as in ``closed_loops``. The stepper in ``lcons.kernels.stepper`` drives them.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 
 from .closed_loops import acceleration, reference_velocity
 from .jit import inline_kernel, kernel
-from .so3_ops import dexpinv, exp_compose
+from . import se3_ops, so3_ops
 
 
 @inline_kernel
@@ -46,53 +46,73 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     Writes ``K[i]`` (algebra slopes), ``L[i]`` (accelerations), ``KD[i]`` (driven element) and
     the last stage's velocity into ``last_v`` (the field's ``xi`` there, for FSAL).
     """
-    n = g0.shape[0]
+    n, m = v0.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
     Yg = np.empty_like(g0)
     Yv = np.empty_like(v0)
-    u = np.empty((n, 3))
-    acc = np.empty((n, 3))
+    u = np.empty((n, m))
+    acc = np.empty((n, m))
     gd = gd0.copy()
-    ud = np.zeros(3)
-    vr = np.empty(3)
+    ud = np.zeros(m)
+    vr = np.empty(m)
     for q in range(rows.shape[0]):
         i = i0 + q
         row = rows[q]
         for a in range(n):
-            for k in range(3):
+            for k in range(m):
                 su, sv = _combination(row, i, K, L, a, k)
                 u[a, k] = h * su
                 Yv[a, k] = v0[a, k] + h * sv
-            exp_compose(g0[a], u[a], Yg[a])
+            if m == 3:
+                so3_ops.exp_compose(g0[a], u[a], Yg[a])
+            else:
+                se3_ops.exp_compose(g0[a], u[a], Yg[a])
         if driven:
-            for k in range(3):
+            for k in range(m):
                 ud[k] = h * _driven_combination(row, i, KD, k)
-            exp_compose(gd0, ud, gd)
+            if m == 3:
+                so3_ops.exp_compose(gd0, ud, gd)
+            else:
+                se3_ops.exp_compose(gd0, ud, gd)
         acceleration(times[q], Yg, Yv, gd, law, acc)
         for a in range(n):
-            dexpinv(u[a], Yv[a], K[i, a])
-            for k in range(3):
+            if m == 3:
+                so3_ops.dexpinv(u[a], Yv[a], K[i, a])
+            else:
+                se3_ops.dexpinv(u[a], Yv[a], K[i, a])
+            for k in range(m):
                 L[i, a, k] = acc[a, k]
         if driven:
             reference_velocity(law[10], times[q], vr)
-            dexpinv(ud, vr, KD[i])
+            if m == 3:
+                so3_ops.dexpinv(ud, vr, KD[i])
+            else:
+                se3_ops.dexpinv(ud, vr, KD[i])
     last_v[:] = Yv
 
 
 @kernel
-def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out):
-    """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` and the driven element likewise."""
+def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out, dim):
+    """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` and the driven element likewise (``dim``: the
+    law's dimension marker, ``params[25]``)."""
     s = weights.size
-    u = np.empty(3)
+    m = len(dim)
+    u = np.empty(m)
     for a in range(g0.shape[0]):
-        for k in range(3):
+        for k in range(m):
             su, sv = _combination(weights, s, K, L, a, k)
             u[k] = h * su
             v_out[a, k] = v0[a, k] + h * sv
-        exp_compose(g0[a], u, g_out[a])
+        if m == 3:
+            so3_ops.exp_compose(g0[a], u, g_out[a])
+        else:
+            se3_ops.exp_compose(g0[a], u, g_out[a])
     if driven:
-        for k in range(3):
+        for k in range(m):
             u[k] = h * _driven_combination(weights, s, KD, k)
-        exp_compose(gd0, u, gd_out)
+        if m == 3:
+            so3_ops.exp_compose(gd0, u, gd_out)
+        else:
+            se3_ops.exp_compose(gd0, u, gd_out)
 
 
 @kernel
@@ -100,15 +120,16 @@ def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol, a0, a1):
     """``sum (x / scale)^2`` of the combination ``e`` of the slopes (AdaptiveRKMK._scales), over
     agents ``a0 .. a1 - 1`` and the driven element."""
     s = e.size
-    pos = atol + rtol  # coordinate scale of SO(3) is 1
+    m = v0.shape[1]
+    pos = atol + rtol  # coordinate scale of SO(3) and SE(3) is 1
     total = 0.0
     for a in range(a0, a1):
-        for k in range(3):
+        for k in range(m):
             xk, xl = _combination(e, s, K, L, a, k)
             sc = atol + rtol * max(abs(v0[a, k]), abs(v1[a, k]))
             total += (xk / pos) ** 2 + (xl / sc) ** 2
     if driven:
-        for k in range(3):
+        for k in range(m):
             total += (_driven_combination(e, s, KD, k) / pos) ** 2
     return total
 
@@ -117,8 +138,8 @@ def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol, a0, a1):
 def error_norm(E, dop853, h, v0, v1, K, L, KD, driven, rtol, atol, members):
     """The scaled local error norm, as ``AdaptiveRKMK.error_norm`` (rows of ``E``: ``b - b_hat``):
     the largest over ``members`` equal blocks of agents, each with the shared driven element."""
-    per = v0.shape[0] // members
-    size = 6 * per + (3 if driven else 0)
+    per, m = v0.shape[0] // members, v0.shape[1]
+    size = 2 * m * per + (m if driven else 0)
     worst = 0.0
     for b in range(members):
         a0, a1 = b * per, (b + 1) * per

@@ -38,7 +38,8 @@ class FusedRKMK(RKMK):
         self._A = np.ascontiguousarray(tableau.A, dtype=float)
         self._c = np.asarray(tableau.c, dtype=float)
         self._E = np.array(tableau.error_vectors, dtype=float).reshape(-1, s) if tableau.is_embedded else np.zeros((1, s))
-        self._no_driven = np.eye(3)
+        self._no_driven = np.eye(law.group.matrix_dim)
+        self._m = law.group.dim
 
     def warm_up(self, state: State, adaptive: bool) -> None:
         """Load (or compile) every kernel a run calls, on ``state``; nothing is kept."""
@@ -62,10 +63,11 @@ class FusedRKMK(RKMK):
         g0 = np.ascontiguousarray(state.g, dtype=float)
         v0 = np.ascontiguousarray(state.v, dtype=float)
         if g0.ndim != 3:
-            raise ValueError("compiled kernels take one scenario at a time: g must be (n, 3, 3)")
+            raise ValueError("compiled kernels take one scenario at a time: g must be (n, d, d)")
         driven, gd0 = self._driven(state)
         cap, n = self.capacity, v0.shape[0]
-        K, L, KD = np.empty((cap, n, 3)), np.empty((cap, n, 3)), np.zeros((cap, 3))
+        m = self._m
+        K, L, KD = np.empty((cap, n, m)), np.empty((cap, n, m)), np.zeros((cap, m))
         i0 = 0
         if first is not None:
             K[0], L[0] = first
@@ -103,10 +105,10 @@ class FusedRKMK(RKMK):
         driven, gd0 = self._driven(state)
         g0 = np.ascontiguousarray(state.g, dtype=float)
         v0 = np.ascontiguousarray(state.v, dtype=float)
-        g, v, gd = np.empty_like(g0), np.empty_like(v0), np.empty((3, 3))
-        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], 3))
+        g, v, gd = np.empty_like(g0), np.empty_like(v0), np.empty_like(self._no_driven)
+        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], self._m))
         kernels.combine(np.ascontiguousarray(weights, dtype=float), float(h), g0, v0, gd0, driven and bool(st.kd),
-                        st.k.buf, st.l.buf, kd, g, v, gd)
+                        st.k.buf, st.l.buf, kd, g, v, gd, self.law.params[25])
         return State(g=g, v=v, g_driven=gd if driven and st.kd else state.g_driven)
 
     def error_norm(self, h, start: State, end: State, st: Stages, rtol: float, atol: float, members: int = 1) -> float:
@@ -114,7 +116,7 @@ class FusedRKMK(RKMK):
         if start.v.shape[0] % members:
             raise ValueError(f"{start.v.shape[0]} agents do not split into {members} equal members")
         driven = start.g_driven is not None and end.g_driven is not None and bool(st.kd)
-        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], 3))
+        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], self._m))
         return float(kernels.error_norm(self._E, self.tableau.error_kind == "dop853", float(h),
                                         np.ascontiguousarray(start.v), np.ascontiguousarray(end.v),
                                         st.k.buf, st.l.buf, kd, driven, float(rtol), float(atol), int(members)))

@@ -8,13 +8,15 @@ from . import members  # noqa: F401 - imports lcons, numpy, scipy, pydantic: abo
 
 
 def load_kernels() -> None:
-    """Call every kernel a sweep calls once, on two agents (their signatures do not depend on the
-    scenario), which loads them from numba's cache (or compiles them, the first time)."""
+    """Call every kernel a sweep calls once, on two agents (their signatures depend on the group,
+    not on the scenario), which loads them from numba's cache: SO(3)'s (compiling them the first
+    time), SE(3)'s only if cached (an SO(3) sweep must not wait for SE(3)'s compilation)."""
     import numpy as np
 
-    from ..error_functions import TraceErrorSO3
+    from .. import kernels
+    from ..error_functions import default_error_function
     from ..graphs import path
-    from ..groups import SO3
+    from ..groups import SE3, SO3
     from ..integrators.rkmk import State
     from ..integrators.tableau import get_tableau
     from ..kernels.law import CompiledLaw
@@ -22,9 +24,12 @@ def load_kernels() -> None:
     from ..mechanics import Agents
     from ..objectives import Gains, PositionConsensus
 
-    law = PositionConsensus(Agents.build(SO3, 2, [1.0, 1.0, 1.0]), path(2), TraceErrorSO3(), Gains.build(3, 1.0, 1.0))
-    state = State(np.stack([np.eye(3)] * 2), np.zeros((2, 3)))
-    FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(state, adaptive=True)
+    for G in (SO3, SE3):
+        if G is not SO3 and not kernels.cache_is_warm(True, G.dim):
+            continue
+        law = PositionConsensus(Agents.build(G, 2, np.ones(G.dim)), path(2), default_error_function(G), Gains.build(G.dim, 1.0, 1.0))
+        state = State(G.identity((2,)), np.zeros((2, G.dim)))
+        FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(state, adaptive=True)
 
 
 try:

@@ -5,7 +5,9 @@ datasets), so memory does not grow with the horizon. It writes through a :class:
 a locked partial file (:class:`~lcons.trace.placement.Claim`) and places it only in
 :meth:`TraceWriter.finish`, after naming every dimension, so a crash, a signal or a full disk never
 leaves a file that looks complete. Every dataset is gzip-compressed, chunked along time and carries
-a ``units`` attribute. :func:`read_trace` refuses files that are not lcons traces.
+a ``units`` attribute (and, for vectors whose components differ in unit, ``component_units``:
+one string per entry of the ``component`` dimension). :func:`read_trace` refuses files that are
+not lcons traces.
 """
 
 from __future__ import annotations
@@ -23,6 +25,13 @@ from .layout import (COORDINATE_DESCRIPTIONS, COORDINATE_LABELS, LAYOUT_VERSION,
                      layout_version)
 from .placement import Claim
 from .sink import FileSink
+
+def _set_units(ds, unit: str) -> None:
+    ds.attrs["units"] = str(unit)
+    per_component = getattr(unit, "per_component", None)
+    if per_component is not None:
+        ds.attrs["component_units"] = np.array(per_component, dtype=h5py.string_dtype())
+
 
 #: datasets that do not run along the time axis
 TIMELESS = frozenset({"graph/edges"})
@@ -92,7 +101,7 @@ class TraceWriter:
         arr = np.asarray(value)
         with deferred():
             ds = self._file.create_dataset(key, data=arr)
-            ds.attrs["units"] = self.units.get(key, "1")
+            _set_units(ds, self.units.get(key, "1"))
         self._check()
 
     def append(self, record: dict[str, np.ndarray]) -> None:
@@ -130,7 +139,7 @@ class TraceWriter:
                     key, shape=(0,) + row, maxshape=(None,) + row, dtype=block.dtype,
                     chunks=(chunk_rows,) + row, compression="gzip", compression_opts=4, shuffle=True,
                 )
-                ds.attrs["units"] = self.units.get(key, "1")
+                _set_units(ds, self.units.get(key, "1"))
             ds = self._file[key]
             start = ds.shape[0]
             ds.resize(start + block.shape[0], axis=0)
