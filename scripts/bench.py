@@ -4,12 +4,13 @@
 For each case: wall time and final error of lcons (fixed RKMK4 at several steps, adaptive
 RKMK Dormand-Prince 5(4) and DOP853 at several tolerances, on the compiled backend; DOP853 on
 the numpy backend for comparison) and of scipy ``solve_ivp`` (DOP853, RK45) on the flattened
-state ``(R as 9 numbers, w)`` whose right-hand side calls lcons's own acceleration function, the
+state (SO(3): ``R`` as 9 numbers and ``w``; SE(3): the 12 moving entries of ``g`` and the twist)
+whose right-hand side calls lcons's own acceleration function, the
 compiled one (the strongest peer: both integrate the same closed loop at the same cost per
 evaluation); scipy DOP853 is also run on the numpy law, as a user without the compiled
 kernels would. Errors are measured at
 ``t_final`` against a converged lcons run (DOP853, rtol 1e-13) as the largest over agents of
-``||R - R_ref||_F + ||w - w_ref||``. The ratio lcons/scipy is taken at matched error 1e-8 by
+``||g - g_ref||_F + ||v - v_ref||``. The ratio lcons/scipy is taken at matched error 1e-8 by
 log-log interpolation of wall time against error; scipy is the baseline, run in the same
 process. Each run is repeated, at most 3 times and while the repeats total under 2 s, and the
 fastest is kept. Also: fixed-step cost per agent-step, the group constraint, and the peak memory of a
@@ -39,11 +40,16 @@ from scipy.integrate import solve_ivp
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from lcons.groups import SO3  # noqa: E402
+from lcons import graphs  # noqa: E402
+from lcons.error_functions import PoseErrorSE3  # noqa: E402
+from lcons.groups import SE3, SO3  # noqa: E402
 from lcons.integrators import RK4, AdaptiveRKMK, State, get_tableau, iterate, step_times  # noqa: E402
 from lcons.kernels.law import CompiledLaw  # noqa: E402
+from lcons.mechanics import Agents  # noqa: E402
+from lcons.objectives import Gains, PositionConsensus  # noqa: E402
+from lcons.sampling import random_states  # noqa: E402
 from lcons.scenario import load_scenario, parse_source, build  # noqa: E402
-from lcons.simulate import stepper_for  # noqa: E402
+from lcons.simulate import Problem, stepper_for  # noqa: E402
 
 MATCHED_ERROR = 1e-8
 
@@ -62,6 +68,20 @@ graph: {graph}
 controller: {{Kp: 1.0, KD: 2.0}}
 integrator: {{method: rkmk4, dt: 1.0e-3, t_final: {t_final}}}
 """
+
+
+def se3_problem(n: int, t_final: float = 10.0) -> Problem:
+    """Objective I on SE(3): the paper's rotational inertia J = diag(0.23, 0.28, 0.35) kg m^2 and
+    2 kg (our choice), random attitudes up to 60 deg, positions in a 1 m box, twists up to 5 deg/s
+    and 0.1 m/s; a random tree; Kp = 1, KD = 2, position weight 1."""
+    inertia = np.array([2.0, 2.0, 2.0, 0.23, 0.28, 0.35])
+    law = PositionConsensus(Agents.build(SE3, n, inertia), graphs.random_tree(n, 11), PoseErrorSE3(), Gains.build(6, 1.0, 2.0))
+    R, w = random_states(SO3, n, 7, distribution="uniform_angle", max_angle_deg=60, max_omega_deg_s=5)
+    rng = np.random.default_rng(8)
+    g0 = SE3.identity((n,))
+    g0[:, :3, :3], g0[:, :3, 3] = R, rng.uniform(-1, 1, (n, 3))
+    v0 = np.concatenate([rng.uniform(-0.1, 0.1, (n, 3)), w], axis=-1)
+    return Problem(law, g0, v0, t_final=t_final)
 
 
 @dataclass
@@ -95,6 +115,9 @@ def cases(quick: bool) -> list[Case]:
     for name, obj, kind, n, T, dts, rtols in large[:1] if quick else large:
         p = build(parse_source(random_tree_scenario(obj, n, T, kind))).problem
         out.append(Case(name, p, dts, rtols, numpy_peers=n <= 10_000 and not name.startswith("obj2-tree")))
+    out.append(Case("se3-obj1-tree-n4", se3_problem(4), [5e-2, 2e-2, 1e-2, 5e-3], [1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]))
+    if not quick:
+        out.append(Case("se3-obj1-tree-n10000", se3_problem(10_000), [5e-2, 2e-2, 1e-2], [1e-4, 1e-6, 1e-8, 1e-10]))
     return out
 
 
@@ -129,31 +152,42 @@ def lcons_fixed(p, dt, backend="compiled"):
     return time.perf_counter() - t0, s, 4 * (len(times) - 1)
 
 
+def moving_rows(G) -> int:
+    """Rows of an element that move: all of a rotation, all but the constant ``(0, .., 0, 1)`` of a pose."""
+    return G.matrix_dim - 1 if G.name in ("SE2", "SE3") else G.matrix_dim
+
+
 def scipy_run(p, method, rtol, compiled=True):
-    """solve_ivp on (R_1..R_n as 9 numbers each, [R_r], w_1..w_n), lcons's acceleration inside
+    """solve_ivp on (g_1..g_n by their moving rows, [g_r], v_1..v_n), lcons's acceleration inside
     (the compiled one, or with ``compiled=False`` the numpy law)."""
     law = CompiledLaw(p.law) if compiled else p.law
+    G = p.law.group
+    d, m, k = G.matrix_dim, G.dim, moving_rows(G)
     n = p.law.agents.n
     ref = p.law.reference
     nr = 0 if ref is None else 1
+    size = k * d * (n + nr)
 
     def rhs(t, y):
-        R = y[: 9 * (n + nr)].reshape(n + nr, 3, 3)
-        w = y[9 * (n + nr):].reshape(n, 3)
-        state = State(R[:n], w, R[n] if nr else None)
+        g = G.identity((n + nr,))
+        g[:, :k] = y[:size].reshape(n + nr, k, d)
+        v = y[size:].reshape(n, m)
+        state = State(g[:n], v, g[n] if nr else None)
         acc = law.acceleration(t, state)
-        rates = np.concatenate([w, ref.velocity.value(t)[None]]) if nr else w
-        return np.concatenate([(R @ SO3.hat(rates)).reshape(-1), acc.reshape(-1)])
+        rates = np.concatenate([v, ref.velocity.value(t)[None]]) if nr else v
+        return np.concatenate([(g @ G.hat(rates))[:, :k].reshape(-1), acc.reshape(-1)])
 
     s0 = initial_state(p)
-    y0 = np.concatenate([s0.g.reshape(-1)] + ([s0.g_driven.reshape(-1)] if nr else []) + [s0.v.reshape(-1)])
+    nodes = np.concatenate([s0.g] + ([s0.g_driven[None]] if nr else []))
+    y0 = np.concatenate([nodes[:, :k].reshape(-1), s0.v.reshape(-1)])
     t0 = time.perf_counter()
     # t_eval: keep the final state only (otherwise every step's y is held: GBs at n = 10^5)
     sol = solve_ivp(rhs, (0.0, p.t_final), y0, method=method, rtol=rtol, atol=1e-3 * rtol, t_eval=[p.t_final])
     wall = time.perf_counter() - t0
     y = sol.y[:, -1]
-    g = y[: 9 * n].reshape(n, 3, 3)
-    return wall, State(g, y[9 * (n + nr):].reshape(n, 3)), sol.nfev
+    g = G.identity((n,))
+    g[:, :k] = y[: k * d * n].reshape(n, k, d)
+    return wall, State(g, y[size:].reshape(n, m)), sol.nfev
 
 
 def best_of(run, *args, budget=2.0, repeats=3, **kwargs):
@@ -229,8 +263,11 @@ def main() -> int:
         p = case.problem
         n = p.law.agents.n
         print(f"\n## {case.name} (n = {n}, objective {p.law.objective}, t_final = {p.t_final:g} s)\n")
-        # converged reference (also warms caches up); 1e-10 where 1e-13 would take an hour
-        _, ref_state, _ = lcons_adaptive(p, "dop853", 1e-10 if p.law.objective == 2 and n >= 10_000 else 1e-13)
+        # converged reference (also warms caches up); looser where 1e-13 would take an hour
+        ref_rtol = 1e-13
+        if n >= 10_000:
+            ref_rtol = 1e-10 if p.law.objective == 2 else 1e-12 if p.law.group == SE3 else 1e-13
+        _, ref_state, _ = lcons_adaptive(p, "dop853", ref_rtol)
         ref = (ref_state.g, ref_state.v)
         print("| run | setting | wall [s] | final error | rhs evals | constraint |")
         print("| --- | --- | --- | --- | --- | --- |")
@@ -241,7 +278,7 @@ def main() -> int:
             with np.errstate(all="ignore"):
                 err = final_error(s.g, s.v, ref)
             err = err if np.isfinite(err) else float("inf")
-            cons = float(np.max(np.linalg.norm(np.swapaxes(s.g, -1, -2) @ s.g - np.eye(3), axis=(-2, -1))))
+            cons = float(np.max(p.law.group.constraint_error(s.g)))
             rows[label].append((wall, err, evals))
             print(f"| {label} | {setting} | {wall:.3f} | {err:.2e} | {evals} | {cons:.1e} |", flush=True)
 
