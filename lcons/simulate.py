@@ -13,6 +13,7 @@ import signal
 import time as _time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -24,6 +25,8 @@ from .integrators.rkmk import RKMK, State, StepGrid, iterate, step_times
 from .integrators.tableau import get_tableau
 from .interrupts import signal_of
 from .objectives.base import ConsensusLaw
+from .schedule import GraphSchedule
+from .switching import SwitchedLaw, switched_adaptive, switched_fixed
 from .units import ComponentUnits
 
 #: values of ``Problem.backend``
@@ -56,10 +59,17 @@ class Problem:
     max_step: float = math.inf
     #: "auto" (compiled kernels where the law has them, else numpy), "numpy" or "compiled"
     backend: str = "auto"
+    #: a graph that changes in time; ``law`` is then the law on its graph at ``t0`` (lcons.switching)
+    schedule: GraphSchedule | None = None
 
     @property
     def adaptive(self) -> bool:
         return self.rtol is not None
+
+    @cached_property
+    def switched(self) -> SwitchedLaw | None:
+        """The law on every topology of ``schedule`` (built once per topology), or None."""
+        return None if self.schedule is None else SwitchedLaw(self.law, self.schedule)
 
     def output_times(self) -> np.ndarray | None:
         """Record times for ``output_dt`` (ending exactly at ``t_final``), else None."""
@@ -308,11 +318,24 @@ def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, member
     tableau = get_tableau(problem.method)
     driven_velocity = None if law.reference is None else law.reference.velocity.value
     outs = problem.output_times()
+    switched = problem.switched
+    if switched is not None:
+        if members != 1:
+            raise ValueError("a switching graph runs one member at a time")
+        backend = stats.get("backend", "numpy")
+
+        def factory(segment_law):  # the run's own stepper for the law at t0, which is loaded already
+            return (stepper, rhs) if segment_law is law else stepper_for(segment_law, tableau, backend)
+
     if problem.adaptive:
         integ = _adaptive_integrator(problem, tableau, stepper, members)
         stats["integrator"] = integ
-        yield from integ.iterate(rhs, state, problem.t0, problem.t_final, outs, driven_velocity,
-                                 every=None if outs is not None else problem.record_every)
+        every = None if outs is not None else problem.record_every
+        if switched is not None:
+            yield from switched_adaptive(switched, factory, integ, state, problem.t0, problem.t_final, outs, every,
+                                         driven_velocity)
+            return
+        yield from integ.iterate(rhs, state, problem.t0, problem.t_final, outs, driven_velocity, every=every)
         return
     every = problem.record_every
     if outs is not None:
@@ -320,7 +343,11 @@ def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, member
         every = int(round(ratio))
         if every < 1 or abs(ratio - every) > 1e-9 * ratio:
             raise ValueError(f"output_dt ({problem.output_dt:g} s) must be a multiple of dt ({problem.dt:g} s)")
-    yield from iterate(stepper, rhs, state, StepGrid(problem.t0, problem.t_final, problem.dt), every, driven_velocity)
+    grid = StepGrid(problem.t0, problem.t_final, problem.dt)
+    if switched is not None:
+        yield from switched_fixed(switched, factory, state, grid, every, driven_velocity)
+        return
+    yield from iterate(stepper, rhs, state, grid, every, driven_velocity)
 
 
 def simulate(
@@ -362,7 +389,8 @@ def simulate(
         start = _time.perf_counter()
         # Overflow on the way to divergence is reported as a status, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
-            status, message = _run(law, trajectory(problem, state, stats, stepper, rhs), sink, summary, on_record)
+            status, message = _run(law, trajectory(problem, state, stats, stepper, rhs), sink, summary, on_record,
+                                   problem.switched)
     except KeyboardInterrupt as exc:
         if not summary["time"]:
             raise  # nothing recorded: nothing to save
@@ -402,8 +430,9 @@ def simulate(
     return SimulationResult(datasets=datasets, units=units, status=status, message=message, wall_time_s=wall, attrs=attrs)
 
 
-def _run(law, trajectory, sink, summary, on_record) -> tuple[str, str]:
-    """Evaluate and record each state of ``trajectory``; return ``(status, message)``."""
+def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None = None) -> tuple[str, str]:
+    """Evaluate and record each state of ``trajectory`` (by the law holding at its time when the
+    graph switches); return ``(status, message)``."""
     G, ref = law.group, law.reference
     parts = parts_of(G)
     views = parts.orientation is not None  # Euler angles or heading, and positions on SE(n)
@@ -414,7 +443,7 @@ def _run(law, trajectory, sink, summary, on_record) -> tuple[str, str]:
         constraint = float(np.max(G.constraint_error(s.g)))
         if not constraint <= CONSTRAINT_LIMIT:
             return "diverged", f"group constraint error {constraint:.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s"
-        ev = law.evaluate(t, s)
+        ev = (law if switched is None else switched.law_at(t)).evaluate(t, s)
         record = {
             # nominal grid time: n dt and k output_dt differ in the last bit (0.001 * 150 is not
             # 0.05 * 3); rounding to 1 ps makes traces of different integrators comparable exactly
@@ -435,6 +464,8 @@ def _run(law, trajectory, sink, summary, on_record) -> tuple[str, str]:
         ):
             if value is not None:
                 record[key] = value
+        if switched is not None:
+            record["metrics/active_edges"] = np.float64(switched.active_links(t))
         if ref is not None:
             record["reference/g"] = s.g_driven
             record["reference/v"] = ref.velocity.value(t)

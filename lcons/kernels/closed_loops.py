@@ -219,8 +219,8 @@ def reference_tracking(t, g, v, gd, law, acc):
                 se3_ops.act_inverse(g[i], tmp, moved)
             for k in range(m):
                 acc[i, k] += moved[k]
-        for k in range(m):
-            acc[i, k] /= degree[i]
+        for k in range(m):  # no incoming link (a switching graph's segment): b_i = 0, v_i' = 0
+            acc[i, k] /= max(degree[i], 1.0)
 
 
 @kernel

@@ -71,14 +71,19 @@ class ConsensusLaw(abc.ABC):
         psi: ErrorFunction,
         gains: Gains,
         reference: Reference | None = None,
+        *,
+        segment: bool = False,
     ):
         if psi.group != agents.group:
             raise ValueError(f"error function is on {psi.group!r}, agents on {agents.group!r}")
         if graph.n_agents != agents.n:
             raise ValueError(f"graph has {graph.n_agents} agents, {agents.n} agents given")
         check = graph.check(self.objective)
-        if not check.runnable:
+        # one segment of a switching graph may be disconnected (lcons.switching): the laws are
+        # defined there, per component; only a directed cycle leaves objective III's loop open
+        if not check.runnable and not (segment and (check.acyclic or not check.directed)):
             raise ValueError("; ".join(check.problems))
+        self.segment = segment
         self.agents = agents
         self.graph = graph
         self.psi = psi
@@ -93,7 +98,13 @@ class ConsensusLaw(abc.ABC):
         ``count`` independent members as one problem of ``count * n`` agents (lcons.ensemble)."""
         if count == 1:
             return self
-        return type(self)(self.agents.copies(count), self.graph.copies(count), self.psi, self.gains, self.reference)
+        return type(self)(self.agents.copies(count), self.graph.copies(count), self.psi, self.gains, self.reference,
+                          segment=self.segment)
+
+    def on_graph(self, graph: CommunicationGraph) -> "ConsensusLaw":
+        """The same law on another graph of the same agents, which may be disconnected: one
+        segment of a switching graph (lcons.switching)."""
+        return type(self)(self.agents, graph, self.psi, self.gains, self.reference, segment=True)
 
     # -- the two ways to use a law -----------------------------------------------------------
     def rhs(self, t: float, state: State) -> tuple[Array, Array]:

@@ -48,8 +48,13 @@ class ReferenceTracking(ConsensusLaw):
         b = self.sigma_rhs(state, pairs, self.sigma_target(grad_sum, sigma))
         acc = np.empty(v_nodes.shape)
         acc[..., -1, :] = self.reference.velocity.derivative(t)
-        delta = self.graph.degree
+        # an agent with no incoming link (possible in a segment of a switching graph) has b_i = 0
+        # and nothing to follow: it holds its body velocity (v_i' = 0), not 0 / 0
+        delta = np.maximum(self.graph.degree, 1.0)
         for agents, edges, senders, S in self._levels:
+            if edges.size == 0:  # agents with no incoming link (a segment of a switching graph)
+                acc[..., agents, :] = b[..., agents, :] / delta[agents, None]
+                continue
             parts = self.group.act(pairs.g_back[..., edges, :, :], acc[..., senders, :])
             moved = np.moveaxis(parts, -2, 0)
             summed = np.moveaxis((S @ moved.reshape(edges.size, -1)).reshape((agents.size,) + moved.shape[1:]), 0, -2)

@@ -1,0 +1,126 @@
+"""A consensus law on a graph schedule, integrated across its switches (issue #12).
+
+:class:`SwitchedLaw` builds the law once per topology of a :class:`~lcons.schedule.GraphSchedule`
+(objective II's ``L^+`` is factorised once per distinct edge set). :func:`switched_trajectory`
+steps across the switches: fixed steps land on every switch time (the step over a switch is cut
+there), adaptive runs stop at each switch and restart (a new first step, no FSAL stage and no
+dense output across it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from .integrators.rkmk import State, StepGrid
+from .objectives.base import ConsensusLaw
+from .schedule import GraphSchedule
+
+#: a switch closer than this fraction of a step to a grid time is taken at the grid time
+_SNAP = 1e-9
+
+
+class SwitchedLaw:
+    """``law``'s objective, agents, error function, gains and reference on each topology of ``schedule``."""
+
+    def __init__(self, law: ConsensusLaw, schedule: GraphSchedule):
+        if schedule.n_agents != law.agents.n:
+            raise ValueError(f"the schedule has {schedule.n_agents} agents, the law {law.agents.n}")
+        self.base = law
+        self.schedule = schedule
+        self._laws: dict[int, ConsensusLaw] = {}
+
+    def law(self, topology: int) -> ConsensusLaw:
+        if topology not in self._laws:
+            graph = self.schedule.graph(topology)
+            same = np.array_equal(graph.edges(), self.base.graph.edges())
+            self._laws[topology] = self.base if same else self.base.on_graph(graph)
+        return self._laws[topology]
+
+    def topology_at(self, t: float) -> int:
+        return int(self.schedule.topology_of[self.schedule.segment_at(t)])
+
+    def law_at(self, t: float) -> ConsensusLaw:
+        """The law holding at ``t`` (right-continuous: at a switch, the new graph's)."""
+        return self.law(self.topology_at(t))
+
+    def active_links(self, t: float) -> int:
+        return int(self.schedule.masks[self.schedule.segment_at(t)].sum())
+
+    def switches(self, t0: float, t_final: float) -> np.ndarray:
+        s = self.schedule.switch_times()
+        return s[(s > t0) & (s < t_final)]
+
+
+#: ``stepper_for(law) -> (stepper, rhs)``, on the run's backend
+StepperFactory = Callable[[ConsensusLaw], tuple]
+
+
+class _Steppers:
+    """One stepper per topology, made on first use."""
+
+    def __init__(self, switched: SwitchedLaw, factory: StepperFactory):
+        self.switched, self.factory, self._made = switched, factory, {}
+
+    def at(self, t: float) -> tuple:
+        k = self.switched.topology_at(t)
+        if k not in self._made:
+            self._made[k] = self.factory(self.switched.law(k))
+        return self._made[k]
+
+
+def switched_fixed(switched: SwitchedLaw, factory: StepperFactory, state: State, grid: StepGrid, every: int,
+                   driven_velocity=None) -> Iterator[tuple[int, float, State]]:
+    """Fixed steps on ``grid``, each step containing a switch cut at it; records at every
+    ``every``-th grid step and the last, as :func:`lcons.integrators.rkmk.iterate`."""
+    steppers = _Steppers(switched, factory)
+    switches = switched.switches(grid.t0, grid.t_final)
+    q = 0
+    last = len(grid) - 1
+    yield 0, grid.t0, state
+    for n in range(last):
+        a, b = grid[n], grid[n + 1]
+        tol = _SNAP * (b - a)
+        while q < switches.size and switches[q] <= a + tol:
+            q += 1
+        t = a
+        while q < switches.size and switches[q] < b - tol:
+            s = float(switches[q])
+            stepper, rhs = steppers.at(0.5 * (t + s))
+            state = stepper.step(rhs, t, s - t, state, driven_velocity)
+            t = s
+            q += 1
+        stepper, rhs = steppers.at(0.5 * (t + b))
+        state = stepper.step(rhs, t, b - t, state, driven_velocity)
+        if (n + 1) % every == 0 or n + 1 == last:
+            yield n + 1, b, state
+
+
+def switched_adaptive(switched: SwitchedLaw, factory: StepperFactory, integ, state: State, t0: float, t_final: float,
+                      outs: np.ndarray | None, every: int | None, driven_velocity=None) -> Iterator[tuple[int, float, State]]:
+    """``integ`` (an :class:`~lcons.integrators.adaptive.AdaptiveRKMK`) run segment by segment,
+    restarted at each switch on the new topology's stepper; records at ``outs`` (or every
+    ``every``-th accepted step of a segment and at its end), each yielded once."""
+    steppers = _Steppers(switched, factory)
+    bounds = np.concatenate([[t0], switched.switches(t0, t_final), [t_final]])
+    steps = 0
+    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        a, b = float(a), float(b)
+        stepper, rhs = steppers.at(0.5 * (a + b))
+        integ.stepper = stepper
+        if outs is not None:
+            lo = np.searchsorted(outs, a, side="left" if k == 0 else "right")
+            inside = outs[lo:np.searchsorted(outs, b, side="right")]
+            seg_outs = inside if inside.size and inside[-1] == b else np.append(inside, b)
+            wanted = set(inside.tolist())
+            for n, t, s in integ.iterate(rhs, state, a, b, seg_outs, driven_velocity):
+                state = s
+                if t in wanted:
+                    yield steps + n, t, s
+        else:
+            for n, t, s in integ.iterate(rhs, state, a, b, None, driven_velocity, every=every):
+                state = s
+                if n > 0 or k == 0:
+                    yield steps + n, t, s
+        steps = integ.stats.accepted
