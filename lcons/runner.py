@@ -137,7 +137,8 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
     """
     law = built.problem.law
     started = utc_now()
-    writer = TraceWriter(out_dir / "trace.h5", trace_units(law), trace_coordinates(law), overwrite=overwrite)
+    writer = TraceWriter(out_dir / "trace.h5", trace_units(law, built.problem.schedule), trace_coordinates(law),
+                         overwrite=overwrite)
     stopped_by = None
     with writer:
         result = simulate(built.problem, on_record=on_record, recorder=writer, notify=notify)
@@ -230,15 +231,52 @@ def validation_rows(built: BuiltScenario) -> list[tuple[str, str]]:
     kind = "directed" if check.directed else "undirected"
     shape = ("out-tree" if check.directed else "tree") if check.tree else ("DAG" if check.directed and check.acyclic else "graph")
     cert = certificate(law, built.problem.g0, built.problem.v0)
+    graph_row = (f"{kind} {shape}, {law.graph.n_edges // (1 if check.directed else 2)} edges, "
+                 f"{'connected' if check.connected else 'not connected'}; in-degrees {list(check.in_degrees)}")
+    schedule = built.problem.schedule
     rows = [
         ("scenario", f"{built.scenario.name} (objective {law.objective}, {law.group.name}, {law.agents.n} agents)"),
-        ("graph", f"{kind} {shape}, {law.graph.n_edges // (1 if check.directed else 2)} edges, "
-                  f"{'connected' if check.connected else 'not connected'}; in-degrees {list(check.in_degrees)}"),
-        ("theorem", check.theorem or f"none ({'; '.join(check.problems)})"),
+        ("graph", graph_row if schedule is None else f"switching; at t = 0: {graph_row}"),
+        ("theorem", "none (no theorem covers a switching graph)" if schedule is not None
+         else check.theorem or f"none ({'; '.join(check.problems)})"),
         ("tau_L", f"{law.psi.tau_L:.6g}"),
         (f"initial state in {cert.set_name}", f"{'yes' if cert.inside else 'no'}: {cert.value:.6g} <= {cert.bound:.6g} ({cert.detail})"
          if cert.inside else f"no: {cert.value:.6g} > {cert.bound:.6g} ({cert.detail})"),
         ("integrator", _integrator_row(built.problem)),
     ]
+    if schedule is not None:
+        rows[2:2] = schedule_rows(schedule, built.problem.t_final, law.objective)
+    return rows
+
+
+#: a schedule with more segments is summarised, not listed
+LISTED_SEGMENTS = 12
+
+
+def schedule_rows(schedule, t_final: float, objective: int) -> list[tuple[str, str]]:
+    """Per segment its links and connectivity (reachability from the reference for objective
+    III), and the union's: what ``lcons validate`` says of a switching graph."""
+    sc = schedule.check(t_final)
+    links = schedule.links.shape[0]
+
+    def state(seg) -> str:
+        if seg.connected:
+            return "every agent reached from the reference" if objective == 3 else "connected"
+        if objective == 3:
+            return "not reached from the reference: agents " + ", ".join(str(i + 1) for i in seg.unreached)
+        return "not connected"
+
+    rows = [("schedule", f"{schedule.n_segments} segments, {schedule.n_topologies} distinct graphs over {links} links; "
+                         f"union {'connected' if sc.jointly_connected else 'NOT connected'}"
+                         f"{' (reaches every agent)' if objective == 3 and sc.jointly_connected else ''}")]
+    if schedule.n_segments <= LISTED_SEGMENTS:
+        for k, seg in enumerate(sc.segments):
+            rows.append((f"  segment {k + 1}", f"[{seg.start:g}, {seg.end:g}) s: {seg.active_links} links, {state(seg)}"))
+    else:
+        broken = sc.disconnected
+        first = f", the first from t = {broken[0].start:.6g} s" if broken else ""
+        up = schedule.up_fraction(t_final)
+        rows.append(("  segments", f"{len(broken)} not {'reached' if objective == 3 else 'connected'}{first}; "
+                                   f"links up {np.mean(up):.1%} of the time on average (least {np.min(up):.1%})"))
     return rows
 

@@ -106,12 +106,13 @@ class GraphSchedule:
         return cls.piecewise([(t0 + k * period_s, graphs[k % len(graphs)]) for k in range(count)])
 
     @classmethod
-    def link_failures(cls, base: CommunicationGraph, rate_hz: float, mean_outage_s: float, seed: int, t0: float,
+    def link_failures(cls, base: CommunicationGraph, rate_hz: float, mean_outage_s: float, seed, t0: float,
                       t_final: float) -> "GraphSchedule":
         """Each link of ``base`` fails at rate ``rate_hz`` and is repaired after an exponential
         outage of mean ``mean_outage_s``; every link is up at ``t0`` (the network starts as
         designed). Link ``l`` draws from its own stream (``seed``, ``l``), so adding links or
-        lengthening the run does not change the others' histories."""
+        lengthening the run does not change the others' histories; ``seed`` is a number or a
+        tuple of them (a sweep member's: the scenario's seed and the member's)."""
         if not (rate_hz >= 0 and math.isfinite(rate_hz)):
             raise ValueError(f"rate_hz must be non-negative, got {rate_hz}")
         if not (mean_outage_s > 0 and math.isfinite(mean_outage_s)):
@@ -121,7 +122,7 @@ class GraphSchedule:
         for l in range(links.shape[0]):
             if rate_hz == 0:
                 break
-            rng = np.random.default_rng([seed, l])
+            rng = np.random.default_rng([*np.atleast_1d(seed).tolist(), l])
             t, up = t0, True
             while True:
                 t += rng.exponential(1.0 / rate_hz if up else mean_outage_s)

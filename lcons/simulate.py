@@ -134,9 +134,10 @@ def _mixed(group, linear: str, angular: str) -> ComponentUnits:
                           (linear,) * k + (angular,) * (len(names) - k))
 
 
-def trace_units(law: ConsensusLaw) -> dict[str, str]:
-    """The ``units`` attribute of every dataset a run of ``law`` records (SI: the inertia in
-    kg and kg m^2, lengths in m, angles in rad, except the ``_deg`` views)."""
+def trace_units(law: ConsensusLaw, schedule: GraphSchedule | None = None) -> dict[str, str]:
+    """The ``units`` attribute of every dataset a run of ``law`` (on ``schedule`` if the graph
+    switches) records (SI: the inertia in kg and kg m^2, lengths in m, angles in rad, except the
+    ``_deg`` views)."""
     G = law.group
     parts = parts_of(G)
     if parts.orientation is None:  # R^n: no units of its own
@@ -162,6 +163,9 @@ def trace_units(law: ConsensusLaw) -> dict[str, str]:
         units["metrics/lyapunov_rate"] = "W" if energy == "J" else "1/s"
     if law.objective == 2:
         units["metrics/coupling_residual"] = acc
+    if schedule is not None:
+        units.update({"metrics/active_edges": "1", "graph/schedule/links": "1", "graph/schedule/switch_times": "s",
+                      "graph/schedule/up_link": "1", "graph/schedule/up_from": "s", "graph/schedule/up_to": "s"})
     derived = {"euler_deg": "deg", "heading_deg": "deg", "position": "m"}
     views = parts.views
     for key in views:
@@ -172,6 +176,19 @@ def trace_units(law: ConsensusLaw) -> dict[str, str]:
         for key in views:
             units[f"reference/{key}"] = derived[key]
     return units
+
+
+def schedule_datasets(schedule: GraphSchedule, t_final: float) -> dict[str, np.ndarray]:
+    """``/graph/schedule``: the links, the switch times, and each link's up-intervals (rows grow
+    with the failures, not with links x segments)."""
+    up = schedule.up_intervals(t_final)
+    return {
+        "graph/schedule/links": schedule.links.astype(np.int64),
+        "graph/schedule/switch_times": schedule.switch_times()[schedule.switch_times() < t_final].astype(float),
+        "graph/schedule/up_link": up[:, 0].astype(np.int64),
+        "graph/schedule/up_from": up[:, 1],
+        "graph/schedule/up_to": up[:, 2],
+    }
 
 
 def trace_coordinates(law: ConsensusLaw) -> dict[str, tuple[str, ...]]:
@@ -374,10 +391,14 @@ def simulate(
         g_driven=None if ref is None else np.asarray(ref.g0, dtype=float),
     )
     _check_initial_state(law, state)
-    units = trace_units(law)
+    units = trace_units(law, problem.schedule)
     memory = recorder is None
     sink: Recorder = MemoryRecorder() if memory else recorder
-    sink.write_static("graph/edges", law.graph.edges().astype(np.int64))
+    schedule = problem.schedule
+    sink.write_static("graph/edges", (law.graph if schedule is None else schedule.union()).edges().astype(np.int64))
+    if schedule is not None:
+        for key, value in schedule_datasets(schedule, problem.t_final).items():
+            sink.write_static(key, value)
     summary: dict[str, list] = {k: [] for k in _SUMMARY_KEYS if k in units}
     backend, why = choose_backend(problem, state)
     stats: dict = {"backend": backend}
@@ -408,7 +429,7 @@ def simulate(
         "group": law.group.name,
         "objective": law.objective,
         "integrator": f"rkmk-{tableau.name}",  # RKMK on the named tableau
-        "theorem": law.graph_check.theorem or "none",
+        "theorem": "none" if problem.schedule is not None else law.graph_check.theorem or "none",
         "n_records": len(summary["time"]),
         "backend": stats["backend"],
         "kernel_load_s": float(kernel_load),
@@ -466,6 +487,7 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
                 record[key] = value
         if switched is not None:
             record["metrics/active_edges"] = np.float64(switched.active_links(t))
+            record["metrics/disagreement"] = switched.disagreement(t, s)
         if ref is not None:
             record["reference/g"] = s.g_driven
             record["reference/v"] = ref.velocity.value(t)

@@ -10,11 +10,13 @@ dense output across it).
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from functools import cached_property
 
 import numpy as np
 
 from .integrators.rkmk import State, StepGrid
 from .objectives.base import ConsensusLaw
+from .objectives.pairs import EdgeKernel
 from .schedule import GraphSchedule
 
 #: a switch closer than this fraction of a step to a grid time is taken at the grid time
@@ -44,6 +46,17 @@ class SwitchedLaw:
     def law_at(self, t: float) -> ConsensusLaw:
         """The law holding at ``t`` (right-continuous: at a switch, the new graph's)."""
         return self.law(self.topology_at(t))
+
+    def disagreement(self, t: float, state: State) -> float:
+        """Largest ``|log(g_j^{-1} g_i)|`` over the *union* graph's edges: the disagreement of the
+        whole network, which the edges up at ``t`` alone would hide (two components that drift
+        apart, or no edge at all)."""
+        g_nodes, _ = self.base.nodes(t, state)
+        return self._union.disagreement(self._union.relative(g_nodes))
+
+    @cached_property
+    def _union(self) -> EdgeKernel:
+        return EdgeKernel(self.schedule.union(), self.base.psi)
 
     def active_links(self, t: float) -> int:
         return int(self.schedule.masks[self.schedule.segment_at(t)].sum())

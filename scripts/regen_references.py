@@ -25,6 +25,7 @@ REFERENCES = {
     "so2-obj1": "output.every=100",
     "se3-obj2": "output.dt=0.5",
     "se2-obj3": "output.dt=0.5",
+    "switching-obj2": "output.every=100",
 }
 
 

@@ -39,6 +39,7 @@ ADAPTIVE_RTOL, ADAPTIVE_ATOL = 1e-6, 1e-6
 
 #: config -> its decimating override (as scripts/regen_references.py made the reference), backend, tolerances
 CASES = [(name, "output.every=100", backend, RTOL, ATOL) for name in ("obj1", "obj2", "obj3") for backend in ("numpy", "compiled")]
+CASES += [("switching-obj2", "output.every=100", backend, RTOL, ATOL) for backend in ("numpy", "compiled")]
 CASES += [("so2-obj1", "output.every=100", "numpy", RTOL, ATOL),
           ("se3-obj2", "output.dt=0.5", "numpy", ADAPTIVE_RTOL, ADAPTIVE_ATOL),
           ("se2-obj3", "output.dt=0.5", "numpy", ADAPTIVE_RTOL, ADAPTIVE_ATOL)]

@@ -131,12 +131,12 @@ def test_interrupted_run_writes_a_trace_marked_interrupted_and_exits_130(tmp_pat
 
     original = sim._run
 
-    def run_then_interrupt(law, trajectory, sink, summary, on_record):
+    def run_then_interrupt(law, trajectory, sink, summary, on_record, switched=None):
         def stop(t):
             if len(summary["time"]) >= 4:
                 raise KeyboardInterrupt
 
-        return original(law, trajectory, sink, summary, stop)
+        return original(law, trajectory, sink, summary, stop, switched)
 
     monkeypatch.setattr(sim, "_run", run_then_interrupt)
     cfg = tmp_path / "s.yaml"

@@ -73,6 +73,8 @@ class EdgeKernel:
         if self._segments is not None:
             return np.add.reduceat(per_edge, self._segments, axis=-2)
         x = np.moveaxis(per_edge, -2, 0)
+        if x.shape[0] == 0:  # no edges at all (a switching graph with every link down): nothing to sum
+            return np.zeros(per_edge.shape[:-2] + (self.graph.n_agents, per_edge.shape[-1]))
         flat = x.reshape(x.shape[0], -1)
         out = self._sum @ flat
         return np.moveaxis(out.reshape((self.graph.n_agents,) + x.shape[1:]), 0, -2)
@@ -87,4 +89,5 @@ class EdgeKernel:
 
     def disagreement(self, pairs: PairErrors | Array) -> Array:
         """Largest geodesic distance ``|log(g_j^{-1} g_i)|`` over the edges, ``(...)``."""
-        return np.max(self.group.log_norm(pairs.g_rel if isinstance(pairs, PairErrors) else pairs), axis=-1)
+        # initial=0: a graph with no edges (every link of a switching graph down) disagrees on nothing
+        return np.max(self.group.log_norm(pairs.g_rel if isinstance(pairs, PairErrors) else pairs), axis=-1, initial=0.0)

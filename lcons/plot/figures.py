@@ -67,6 +67,32 @@ def _twist_panels(trace: Trace, key: str) -> tuple[list[str], list[str], list[fl
     return [f"${'u' if force else 'v'}_{i + 1}$" for i in range(m)], [trace.units.get(key, "1")] * m, [1.0] * m
 
 
+#: a switching graph with more switches than this has its degraded periods shaded instead of each switch drawn
+MAX_SWITCH_LINES = 60
+
+
+def _switching(trace: Trace) -> bool:
+    return "graph/schedule/switch_times" in trace
+
+
+def _mark_switches(trace: Trace, axes) -> str:
+    """Mark a switching graph's switches on time axes: a dotted line each, or, past
+    MAX_SWITCH_LINES, grey shading where fewer links are up than at best. Returns a title note."""
+    if not _switching(trace):
+        return ""
+    switches = np.asarray(trace["graph/schedule/switch_times"])
+    if switches.size <= MAX_SWITCH_LINES:
+        for ax in axes:
+            for s in switches:
+                ax.axvline(s, color="0.45", lw=0.6, ls=":", zorder=0)
+        return "; dotted: graph switches" if switches.size else ""
+    t, active = trace["time"], np.asarray(trace["metrics/active_edges"])
+    down = active < active.max()
+    for ax in axes:
+        ax.fill_between(t, 0, 1, where=down, step="post", color="0.85", lw=0, zorder=0, transform=ax.get_xaxis_transform())
+    return "; shaded: a link down"
+
+
 def _agents_shown(n: int) -> tuple[int, str]:
     shown = min(n, MAX_LINES)
     return shown, "" if shown == n else f" (first {shown} of {n} agents)"
@@ -95,6 +121,7 @@ def _component_panels(trace: Trace, key: str, labels: list[str], unit, scale, ti
             ax.plot(t, ref[:, k] * scales[k], "k--", label="reference")
         ax.set_ylabel(f"{labels[k]} [{units[k]}]")
     axes[-1, 0].set_xlabel("time [s]")
+    note += _mark_switches(trace, axes[:, 0])
     axes[0, 0].set_title(title + note)
     handles, names = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, names, loc="outside upper center", ncol=min(len(names), 5), frameon=False, handlelength=1.5,
@@ -197,6 +224,7 @@ def metrics_figure(trace: Trace):
     """Disagreement and Lyapunov function on log scales, and objective II's coupling residual."""
     t = trace["time"]
     panels = ["disagreement", "lyapunov"] + (["residual"] if "metrics/coupling_residual" in trace else [])
+    panels += ["links"] if "metrics/active_edges" in trace else []
     fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(3.5, 1.3 * len(panels) + 0.4), squeeze=False,
                              layout="constrained")
     ax = axes[0, 0]
@@ -206,7 +234,7 @@ def metrics_figure(trace: Trace):
     else:
         ax.semilogy(t, _positive(trace["metrics/disagreement"]), "k")
         ax.set_ylabel("max edge distance")
-    ax.set_title("Disagreement and Lyapunov function")
+    ax.set_title("Disagreement and Lyapunov function" + _mark_switches(trace, axes[:, 0]))
     ax = axes[1, 0]
     objective = int(trace.attrs.get("objective", 0))
     unit = trace.units.get("metrics/lyapunov", "1")
@@ -222,6 +250,11 @@ def metrics_figure(trace: Trace):
         ax = axes[2, 0]
         ax.semilogy(t, _positive(trace["metrics/coupling_residual"]), "k")
         ax.set_ylabel(f"$\\|Mv' - b\\|$ [{trace.units['metrics/coupling_residual']}]")
+    if "links" in panels:
+        ax = axes[-1, 0]
+        ax.step(t, trace["metrics/active_edges"], "k", where="post")
+        ax.set_ylabel("links up")
+        ax.set_ylim(bottom=0)
     axes[-1, 0].set_xlabel("time [s]")
     fig.align_ylabels(axes[:, 0])
     return fig
@@ -246,11 +279,36 @@ def graph_figure(trace: Trace):
     labels = {v: ("r" if directed and v == n else str(v + 1)) for v in G.nodes}
     fig, ax = plt.subplots(figsize=(3.0, 2.4))
     colors = ["0.85" if labels[v] == "r" else "white" for v in G.nodes]
-    nx.draw_networkx(G, pos, ax=ax, labels=labels, node_color=colors, edgecolors="k", node_size=320, font_size=8,
-                     arrows=directed, arrowsize=10)
-    ax.set_title("Communication graph" + (" (r: reference)" if directed else ""))
+    title = "Communication graph" + (" (r: reference)" if directed else "")
+    draw = dict(arrows=directed, arrowsize=10)
+    if _switching(trace):  # the union graph, each link drawn by the fraction of the run it was up
+        up = _up_fraction(trace)
+        edgelist = list(up)
+        draw.update(edgelist=edgelist, width=[0.6 + 1.8 * up[e] for e in edgelist],
+                    style=["solid" if up[e] >= 1.0 else "dashed" for e in edgelist],
+                    edge_color=[str(0.6 * (1.0 - up[e])) for e in edgelist])
+        title = "Union graph; width: time up, dashed: failed" + (" (r: reference)" if directed else "")
+    nx.draw_networkx(G, pos, ax=ax, labels=labels, node_color=colors, edgecolors="k", node_size=320, font_size=8, **draw)
+    if _switching(trace) and len(G.edges) <= 30:
+        nx.draw_networkx_edge_labels(G, pos, ax=ax, font_size=6, rotate=False, label_pos=0.3,
+                                     bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.7),
+                                     edge_labels={e: f"{f:.0%}" for e, f in _up_fraction(trace).items() if f < 1.0})
+    ax.set_title(title)
     ax.axis("off")
     return fig
+
+
+def _up_fraction(trace: Trace) -> dict[tuple[int, int], float]:
+    """Fraction of the recorded run each link of a switching graph was up, keyed as the graph
+    figure draws it (sender, receiver), from the trace's up-intervals."""
+    t = trace["time"]
+    t0, t1 = float(t[0]), float(t[-1])
+    links = np.asarray(trace["graph/schedule/links"])
+    link, start, end = (np.asarray(trace[f"graph/schedule/{k}"]) for k in ("up_link", "up_from", "up_to"))
+    span = max(t1 - t0, 1e-300)
+    up = np.zeros(len(links))
+    np.add.at(up, link.astype(int), np.clip(np.minimum(end, t1) - np.maximum(start, t0), 0.0, None))
+    return {(int(a), int(b)): float(min(u / span, 1.0)) for (a, b), u in zip(links, up)}
 
 
 FIGURES = {

@@ -58,7 +58,10 @@ def _fractions(groups) -> pd.DataFrame:
 
 
 def _fraction_panel(ax, x, frame: pd.DataFrame, xlabel: str):
-    for column, label, style in (("converged", "converged", "o-"), ("certified", "certified (in $S^k$)", "s--")):
+    series = [("converged", "converged", "o-")]
+    if frame["certified"].sum() > 0:  # none anywhere (a switching graph: no theorem) would be a line of zeros
+        series.append(("certified", "certified (in $S^k$)", "s--"))
+    for column, label, style in series:
         lo, hi = wilson_interval(frame[column], frame["n"])
         p = frame[column] / frame["n"]
         ax.errorbar(x, p, yerr=[np.maximum(p - lo, 0), np.maximum(hi - p, 0)], fmt=style, ms=3, capsize=2, label=label)
@@ -69,18 +72,30 @@ def _fraction_panel(ax, x, frame: pd.DataFrame, xlabel: str):
 
 
 def axis_figure(table: pd.DataFrame, axis: str, monte_carlo: bool):
-    """One swept axis: fractions (Monte Carlo) or settle time and final disagreement against it."""
-    fig, ax = plt.subplots(figsize=(3.5, 2.6), layout="constrained")
+    """One swept axis: fractions and settle times (Monte Carlo), or the settle time, against it."""
     if monte_carlo:
+        fig, (ax, ax_t) = plt.subplots(2, 1, sharex=True, figsize=(3.5, 4.2), layout="constrained")
         frame = _fractions(table.groupby(axis))
-        _fraction_panel(ax, frame.index.to_numpy(dtype=float), frame, axis)
+        x = frame.index.to_numpy(dtype=float)
+        _fraction_panel(ax, x, frame, "")
         ax.set_title(f"{len(table)} members, {int(frame['n'].iloc[0])} per point; 95 % Wilson intervals")
-    else:
-        frame = table.sort_values(axis)
-        ax.plot(frame[axis], frame["settle_time_s"], "o-", ms=3)
-        ax.set_xlabel(axis)
-        ax.set_ylabel("settle time [s]")
-        ax.set_title("settle time (missing: never settled)")
+        settled = table[np.isfinite(table["settle_time_s"])].groupby(axis)["settle_time_s"]
+        quartiles = [0.25, 0.5, 0.75]
+        q = settled.quantile(quartiles).unstack() if len(settled) else pd.DataFrame(columns=quartiles)
+        q = q.reindex(index=frame.index, columns=quartiles).astype(float)  # points where no one settled: gaps
+        ax_t.plot(x, q[0.5], "o-", ms=3, label="median")
+        ax_t.fill_between(x, q[0.25], q[0.75], alpha=0.25, lw=0, label="quartiles")
+        ax_t.set_xlabel(axis)
+        ax_t.set_ylabel("settle time [s]")
+        ax_t.set_title("members that settled")
+        ax_t.legend(loc="best")
+        return fig
+    fig, ax = plt.subplots(figsize=(3.5, 2.6), layout="constrained")
+    frame = table.sort_values(axis)
+    ax.plot(frame[axis], frame["settle_time_s"], "o-", ms=3)
+    ax.set_xlabel(axis)
+    ax.set_ylabel("settle time [s]")
+    ax.set_title("settle time (missing: never settled)")
     return fig
 
 

@@ -26,6 +26,7 @@ from ..mechanics import Agents
 from ..objectives import LAWS, Gains
 from ..reference import ConstantVelocity, Reference, SinusoidVelocity, StackedVelocity, VelocityProfile
 from ..sampling import random_states
+from ..schedule import GraphSchedule
 from ..simulate import Problem, resolve_backend
 from .schema import MassInertia, PythonGroup, Scenario, schema_has_path
 from .source import Source, apply_override, load_source
@@ -313,50 +314,110 @@ def _node(source: Source, loc: tuple, value, n: int, allow_reference: bool) -> i
     return value - 1
 
 
-def _graph(s: Scenario, source: Source, n: int) -> CommunicationGraph:
-    spec = s.graph
-    want_directed = s.objective == 3
+def _topology(spec, loc: tuple, objective: int, source: Source, n: int) -> CommunicationGraph:
+    """One graph (``spec`` has ``kind`` and its keys) whose errors are reported under ``loc``."""
+    want_directed = objective == 3
     directed = want_directed if spec.directed is None else spec.directed
     if directed != want_directed:
         need = "directed: true" if want_directed else "directed: false"
-        raise source.error(("graph", "directed"), f"objective {s.objective} needs {need}")
+        raise source.error(loc + ("directed",), f"objective {objective} needs {need}")
     if spec.kind != "edges" and spec.edges is not None:
-        raise source.error(("graph", "edges"), "edges is for kind: edges")
+        raise source.error(loc + ("edges",), "edges is for kind: edges")
     if spec.kind != "random_tree" and spec.seed is not None:
-        raise source.error(("graph", "seed"), "seed is for kind: random_tree")
+        raise source.error(loc + ("seed",), "seed is for kind: random_tree")
     if spec.kind == "path":
         return gb.path(n, directed)
     if spec.kind == "star":
         if spec.center > n:
-            raise source.error(("graph", "center"), f"agent {spec.center} is out of range 1..{n}")
+            raise source.error(loc + ("center",), f"agent {spec.center} is out of range 1..{n}")
         return gb.star(n, spec.center - 1, directed)
     if spec.kind == "complete":
         if directed:
-            raise source.error(("graph", "kind"), "a complete graph is undirected; objective 3 needs an out-tree")
+            raise source.error(loc + ("kind",), "a complete graph is undirected; objective 3 needs an out-tree")
         return gb.complete(n)
     if spec.kind == "random_tree":
         if spec.seed is None:
-            raise source.error(("graph", "seed"), "random_tree needs a seed")
+            raise source.error(loc + ("seed",), "random_tree needs a seed")
         return gb.random_tree(n, spec.seed, directed)
     if not spec.edges:
-        raise source.error(("graph", "edges"), "kind: edges needs a list of edges [a, b]")
+        raise source.error(loc + ("edges",), "kind: edges needs a list of edges [a, b]")
     pairs = []
     for k, e in enumerate(spec.edges):
-        loc = ("graph", "edges", k)
+        eloc = loc + ("edges", k)
         if len(e) != 2:
-            raise source.error(loc, f"an edge is a pair [a, b], got {len(e)} entries")
-        a = _node(source, loc + (0,), e[0], n, directed)
-        b = _node(source, loc + (1,), e[1], n, False)
+            raise source.error(eloc, f"an edge is a pair [a, b], got {len(e)} entries")
+        a = _node(source, eloc + (0,), e[0], n, directed)
+        b = _node(source, eloc + (1,), e[1], n, False)
         if a == b:
-            raise source.error(loc, "an agent cannot be its own neighbour")
+            raise source.error(eloc, "an agent cannot be its own neighbour")
         pairs.append((a, b))
     seen = set()
     for k, (a, b) in enumerate(pairs):
         key = (a, b) if directed else frozenset((a, b))
         if key in seen:
-            raise source.error(("graph", "edges", k), "repeated edge")
+            raise source.error(loc + ("edges", k), "repeated edge")
         seen.add(key)
     return CommunicationGraph.directed_from_arcs(n, pairs) if directed else CommunicationGraph.undirected(n, pairs)
+
+
+def _segment_graph(graph: CommunicationGraph, loc: tuple, objective: int, source: Source) -> None:
+    """A graph that holds for a while: it may be disconnected, but objective III's loop needs no cycle."""
+    if graph.directed and not graph.check(objective).acyclic:
+        raise source.error(loc, "the graph has a directed cycle: objective 3's loop cannot be solved on it")
+
+
+def _graph(s: Scenario, source: Source, n: int, t_final: float) -> tuple[CommunicationGraph, GraphSchedule | None]:
+    """The graph at t = 0, and the schedule when it changes in time (issue #12)."""
+    spec = s.graph
+    given = [key for key in ("kind", "schedule", "period_s") if getattr(spec, key) is not None]
+    if len(given) != 1:
+        what = "none of them" if not given else " and ".join(given)
+        raise source.error(("graph",), f"give one of kind (a fixed graph), schedule, or period_s with topologies; got {what}")
+    if spec.topologies is not None and spec.period_s is None:
+        raise source.error(("graph", "topologies"), "topologies are for period_s: periodic switching")
+    if spec.kind is None:
+        for key in ("edges", "directed", "seed", "failures"):
+            if getattr(spec, key) is not None:
+                raise source.error(("graph", key), f"{key} belongs to a graph with kind (here: inside each entry)")
+    if spec.kind is not None:
+        graph = _topology(spec, ("graph",), s.objective, source, n)
+        if spec.failures is None:
+            return graph, None
+        f = spec.failures
+        _segment_graph(graph, ("graph",), s.objective, source)
+        schedule = GraphSchedule.link_failures(graph, f.rate_hz, f.mean_outage_s, f.seed, 0.0, t_final)
+        if schedule.n_segments > MAX_SEGMENTS:
+            raise source.error(("graph", "failures", "rate_hz"), f"{schedule.n_segments} switches over {t_final:g} s; "
+                                                                 f"at most {MAX_SEGMENTS:.0e} (lower the rate or the horizon)")
+        return graph, schedule
+    if spec.schedule is not None:
+        entries = spec.schedule
+        if not entries:
+            raise source.error(("graph", "schedule"), "a schedule needs at least one entry")
+        if entries[0].at != 0:
+            raise source.error(("graph", "schedule", 0, "at"), f"the first entry holds from the start: at: 0, got {entries[0].at:g}")
+        pieces = []
+        for k, entry in enumerate(entries):
+            loc = ("graph", "schedule", k)
+            if k and entry.at <= entries[k - 1].at:
+                raise source.error(loc + ("at",), f"at: {entry.at:g} s is not after the previous entry's {entries[k - 1].at:g} s")
+            if entry.at >= t_final and k:
+                raise source.error(loc + ("at",), f"at: {entry.at:g} s is not before t_final ({t_final:g} s)")
+            graph = _topology(entry, loc, s.objective, source, n)
+            _segment_graph(graph, loc, s.objective, source)
+            pieces.append((entry.at, graph))
+        return pieces[0][1], GraphSchedule.piecewise(pieces)
+    if not spec.topologies:
+        raise source.error(("graph", "period_s"), "period_s needs a list of topologies to switch between")
+    graphs = []
+    for k, entry in enumerate(spec.topologies):
+        graph = _topology(entry, ("graph", "topologies", k), s.objective, source, n)
+        _segment_graph(graph, ("graph", "topologies", k), s.objective, source)
+        graphs.append(graph)
+    schedule = GraphSchedule.periodic(graphs, spec.period_s, 0.0, t_final)
+    if schedule.n_segments > MAX_SEGMENTS:
+        raise source.error(("graph", "period_s"), f"period_s = {spec.period_s:g} s makes {schedule.n_segments} segments; at most {MAX_SEGMENTS:.0e}")
+    return graphs[0], schedule
 
 
 def _profile(source: Source, loc: tuple, spec, m: int, degrees: bool) -> VelocityProfile:
@@ -420,6 +481,8 @@ def _reference(s: Scenario, source: Source, G: MatrixLieGroup) -> Reference | No
 #: beyond these a scenario is a typo, not a study (10^12 steps of 4 agents: ~3 months compiled;
 #: 10^8 records of 4 agents: a 30 GB trace, and the record times of an adaptive run, 800 MB)
 MAX_STEPS, MAX_RECORDS = 1e12, 1e8
+#: segments of a switching graph (each distinct one builds a law; a trace stores each switch)
+MAX_SEGMENTS = 100_000
 
 
 def _run_settings(s: Scenario, source: Source) -> dict:
@@ -475,6 +538,18 @@ def _run_settings(s: Scenario, source: Source) -> dict:
     )
 
 
+def switching_warning(check, directed: bool) -> str:
+    """The one warning of a switching graph: no theorem covers it, and how connected it is."""
+    broken = check.disconnected
+    joint = ("reaching every agent" if directed else "connected") if check.jointly_connected else \
+        ("NOT reaching every agent" if directed else "NOT connected")
+    cut = "with agents cut off from the reference" if directed else "disconnected"
+    whole = "every segment reaching every agent" if directed else "every segment connected"
+    what = f"{len(broken)} of {len(check.segments)} segments {cut}" if broken else whole
+    return (f"no theorem of the paper covers a switching graph (its stated future work): {what}, "
+            f"the union over the run {joint}")
+
+
 def build(source: Source) -> BuiltScenario:
     """Validate ``source`` and build its problem; raises :class:`ScenarioError`."""
     s = validate(source)
@@ -485,9 +560,10 @@ def build(source: Source) -> BuiltScenario:
         raise source.error(("agents",), f"objective {s.objective} needs at least 2 agents (one has nobody to agree with)")
     agents = Agents.build(G, n, _inertia(s, source, n, m), _alpha(s, source, n))
     g0, v0 = _initial_states(s, source, G, n)
-    graph = _graph(s, source, n)
+    run = _run_settings(s, source)
+    graph, schedule = _graph(s, source, n, run["t_final"])
     check = graph.check(s.objective)
-    if not check.runnable:
+    if schedule is None and not check.runnable:
         raise source.error(("graph",), "; ".join(check.problems))
     c = s.controller
     parts = _parts(s)
@@ -509,14 +585,15 @@ def build(source: Source) -> BuiltScenario:
     except ValueError as exc:
         raise source.error(("controller", "R_diss"), str(exc)) from None
     reference = _reference(s, source, G)
-    run = _run_settings(s, source)
-    law = LAWS[s.objective](agents, graph, psi, gains, reference)
+    law = LAWS[s.objective](agents, graph, psi, gains, reference, segment=schedule is not None)
     try:
         resolve_backend(law, run["backend"])
     except ValueError as exc:
         raise source.error(("integrator", "backend"), str(exc)) from None
     warnings = []
-    if check.theorem is None:
+    if schedule is not None:
+        warnings.append(switching_warning(schedule.check(run["t_final"]), graph.directed))
+    elif check.theorem is None:
         warnings.append(f"no theorem of the paper covers this case: {'; '.join(check.problems)}")
-    problem = Problem(law, g0, v0, **run)
+    problem = Problem(law, g0, v0, schedule=schedule, **run)
     return BuiltScenario(scenario=s, problem=problem, warnings=warnings, source=source)

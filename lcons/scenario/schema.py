@@ -71,13 +71,46 @@ class AgentsSpec(_Strict):
     initial: list[InitialState] | RandomInitialSpec
 
 
-class GraphSpec(_Strict):
-    kind: Literal["path", "star", "complete", "edges", "random_tree"]
+GraphKind = Literal["path", "star", "complete", "edges", "random_tree"]
+
+
+class _GraphShape(_Strict):
     #: kind edges: pairs of agents 1..n ("r" is the reference); directed: [a, b] means b receives from a
     edges: list[list[Union[int, str]]] | None = None
     directed: bool | None = None  #: default: true for objective 3, false otherwise
     seed: int | None = Field(default=None, ge=0)  #: random_tree
     center: int = Field(default=1, ge=1)  #: star
+
+
+class Topology(_GraphShape):
+    """One graph of a periodic switching list."""
+
+    kind: GraphKind
+
+
+class ScheduleEntry(Topology):
+    """One graph of a schedule, holding from ``at`` to the next entry's ``at``."""
+
+    at: float = Field(ge=0)  #: s
+
+
+class FailureSpec(_Strict):
+    """Random link failures: each link of the graph fails and recovers as a two-state Markov process."""
+
+    rate_hz: float = Field(ge=0)  #: failures per second of a link that is up
+    mean_outage_s: float = Field(gt=0)  #: mean time to repair, s
+    #: a number, or a list of them (a sweep member's: the scenario's seed, then the member's)
+    seed: Annotated[int, Field(ge=0)] | list[Annotated[int, Field(ge=0)]]
+
+
+class GraphSpec(_GraphShape):
+    """A fixed graph (``kind``, optionally with ``failures``), a ``schedule``, or ``period_s`` with ``topologies``."""
+
+    kind: GraphKind | None = None
+    failures: FailureSpec | None = None
+    schedule: list[ScheduleEntry] | None = None
+    period_s: float | None = Field(default=None, gt=0)  #: s, switching cyclically through ``topologies``
+    topologies: list[Topology] | None = None
 
 
 class ControllerSpec(_Strict):

@@ -67,8 +67,25 @@ def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -
 
 def batching(plan: Plan) -> bool:
     """Whether members run in batches: Monte Carlo members do, unless every trace is kept (a kept
-    trace is the member's own run)."""
-    return plan.spec.monte_carlo is not None and plan.spec.keep_traces is not True
+    trace is the member's own run) or the graph switches (each member may have its own schedule,
+    and a batch shares one graph)."""
+    if plan.spec.monte_carlo is None or plan.spec.keep_traces is True:
+        return False
+    return not _switching(plan)
+
+
+def _switching(plan: Plan) -> bool:
+    """Whether some grid point's graph changes in time (every point is looked at only when a swept
+    key is a graph key; otherwise the first point tells)."""
+    cache = plan.__dict__.setdefault("_switching", [])
+    if not cache:
+        swept = [k for k, _ in plan.grid_axes] + list(plan.zip_keys)
+        points = range(len(plan.points)) if any(k.startswith("graph") for k in swept) else range(1)
+        try:
+            cache.append(any(plan.build_point(p).problem.schedule is not None for p in points))
+        except Exception:  # noqa: BLE001 - a bad point: its members' rows say so, one by one
+            cache.append(True)
+    return cache[0]
 
 
 def batches(plan: Plan, indices: list[int]) -> list[list[int]]:
@@ -186,7 +203,7 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
         keep = plan.spec.keep_traces
         writer = None
         if traces_dir is not None and keep:
-            writer = TraceWriter(Path(traces_dir) / f"member-{member.index:07d}" / "trace.h5", trace_units(law),
+            writer = TraceWriter(Path(traces_dir) / f"member-{member.index:07d}" / "trace.h5", trace_units(law, problem.schedule),
                                  trace_coordinates(law), overwrite=True)
         try:
             with np.errstate(all="ignore"):
@@ -209,7 +226,9 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
                 writer.abort()
         row.update(summarise(result, problem, criterion(plan, angular), angular))
         cert = certificate(law, problem.g0, problem.v0)
-        row.update(certified=bool(cert.inside), certificate_value=float(cert.value), tau_L=float(law.psi.tau_L))
+        # no theorem covers a switching graph: the certificate of the graph at t = 0 certifies nothing
+        row.update(certified=bool(cert.inside) and problem.schedule is None, certificate_value=float(cert.value),
+                   tau_L=float(law.psi.tau_L))
     except Exception as exc:  # noqa: BLE001 - a member's failure is a row, never the end of the sweep
         last = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
         where = f" ({Path(last.filename).name}:{last.lineno})" if last else ""

@@ -27,6 +27,7 @@ from ..scenario.build import BuiltScenario, build, random_settings, scenario_yam
 from ..scenario.schema import schema_has_path
 from ..scenario.source import ScenarioError, Source, load_source, set_value
 from ..sampling import random_states, random_states_batch
+from ..schedule import GraphSchedule
 from ..simulate import Problem, resolve_backend
 from .spec import SweepSpec, axis_values, base_path
 
@@ -163,7 +164,7 @@ class Plan:
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        for cached in ("_built", "_dumped", "_batched", "_uid_text"):  # stays in its process; workers build their own
+        for cached in ("_built", "_dumped", "_batched", "_uid_text", "_switching"):  # stays in its process; workers build their own
             state.pop(cached, None)
         return state
 
@@ -207,6 +208,9 @@ class Plan:
         data["name"] = f"{self.spec.name}-{member.index}"
         if member.seed is not None:
             data["agents"]["initial"]["random"]["seed"] = member.seed
+            failures = data["graph"].get("failures")
+            if failures is not None:  # so that lcons run of it draws the member's own failures
+                failures["seed"] = member_failure_seed(failures["seed"], member.seed)
         return data
 
     def member_yaml(self, member: Member, built: BuiltScenario) -> str:
@@ -227,13 +231,20 @@ class Plan:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def member_problem(self, member: Member, built: BuiltScenario) -> Problem:
-        """The member's problem: the point's, with its own initial states and the sweep's backend."""
+        """The member's problem: the point's, with its own initial states (and, with random link
+        failures, its own failure history, from the seeds ``(failures.seed, member seed)``) and the
+        sweep's backend."""
         problem = dataclasses.replace(built.problem, backend=self.backend(built))
         if member.seed is None:
             return problem
         # the point's random spec (as the scenario builder reads it), with the member's seed
         settings = random_settings(built.scenario.agents.initial.random)
         g0, v0 = random_states(built.problem.law.group, built.problem.law.agents.n, member.seed, **settings)
+        failures = built.scenario.graph.failures
+        if failures is not None:
+            schedule = GraphSchedule.link_failures(problem.law.graph, failures.rate_hz, failures.mean_outage_s,
+                                                   member_failure_seed(failures.seed, member.seed), problem.t0, problem.t_final)
+            return dataclasses.replace(problem, g0=g0, v0=v0, schedule=schedule)
         return dataclasses.replace(problem, g0=g0, v0=v0)
 
     def member_states(self, members: list[Member], built: BuiltScenario) -> tuple[np.ndarray, np.ndarray]:
@@ -242,6 +253,11 @@ class Plan:
         settings = random_settings(built.scenario.agents.initial.random)
         law = built.problem.law
         return random_states_batch(law.group, law.agents.n, [m.seed for m in members], **settings)
+
+
+def member_failure_seed(scenario_seed, member_seed) -> list[int]:
+    """The link-failure seed of a Monte Carlo member: the scenario's seed(s), then the member's."""
+    return [int(x) for x in np.atleast_1d(scenario_seed)] + [member_seed]
 
 
 def describe(plan: Plan) -> list[tuple[str, str]]:

@@ -1,7 +1,9 @@
 """Comparing a trace with a reference trace, dataset by dataset (what ``lcons check`` reports).
 
-Every dataset of the reference must be in the trace with the same shape; ``/time`` and integer
-datasets must match exactly, floating-point ones within ``|a - b| <= atol + rtol |b|``.
+Every dataset of the reference must be in the trace with the same shape; ``/time``, a switching
+graph's schedule (an input, not a result) and integer datasets must match exactly, floating-point
+ones within ``|a - b| <= atol + rtol |b|``. A schedule in the trace but not in the reference is a
+difference too (a static reference does not vouch for a switching run).
 """
 
 from __future__ import annotations
@@ -11,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .hdf5 import Trace
+from .layout import SCHEDULE_DATASETS
 
-EXACT = frozenset({"time"})
+EXACT = frozenset({"time", *SCHEDULE_DATASETS})
 
 
 @dataclass(frozen=True)
@@ -61,4 +64,6 @@ def compare_traces(trace: Trace, reference: Trace, rtol: float, atol: float) -> 
             out.append(DatasetComparison(name, False, np.nan, np.nan, "", "missing from the trace", np.inf))
             continue
         out.append(compare_arrays(name, trace[name], reference[name], rtol, atol, time))
-    return out
+    for name in sorted(set(SCHEDULE_DATASETS) & trace.datasets.keys() - reference.datasets.keys()):
+        out.append(DatasetComparison(name, False, np.nan, np.nan, "", "in the trace, not in the reference: the graph switches", np.inf))
+    return sorted(out, key=lambda c: c.name)

@@ -21,8 +21,8 @@ import h5py
 import numpy as np
 
 from ..interrupts import deferred
-from .layout import (COORDINATE_DESCRIPTIONS, COORDINATE_LABELS, LAYOUT_VERSION, TraceFormatError, check_trace, dimensions,
-                     layout_version)
+from .layout import (COORDINATE_DESCRIPTIONS, COORDINATE_LABELS, LAYOUT_VERSION, SCHEDULE_DATASETS, TraceFormatError,
+                     check_trace, dimensions, layout_version)
 from .placement import Claim
 from .sink import FileSink
 
@@ -34,7 +34,7 @@ def _set_units(ds, unit: str) -> None:
 
 
 #: datasets that do not run along the time axis
-TIMELESS = frozenset({"graph/edges"})
+TIMELESS = frozenset({"graph/edges", *SCHEDULE_DATASETS})
 #: bytes per chunk to aim for: large enough for gzip, small enough to read a time window cheaply
 _CHUNK_BYTES = 1 << 20
 #: bytes of buffered records before they are written out

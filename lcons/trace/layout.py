@@ -36,7 +36,16 @@ DIMENSIONS: dict[str, tuple[str, ...]] = {
     "metrics/coupling_residual": ("time",),
     "metrics/constraint": ("time",),
     "graph/edges": ("edge", "end"),
+    "metrics/active_edges": ("time",),
+    "graph/schedule/links": ("link", "link_end"),
+    "graph/schedule/switch_times": ("switch",),
+    "graph/schedule/up_link": ("interval",),
+    "graph/schedule/up_from": ("interval",),
+    "graph/schedule/up_to": ("interval",),
 }
+#: the datasets of a switching graph's schedule (no time axis; issue #12)
+SCHEDULE_DATASETS = ("graph/schedule/links", "graph/schedule/switch_times", "graph/schedule/up_link",
+                     "graph/schedule/up_from", "graph/schedule/up_to")
 #: datasets with a shape that depends on the objective: the rank picks the dimensions
 RANK_DEPENDENT: dict[str, dict[int, tuple[str, ...]]] = {
     "metrics/lyapunov_rate": {1: ("time",), 2: ("time", "agent")},
@@ -53,11 +62,16 @@ COORDINATE_DESCRIPTIONS = {
     "axis": "axis of the inertial frame (positions of SE(n) elements)",
     "edge": "edge index",
     "end": "end of an edge: the receiver i takes information from the sender j",
+    "link": "a link of a switching graph: an undirected edge, or an arc when directed (index into links)",
+    "link_end": "undirected: the edge {a, b} with a < b; directed: the arc a -> b (b receives from a); 0-based agents, n is the reference",
+    "switch": "a time at which the graph changes",
+    "interval": "a maximal interval [up_from, up_to) during which link up_link is up",
 }
 #: fixed labels of some coordinates (the rest are 0-based indices or, for component, the group's names)
 COORDINATE_LABELS = {
     "euler_angle": ("phi", "theta", "psi"),
     "end": ("receiver", "sender"),
+    "link_end": ("a", "b"),
     # "axis": ("x", "y", "z") or ("x", "y"), given per trace (lcons.simulate.trace_coordinates)
 }
 
