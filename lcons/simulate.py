@@ -164,6 +164,8 @@ def trace_units(law: ConsensusLaw, schedule: GraphSchedule | None = None) -> dic
     if law.objective == 2:
         units["metrics/coupling_residual"] = acc
     if schedule is not None:
+        if law.objective == 3:
+            units["metrics/cut_off"] = "1"
         units.update({"metrics/active_edges": "1", "graph/schedule/links": "1", "graph/schedule/switch_times": "s",
                       "graph/schedule/up_link": "1", "graph/schedule/up_from": "s", "graph/schedule/up_to": "s"})
     derived = {"euler_deg": "deg", "heading_deg": "deg", "position": "m"}
@@ -488,6 +490,8 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
         if switched is not None:
             record["metrics/active_edges"] = np.float64(switched.active_links(t))
             record["metrics/disagreement"] = switched.disagreement(t, s)
+            if law.objective == 3:
+                record["metrics/cut_off"] = switched.cut_off(t).astype(float)
         if ref is not None:
             record["reference/g"] = s.g_driven
             record["reference/v"] = ref.velocity.value(t)

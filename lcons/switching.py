@@ -32,6 +32,7 @@ class SwitchedLaw:
         self.base = law
         self.schedule = schedule
         self._laws: dict[int, ConsensusLaw] = {}
+        self._cut_off: dict[int, np.ndarray] = {}
 
     def law(self, topology: int) -> ConsensusLaw:
         if topology not in self._laws:
@@ -57,6 +58,19 @@ class SwitchedLaw:
     @cached_property
     def _union(self) -> EdgeKernel:
         return EdgeKernel(self.schedule.union(), self.base.psi)
+
+    def cut_off(self, t: float) -> np.ndarray:
+        """``(n,)``: which agents the reference cannot reach at ``t`` (objective III's graph)."""
+        k = self.topology_at(t)
+        if k not in self._cut_off:
+            graph = self.schedule.graph(k)
+            reached = np.zeros(graph.n_agents + 1, dtype=bool)
+            reached[graph.n_agents] = True
+            for generation in graph.generations:  # senders come first: one pass settles reachability
+                for i in generation:
+                    reached[i] = reached[graph.sender[graph.receiver == i]].any()
+            self._cut_off[k] = ~reached[:-1]
+        return self._cut_off[k]
 
     def active_links(self, t: float) -> int:
         return int(self.schedule.masks[self.schedule.segment_at(t)].sum())

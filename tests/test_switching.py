@@ -195,6 +195,10 @@ def test_objective_iii_with_agents_cut_off_from_the_reference(rng):
         v2 = r["agents/v"][inside, 2]
         np.testing.assert_allclose(v2, np.broadcast_to(v2[0], v2.shape), rtol=0, atol=1e-14)
         assert np.ptp(r["agents/v"][inside, 3], axis=0).max() > 1e-3  # agent 4 still moves under 3's feedback
+        cut_off = r["metrics/cut_off"]  # recorded: who had no path from the reference, when (right-continuous)
+        during = (t >= 1.0) & (t < 2.0)
+        np.testing.assert_array_equal(cut_off[during], np.broadcast_to([0, 0, 1, 1], (during.sum(), 4)))
+        assert not cut_off[~during].any()
 
 
 def test_numpy_and_compiled_agree_across_switches_and_topologies_are_built_once(rng):

@@ -37,6 +37,7 @@ DIMENSIONS: dict[str, tuple[str, ...]] = {
     "metrics/constraint": ("time",),
     "graph/edges": ("edge", "end"),
     "metrics/active_edges": ("time",),
+    "metrics/cut_off": ("time", "agent"),
     "graph/schedule/links": ("link", "link_end"),
     "graph/schedule/switch_times": ("switch",),
     "graph/schedule/up_link": ("interval",),
