@@ -208,12 +208,19 @@ class GraphSchedule:
                 rows.append((l, bounds[a, 0], bounds[b - 1, 1]))
         return np.array(rows, dtype=float).reshape(-1, 3)
 
+    def connectivity(self, topology: int) -> tuple[bool, tuple[int, ...]]:
+        """Whether a topology is connected (directed: reaches every agent from the reference), and
+        the agents it leaves unreached; O(E), once per topology."""
+        cache = self.__dict__.setdefault("_connectivity", {})
+        if topology not in cache:
+            cache[topology] = _connectivity(self.graph(topology))
+        return cache[topology]
+
     def check(self, t_final: float) -> ScheduleCheck:
         """Each segment's connectivity (reachability from the reference when directed) and the union's."""
         segments = []
         for (a, b), k in zip(self.segment_bounds(t_final), self.topology_of):
-            G = self.graph(int(k))
-            connected, unreached = _connectivity(G)
+            connected, unreached = self.connectivity(int(k))
             segments.append(SegmentCheck(float(a), float(b), int(self._topology_masks[k].sum()), connected, unreached))
         joint, _ = _connectivity(self.union())
         return ScheduleCheck(tuple(segments), joint)

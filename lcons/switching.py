@@ -1,10 +1,10 @@
 """A consensus law on a graph schedule, integrated across its switches (issue #12).
 
 :class:`SwitchedLaw` builds the law once per topology of a :class:`~lcons.schedule.GraphSchedule`
-(objective II's ``L^+`` is factorised once per distinct edge set). :func:`switched_trajectory`
-steps across the switches: fixed steps land on every switch time (the step over a switch is cut
-there), adaptive runs stop at each switch and restart (a new first step, no FSAL stage and no
-dense output across it).
+(objective II's ``L^+`` is factorised once per distinct edge set). :func:`switched_fixed` and
+:func:`switched_adaptive` step across the switches: fixed steps land on every switch time (the
+step over a switch is cut there), adaptive runs stop at each switch and restart (a new first
+step, no FSAL stage and no dense output across it).
 """
 
 from __future__ import annotations
@@ -63,13 +63,9 @@ class SwitchedLaw:
         """``(n,)``: which agents the reference cannot reach at ``t`` (objective III's graph)."""
         k = self.topology_at(t)
         if k not in self._cut_off:
-            graph = self.schedule.graph(k)
-            reached = np.zeros(graph.n_agents + 1, dtype=bool)
-            reached[graph.n_agents] = True
-            for generation in graph.generations:  # senders come first: one pass settles reachability
-                for i in generation:
-                    reached[i] = reached[graph.sender[graph.receiver == i]].any()
-            self._cut_off[k] = ~reached[:-1]
+            cut = np.zeros(self.schedule.n_agents, dtype=bool)
+            cut[list(self.schedule.connectivity(k)[1])] = True
+            self._cut_off[k] = cut
         return self._cut_off[k]
 
     def active_links(self, t: float) -> int:
