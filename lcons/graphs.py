@@ -63,11 +63,15 @@ class CommunicationGraph:
             raise ValueError("the reference receives from no one")
         if np.any(self.receiver == self.sender):
             raise ValueError("self-loops are not allowed")
-        pairs = set(zip(self.receiver.tolist(), self.sender.tolist()))
-        if len(pairs) != self.receiver.size:
+        # each edge as one integer, sorted: repeats and missing reverse directions in O(E log E),
+        # in numpy (a switching graph builds one graph per segment, thousands of them)
+        codes = np.sort(self.receiver.astype(np.int64) * n_nodes + self.sender)
+        if codes.size > 1 and np.any(codes[1:] == codes[:-1]):
             raise ValueError("repeated edge")
-        if not self.directed and pairs != {(j, i) for i, j in pairs}:
-            raise ValueError("an undirected graph must hold both directions of every edge")
+        if not self.directed:
+            reverse = np.sort(self.sender.astype(np.int64) * n_nodes + self.receiver)
+            if not np.array_equal(codes, reverse):
+                raise ValueError("an undirected graph must hold both directions of every edge")
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod

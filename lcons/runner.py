@@ -263,7 +263,8 @@ def schedule_rows(schedule, t_final: float, objective: int) -> list[tuple[str, s
         if seg.connected:
             return "every agent reached from the reference" if objective == 3 else "connected"
         if objective == 3:
-            return "not reached from the reference: agents " + ", ".join(str(i + 1) for i in seg.unreached)
+            more = f" and {seg.n_unreached - len(seg.unreached)} more" if seg.n_unreached > len(seg.unreached) else ""
+            return "not reached from the reference: agents " + ", ".join(str(i + 1) for i in seg.unreached) + more
         return "not connected"
 
     rows = [("schedule", f"{schedule.n_segments} segments, {schedule.n_topologies} distinct graphs over {links} links; "

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
 
-import networkx as nx
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
 
 from .graphs import CommunicationGraph
 
@@ -36,7 +36,13 @@ class SegmentCheck:
     end: float
     active_links: int
     connected: bool  #: undirected: connected; directed: every agent reachable from the reference
-    unreached: tuple[int, ...]  #: directed: agents (0-based) with no path from the reference
+    #: directed: the first SHOWN_UNREACHED agents (0-based) with no path from the reference
+    unreached: tuple[int, ...]
+    n_unreached: int = 0  #: how many there are
+
+
+#: unreached agents a segment's check names (thousands of segments x thousands of agents must not be held)
+SHOWN_UNREACHED = 20
 
 
 @dataclass(frozen=True)
@@ -67,13 +73,13 @@ class GraphSchedule:
         keep = np.concatenate([[True], np.any(masks[1:] != masks[:-1], axis=1)])
         self.n_agents, self.directed, self.links = int(n_agents), bool(directed), links
         self.starts, self.masks = starts[keep], masks[keep]
-        # topologies: distinct masks, in order of first appearance
-        _, first, self.topology_of = np.unique(self.masks, axis=0, return_index=True, return_inverse=True)
-        order = np.argsort(first)
-        rank = np.empty_like(order)
-        rank[order] = np.arange(order.size)
-        self.topology_of = rank[self.topology_of.reshape(-1)]
-        self._topology_masks = self.masks[np.sort(first)]
+        # topologies: distinct masks, numbered in order of first appearance (a hash of each row's
+        # bytes: O(S L), where sorting the rows cost seconds at 10^4 links)
+        index: dict[bytes, int] = {}
+        self.topology_of = np.array([index.setdefault(row.tobytes(), len(index)) for row in self.masks], dtype=np.int64)
+        first = np.unique(self.topology_of, return_index=True)[1]
+        self._topology_masks = self.masks[first]
+        self._graph_cache: dict[int, CommunicationGraph] = {}
 
     # -- builders ----------------------------------------------------------------------------
     @classmethod
@@ -160,22 +166,19 @@ class GraphSchedule:
         return max(int(np.searchsorted(self.starts, t, side="right")) - 1, 0)
 
     def graph(self, topology: int) -> CommunicationGraph:
-        """The communication graph of a topology."""
-        return self._graphs[topology]
+        """The communication graph of a topology (built on demand; the last few are kept: random
+        failures make thousands of topologies, each visited once)."""
+        cache = self._graph_cache
+        if topology not in cache:
+            if len(cache) >= _KEPT_GRAPHS:
+                cache.pop(next(iter(cache)))
+            up = self.links[self._topology_masks[topology]]
+            cache[topology] = (CommunicationGraph.directed_from_arcs(self.n_agents, up) if self.directed
+                               else CommunicationGraph.undirected(self.n_agents, up))
+        return cache[topology]
 
     def graph_at(self, t: float) -> CommunicationGraph:
-        return self._graphs[self.topology_of[self.segment_at(t)]]
-
-    @cached_property
-    def _graphs(self) -> list[CommunicationGraph]:
-        out = []
-        for mask in self._topology_masks:
-            up = self.links[mask]
-            if self.directed:
-                out.append(CommunicationGraph.directed_from_arcs(self.n_agents, up))
-            else:
-                out.append(CommunicationGraph.undirected(self.n_agents, up))
-        return out
+        return self.graph(int(self.topology_of[self.segment_at(t)]))
 
     def union(self) -> CommunicationGraph:
         """Every link that is up in some segment."""
@@ -208,28 +211,36 @@ class GraphSchedule:
                 rows.append((l, bounds[a, 0], bounds[b - 1, 1]))
         return np.array(rows, dtype=float).reshape(-1, 3)
 
-    def connectivity(self, topology: int) -> tuple[bool, tuple[int, ...]]:
+    def connectivity(self, topology: int) -> tuple[bool, np.ndarray]:
         """Whether a topology is connected (directed: reaches every agent from the reference), and
-        the agents it leaves unreached; O(E), once per topology."""
-        cache = self.__dict__.setdefault("_connectivity", {})
-        if topology not in cache:
-            cache[topology] = _connectivity(self.graph(topology))
-        return cache[topology]
+        the agents it leaves unreached; O(n + E) in scipy's graph routines."""
+        return _connectivity(self.n_agents, self.directed, self.links[self._topology_masks[topology]])
 
     def check(self, t_final: float) -> ScheduleCheck:
         """Each segment's connectivity (reachability from the reference when directed) and the union's."""
-        segments = []
+        segments, seen = [], {}
         for (a, b), k in zip(self.segment_bounds(t_final), self.topology_of):
-            connected, unreached = self.connectivity(int(k))
-            segments.append(SegmentCheck(float(a), float(b), int(self._topology_masks[k].sum()), connected, unreached))
-        joint, _ = _connectivity(self.union())
+            if k not in seen:  # a recurring topology is looked at once
+                connected, unreached = self.connectivity(int(k))
+                seen[k] = (connected, tuple(int(i) for i in unreached[:SHOWN_UNREACHED]), int(unreached.size))
+            connected, shown, count = seen[k]
+            segments.append(SegmentCheck(float(a), float(b), int(self._topology_masks[k].sum()), connected, shown, count))
+        joint, _ = _connectivity(self.n_agents, self.directed, self.links[np.any(self.masks, axis=0)])
         return ScheduleCheck(tuple(segments), joint)
 
 
-def _connectivity(graph: CommunicationGraph) -> tuple[bool, tuple[int, ...]]:
-    G = graph.to_networkx()
-    if graph.directed:
-        reached = nx.descendants(G, graph.n_agents)
-        unreached = tuple(i for i in range(graph.n_agents) if i not in reached)
-        return not unreached, unreached
-    return graph.n_agents == 1 or nx.is_connected(G), ()
+#: communication graphs of topologies kept built at once
+_KEPT_GRAPHS = 8
+
+
+def _connectivity(n: int, directed: bool, links: np.ndarray) -> tuple[bool, np.ndarray]:
+    """``(connected, unreached)`` of the graph on ``n`` agents (and the reference ``n`` when
+    directed) with these links: undirected, one component; directed, every agent reached from ``n``."""
+    nodes = n + (1 if directed else 0)
+    A = sp.csr_matrix((np.ones(len(links)), (links[:, 0], links[:, 1])), shape=(nodes, nodes))
+    if directed:
+        reached = np.zeros(nodes, dtype=bool)
+        reached[csgraph.breadth_first_order(A, n, directed=True, return_predecessors=False)] = True
+        unreached = np.flatnonzero(~reached[:n])
+        return unreached.size == 0, unreached
+    return n == 1 or csgraph.connected_components(A, directed=False)[0] == 1, np.zeros(0, dtype=np.int64)

@@ -21,6 +21,18 @@ from .schedule import GraphSchedule
 
 #: a switch closer than this fraction of a step to a grid time is taken at the grid time
 _SNAP = 1e-9
+#: laws (and their steppers) kept built: a periodic schedule revisits a few topologies, which stay;
+#: random failures make thousands, each used once, which must not all stay in memory
+KEPT_LAWS = 8
+
+
+def _kept(cache: dict, key, make):
+    """``cache[key]``, made on a miss; the oldest entry goes past KEPT_LAWS."""
+    if key not in cache:
+        if len(cache) >= KEPT_LAWS:
+            cache.pop(next(iter(cache)))
+        cache[key] = make()
+    return cache[key]
 
 
 class SwitchedLaw:
@@ -35,11 +47,11 @@ class SwitchedLaw:
         self._cut_off: dict[int, np.ndarray] = {}
 
     def law(self, topology: int) -> ConsensusLaw:
-        if topology not in self._laws:
+        def make():
             graph = self.schedule.graph(topology)
-            same = np.array_equal(graph.edges(), self.base.graph.edges())
-            self._laws[topology] = self.base if same else self.base.on_graph(graph)
-        return self._laws[topology]
+            return self.base if np.array_equal(graph.edges(), self.base.graph.edges()) else self.base.on_graph(graph)
+
+        return _kept(self._laws, topology, make)
 
     def topology_at(self, t: float) -> int:
         return int(self.schedule.topology_of[self.schedule.segment_at(t)])
@@ -61,12 +73,13 @@ class SwitchedLaw:
 
     def cut_off(self, t: float) -> np.ndarray:
         """``(n,)``: which agents the reference cannot reach at ``t`` (objective III's graph)."""
-        k = self.topology_at(t)
-        if k not in self._cut_off:
+        def make():
             cut = np.zeros(self.schedule.n_agents, dtype=bool)
-            cut[list(self.schedule.connectivity(k)[1])] = True
-            self._cut_off[k] = cut
-        return self._cut_off[k]
+            cut[self.schedule.connectivity(k)[1]] = True
+            return cut
+
+        k = self.topology_at(t)
+        return _kept(self._cut_off, k, make)
 
     def active_links(self, t: float) -> int:
         return int(self.schedule.masks[self.schedule.segment_at(t)].sum())
@@ -88,9 +101,7 @@ class _Steppers:
 
     def at(self, t: float) -> tuple:
         k = self.switched.topology_at(t)
-        if k not in self._made:
-            self._made[k] = self.factory(self.switched.law(k))
-        return self._made[k]
+        return _kept(self._made, k, lambda: self.factory(self.switched.law(k)))
 
 
 def switched_fixed(switched: SwitchedLaw, factory: StepperFactory, state: State, grid: StepGrid, every: int,

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..error_functions import ErrorFunction
-from ..graphs import CommunicationGraph
+from ..graphs import CommunicationGraph, GraphCheck
 from ..groups.base import Array
 from ..integrators.rkmk import State
 from ..mechanics import Agents
@@ -78,11 +78,15 @@ class ConsensusLaw(abc.ABC):
             raise ValueError(f"error function is on {psi.group!r}, agents on {agents.group!r}")
         if graph.n_agents != agents.n:
             raise ValueError(f"graph has {graph.n_agents} agents, {agents.n} agents given")
-        check = graph.check(self.objective)
-        # one segment of a switching graph may be disconnected (lcons.switching): the laws are
-        # defined there, per component; only a directed cycle leaves objective III's loop open
-        if not check.runnable and not (segment and (check.acyclic or not check.directed)):
-            raise ValueError("; ".join(check.problems))
+        # One segment of a switching graph may be disconnected (lcons.switching): the laws are
+        # defined there, per component; only a directed cycle leaves objective III's loop open, and
+        # objective III's solve order refuses one. The theorem check (networkx, ~0.15 s at 10^4
+        # agents) is then left to whoever asks for graph_check: a random-failure run builds a law
+        # per segment, thousands of them.
+        if not segment:
+            check = graph.check(self.objective)
+            if not check.runnable:
+                raise ValueError("; ".join(check.problems))
         self.segment = segment
         self.agents = agents
         self.graph = graph
@@ -90,8 +94,12 @@ class ConsensusLaw(abc.ABC):
         self.group = psi.group
         self.gains = gains
         self.reference = reference
-        self.graph_check = check
         self.kernel = EdgeKernel(graph, psi)
+
+    @property
+    def graph_check(self) -> GraphCheck:
+        """What the graph is for this objective, and the theorem that covers it (memoised by the graph)."""
+        return self.graph.check(self.objective)
 
     def copies(self, count: int) -> "ConsensusLaw":
         """The same law on ``count`` disjoint copies of its agents and graph, sharing the reference:
