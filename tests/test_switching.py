@@ -213,3 +213,28 @@ def test_numpy_and_compiled_agree_across_switches_and_topologies_are_built_once(
         assert sorted(p.switched._laws) == [0, 1]  # 7 segments, 2 topologies, 2 laws (and 2 L^+)
     for key in ("agents/g", "agents/v"):
         np.testing.assert_allclose(runs["compiled"][key], runs["numpy"][key], rtol=0, atol=1e-10)
+
+
+def test_many_topologies_keep_a_bounded_number_of_laws(rng):
+    """Random failures make a new graph at nearly every switch: laws are built as needed and only
+    the last few are kept, while the run stays the same as one with every law kept."""
+    from lcons import switching
+
+    n = 8
+    base = graphs.random_tree(n, 4)
+    schedule = GraphSchedule.link_failures(base, 2.0, 0.3, seed=2, t0=0.0, t_final=3.0)
+    assert schedule.n_topologies > 3 * switching.KEPT_LAWS
+    law = law_on(VelocityConsensus, SO3, base, n, rng)
+    g0, v0 = initial(SO3, n, rng)
+    p = Problem(law, g0, v0, method="rk4", dt=DT, t_final=3.0, record_every=16, schedule=schedule, backend="numpy")
+    bounded = simulate(p)
+    assert len(p.switched._laws) <= switching.KEPT_LAWS
+    keep_all = switching.KEPT_LAWS
+    try:
+        switching.KEPT_LAWS = 10**6
+        q = dataclasses.replace(p)
+        unbounded = simulate(q)
+        assert len(q.switched._laws) == schedule.n_topologies
+    finally:
+        switching.KEPT_LAWS = keep_all
+    assert_same_run(bounded, unbounded)
