@@ -217,7 +217,14 @@ class GraphSchedule:
         return _connectivity(self.n_agents, self.directed, self.links[self._topology_masks[topology]])
 
     def check(self, t_final: float) -> ScheduleCheck:
-        """Each segment's connectivity (reachability from the reference when directed) and the union's."""
+        """Each segment's connectivity (reachability from the reference when directed) and the
+        union's; memoised (building a scenario warns from it, ``lcons validate`` then lists it)."""
+        cache = self.__dict__.setdefault("_checks", {})
+        if t_final not in cache:
+            cache[t_final] = self._check(t_final)
+        return cache[t_final]
+
+    def _check(self, t_final: float) -> ScheduleCheck:
         segments, seen = [], {}
         for (a, b), k in zip(self.segment_bounds(t_final), self.topology_of):
             if k not in seen:  # a recurring topology is looked at once
