@@ -209,6 +209,7 @@ def validation_rows(built: BuiltScenario) -> list[tuple[str, str]]:
         cert_row = (f"initial state in {cert.set_name}",
                     f"{'yes' if cert.inside else 'no'}: {cert.value:.6g} <= {cert.bound:.6g} ({cert.detail})"
                     if cert.inside else f"no: {cert.value:.6g} > {cert.bound:.6g} ({cert.detail})")
+    loop = built.problem.loop
     name = law.law_name + (f": the paper's objective {law.objective} law" if law.law_name == "paper" else "")
     if law.options:
         name += " (" + ", ".join(f"{k} {v}" for k, v in law.options.items()) + ")"
@@ -218,7 +219,9 @@ def validation_rows(built: BuiltScenario) -> list[tuple[str, str]]:
         ("information", "; ".join(law.information)),
         ("graph", graph_row if schedule is None else f"switching; at t = 0: {graph_row}"),
         *(schedule_rows(schedule, built.problem.t_final, law.objective) if schedule is not None else []),
+        *(loop.settings() if loop is not None else []),
         ("theorem", "none (no theorem covers a switching graph)" if schedule is not None
+         else f"none ({loop.assumption_broken()})" if loop is not None
          else result or f"none ({'; '.join(check.problems) or _no_result(law)})"),
         ("tau_L", f"{law.psi.tau_L:.6g}"),
         cert_row,

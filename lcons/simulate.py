@@ -26,6 +26,7 @@ from .integrators.rkmk import RKMK, State, StepGrid, iterate, record_stride, ste
 from .integrators.tableau import get_tableau
 from .interrupts import signal_of
 from .objectives.base import ConsensusLaw
+from .plant import Loop, adaptive_steps, fixed_steps
 from .schedule import GraphSchedule
 from .switching import SwitchedLaw, switched_adaptive, switched_fixed
 from .trace.variables import SUMMARY_KEYS, schedule_datasets, trace_coordinates, trace_units
@@ -64,6 +65,8 @@ class Problem:
     backend: str = "auto"
     #: a graph that changes in time; ``law`` is then the law on its graph at ``t0`` (lcons.switching)
     schedule: GraphSchedule | None = None
+    #: the law closed through real links and actuators (lcons.plant); None: the ideal closed loop
+    loop: Loop | None = None
 
     @property
     def adaptive(self) -> bool:
@@ -195,6 +198,8 @@ def choose_backend(problem: Problem, state: State) -> tuple[str, str]:
     from .kernels import COMPILED_GROUPS  # imports no numba
 
     law = problem.law
+    if problem.loop is not None:
+        return "numpy", "real links and actuators (lcons.plant) run on numpy"
     compilable = type(law.group) in COMPILED_GROUPS and law.compiled_form and not law.hybrid  # else numpy only
     if problem.backend == "auto" and compilable:
         estimate = numpy_seconds_estimate(problem, state)
@@ -276,6 +281,9 @@ def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, member
         integ = _adaptive_integrator(problem, tableau, stepper, members)
         stats["integrator"] = integ
         every = None if outs is not None else problem.record_every
+        if problem.loop is not None:
+            yield from adaptive_steps(problem.loop, integ, state, problem.t0, problem.t_final, outs, every, driven_velocity)
+            return
         if switched is not None:
             yield from switched_adaptive(switched, factory, integ, state, problem.t0, problem.t_final, outs, every,
                                          driven_velocity)
@@ -284,6 +292,9 @@ def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, member
         return
     every = problem.record_every if outs is None else record_stride(problem.output_dt, problem.dt)
     grid = StepGrid(problem.t0, problem.t_final, problem.dt)
+    if problem.loop is not None:
+        yield from fixed_steps(problem.loop, stepper, state, grid, every, driven_velocity)
+        return
     if switched is not None:
         yield from switched_fixed(switched, factory, state, grid, every, driven_velocity)
         return
@@ -314,7 +325,10 @@ def simulate(
         g_driven=None if ref is None else np.asarray(ref.g0, dtype=float),
     )
     _check_initial_state(law, state)
-    units = trace_units(law, problem.schedule)
+    loop = problem.loop
+    if loop is not None and problem.schedule is not None:
+        raise ValueError("real links and actuators (lcons.plant) run on a fixed graph, not a switching one")
+    units = trace_units(law, problem.schedule, loop)
     memory = recorder is None
     sink: Recorder = MemoryRecorder() if memory else recorder
     schedule = problem.schedule
@@ -322,6 +336,8 @@ def simulate(
     if schedule is not None:
         for key, value in schedule_datasets(schedule, problem.t_final).items():
             sink.write_static(key, value)
+    if loop is not None and loop.delayed:
+        sink.write_static("graph/delay", np.broadcast_to(loop.communication.delays, (law.graph.n_edges,)).astype(float))
     summary: dict[str, list] = {k: [] for k in SUMMARY_KEYS if k in units}
     backend, why = choose_backend(problem, state)
     stats: dict = {"backend": backend}
@@ -335,7 +351,7 @@ def simulate(
         # Overflow on the way to divergence is reported as a status, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
             status, message = _run(law, trajectory(problem, state, stats, stepper, rhs), sink, summary, on_record,
-                                   problem.switched, effort)
+                                   problem.switched, effort, loop)
     except KeyboardInterrupt as exc:
         if not summary["time"]:
             raise  # nothing recorded: nothing to save
@@ -362,6 +378,9 @@ def simulate(
     }
     if why:
         attrs["backend_choice"] = why
+    if loop is not None:
+        attrs["theorem"] = "none"
+        attrs.update(loop.attributes())
     if "interrupt_signal" in stats:
         attrs["interrupt_signal"] = stats["interrupt_signal"]
     integ = stats.get("integrator")
@@ -378,7 +397,7 @@ def simulate(
 
 
 def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None = None,
-         effort: Effort | None = None) -> tuple[str, str]:
+         effort: Effort | None = None, loop: Loop | None = None) -> tuple[str, str]:
     """Evaluate and record each state of ``trajectory`` (by the law holding at its time when the
     graph switches); return ``(status, message)``."""
     G, ref = law.group, law.reference
@@ -391,7 +410,10 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
         constraint = float(np.max(G.constraint_error(s.g)))
         if not constraint <= CONSTRAINT_LIMIT:
             return "diverged", f"group constraint error {constraint:.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s"
-        ev = (law if switched is None else switched.law_at(t)).evaluate(t, s)
+        if loop is None:
+            ev, extra = (law if switched is None else switched.law_at(t)).evaluate(t, s), None
+        else:
+            ev, extra = loop.record(t, s)
         if effort is not None:
             effort.add(t, ev.torque, s.v)
         record = {
@@ -407,9 +429,11 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
         }
         if views:
             record.update({f"agents/{k}": v for k, v in parts.derived(s.g).items()})
+        if extra:
+            record.update(extra)
         for key, value in (
             ("metrics/lyapunov_agent", ev.lyapunov_agent),
-            ("metrics/lyapunov_rate", ev.lyapunov_rate),
+            ("metrics/lyapunov_rate", ev.lyapunov_rate),  # None through a loop (an identity of the ideal one)
             ("metrics/coupling_residual", ev.coupling_residual),
         ):
             if value is not None:

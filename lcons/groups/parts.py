@@ -101,6 +101,14 @@ class GroupParts:
         """How many weights ``controller.P`` has (None: R^n's dimension)."""
         return {3: 3, 1: 1, 0: None}[self.angular]
 
+    def angular_components(self, dim: int) -> Array:
+        """Which of the ``dim`` velocity (and input) components are angular (rad/s, N m); the rest are
+        linear (m/s, N; R^n's and a generic group's coordinates). SE(n) twists put the linear first."""
+        mask = np.zeros(dim, dtype=bool)
+        if self.angular and not self.generic:
+            mask[dim - self.angular:] = True
+        return mask
+
     def rotation(self, value) -> Array:
         """The rotation matrix of an ``euler_deg`` (3 numbers) or ``heading_deg`` (one) value."""
         if self.orientation == "euler_deg":

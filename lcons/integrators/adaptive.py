@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -59,6 +60,16 @@ class Step:
     stages: Stages
     error: float
     dense_stages: Stages | None = None  #: with the extra stages of DOP853's interpolant
+
+
+class StepWatch(Protocol):
+    """What a loop with a memory of its past (lcons.plant) hears from the integrator."""
+
+    def begin(self, t: float) -> None:
+        """A step from ``t`` is about to be evaluated (its stages, or the field at ``t``)."""
+
+    def accepted(self, integ: "AdaptiveRKMK", rhs: VectorField, step: Step, driven_velocity) -> None:
+        """``step`` was accepted."""
 
 
 class AdaptiveRKMK:
@@ -201,6 +212,8 @@ class AdaptiveRKMK:
         """``w(s)`` with ``y(s) - y_n = h sum_i w_i(s) k_i`` over the stages (DOP853: its extra
         stages included), ``s`` in ``[0, 1]``."""
         d, q = self.tableau.dense, self.tableau.stages
+        if np.ndim(s):  # many at once (a history lookup): weights along the last axis
+            return np.stack([self.dense_weights(float(x)) for x in np.ravel(s)]).reshape(np.shape(s) + (-1,))
         if d.kind == "polynomial":
             return d.P @ (s ** np.arange(1, d.P.shape[1] + 1))
         # Hairer's DOP853 interpolant: y = F0 + s(F1 + (1-s)(F2 + s(F3 + (1-s)(...)))) with
@@ -274,11 +287,16 @@ class AdaptiveRKMK:
         driven_velocity: DrivenVelocity | None = None,
         every: int | None = None,
         memory: Memory | None = None,
+        breaks: np.ndarray | None = None,
+        watch: StepWatch | None = None,
     ) -> Iterator[tuple[int, float, State]]:
         """Integrate to ``t_final``, yielding ``(step, t, state)`` at ``output_times`` (dense
         output; ``t0`` and ``t_final`` included) or, with ``every``, at every k-th accepted step.
         ``memory`` (a hybrid law's) is started at ``t0`` and jumps after every accepted step; a
-        jump discards the step's last stage (FSAL), which the old memory's field gave."""
+        jump discards the step's last stage (FSAL), which the old memory's field gave. Steps
+        never straddle ``breaks`` (increasing times where the field is not smooth): they land on
+        each, and the field is evaluated afresh after it. ``watch`` hears of each step before its
+        stages and of each accepted step (a delayed loop's history, lcons.plant)."""
         if output_times is None and every is None:
             raise ValueError("give output_times or every")
         outs = None if output_times is None else np.asarray(output_times, dtype=float)
@@ -293,17 +311,25 @@ class AdaptiveRKMK:
                 pending += 1
         else:
             yield 0, float(t0), state
+        cuts = np.empty(0) if breaks is None else np.asarray(breaks, dtype=float)
+        cuts = cuts[(cuts > t0) & (cuts < t_final)]
+        cut = 0
+        if watch is not None:
+            watch.begin(float(t0))
         first = rhs(t0, state)
         self.stats.evaluations += 1
         h = self.first_step if self.first_step is not None else self.initial_step(rhs, t0, state, driven_velocity, first)
         t, n = float(t0), 0
         rejected_last = False
         while t < t_final:
-            h = min(h, self.max_step, t_final - t)
-            if t + h >= t_final or (t_final - (t + h)) < 1e-12 * max(1.0, abs(t_final)):
-                h = t_final - t  # land exactly on t_final
+            stop = float(cuts[cut]) if cut < cuts.size else t_final
+            h = min(h, self.max_step, stop - t)
+            if t + h >= stop or (stop - (t + h)) < 1e-12 * max(1.0, abs(stop)):
+                h = stop - t  # land exactly on t_final or the next break
             if h <= 16 * np.finfo(float).eps * max(1.0, abs(t)):
                 raise StepSizeTooSmall(f"step size {h:.3g} s at t = {t:.6g} s is below round-off")
+            if watch is not None:
+                watch.begin(t)
             step = self.attempt(rhs, t, h, state, driven_velocity, first)
             err = step.error
             if not np.isfinite(err):
@@ -315,7 +341,9 @@ class AdaptiveRKMK:
                 continue
             self.stats.accepted += 1
             n += 1
-            t_new = t_final if h == t_final - t else t + h
+            t_new = stop if h == stop - t else t + h
+            if watch is not None:
+                watch.accepted(self, rhs, step, driven_velocity)
             if outs is not None:
                 inside = []
                 while pending < outs.size and outs[pending] <= t_new:
@@ -337,8 +365,12 @@ class AdaptiveRKMK:
                 factor = min(1.0, factor)
             rejected_last = False
             state, t = step.end, t_new
-            first = step.stages.last if self.tableau.fsal and not jumped else None
+            at_break = cut < cuts.size and t_new == stop
+            cut += at_break
+            first = step.stages.last if self.tableau.fsal and not jumped and not at_break else None
             if first is None:
+                if watch is not None:
+                    watch.begin(t)
                 first = rhs(t, state)
                 self.stats.evaluations += 1
             h *= factor

@@ -51,9 +51,16 @@ class EdgeKernel:
         if graph.n_edges <= _REDUCEAT_MAX_EDGES and np.all(np.diff(self.receiver) >= 0) and np.all(degree > 0):
             self._segments = np.concatenate([[0], np.cumsum(degree)[:-1]])
 
-    def relative(self, g: Array) -> Array:
-        """``g_ij = g_j^{-1} g_i`` per edge, ``(..., E, d, d)``."""
-        return self.group.between(g[..., self.receiver, :, :], g[..., self.sender, :, :])
+    #: what each receiver sees of its links (lcons.plant.communication.LinkEnds), set by a loop
+    #: with delays, sampling or noise for the duration of one evaluation; None: the nodes' own states
+    links = None
+
+    def relative(self, g: Array, edges: Array | None = None) -> Array:
+        """``g_ij = g_j^{-1} g_i`` per edge (or per edge of ``edges``), ``(..., E, d, d)``."""
+        e = slice(None) if edges is None else edges
+        if self.links is not None:
+            return self.group.between(self.links.g_recv[e], self.links.g_send[e])
+        return self.group.between(g[..., self.receiver[e], :, :], g[..., self.sender[e], :, :])
 
     def pairs(self, g: Array, v: Array | None = None) -> PairErrors:
         """Pair errors for nodes ``g (..., N, d, d)``, ``v (..., N, m)`` (N includes the reference);
@@ -64,8 +71,11 @@ class EdgeKernel:
         grad = self.psi.grad(g_rel)
         if v is None:
             return PairErrors(g_rel=g_rel, g_back=g_back, grad=grad)
-        transported = G.act(g_back, v[..., self.sender, :])
-        w = v[..., self.receiver, :] - transported
+        links = self.links
+        v_send = v[..., self.sender, :] if links is None else links.v_send
+        v_recv = v[..., self.receiver, :] if links is None else links.v_recv
+        transported = G.act(g_back, v_send)
+        w = v_recv - transported
         return PairErrors(g_rel=g_rel, g_back=g_back, grad=grad, transported=transported, w=w)
 
     def to_receivers(self, per_edge: Array) -> Array:

@@ -147,7 +147,7 @@ class _Quaternion(GradientLaw):
         """The measured quaternion of each link's ``R_ab`` (``a < b``; each edge of a directed graph)."""
         g = self.nodes(t, state)[0]
         edges = self._representative
-        g_rel = self.group.between(g[..., self.graph.receiver[edges], :, :], g[..., self.graph.sender[edges], :, :])
+        g_rel = self.kernel.relative(g, edges)
         return quaternion_from_matrix(self.measure(g_rel, edges))
 
     def start(self, t: float, state: State) -> None:

@@ -33,6 +33,7 @@ from .schema import MassInertia, PythonGroup, Scenario, UserLawSpec, schema_has_
 from .source import Source, apply_override, load_source
 from .user_code import UserCodeError
 from .user_groups import UserGroupError, load_user_group
+from .loop import build_loop
 from .user_laws import load_user_law
 
 
@@ -204,11 +205,11 @@ def _agent_count(s: Scenario, source: Source) -> int:
     return s.agents.count
 
 
-def _inertia(s: Scenario, source: Source, G: MatrixLieGroup, n: int) -> np.ndarray:
-    """``(n, m, m)`` inertia; an ``m x m`` nested list is one shared matrix, even when ``n = m``.
-    SE(n) bodies may give ``{mass, J}``: ``diag(m I, J)`` in the twist order ``(v, omega)``."""
-    loc = ("agents", "inertia")
-    spec, m = s.agents.inertia, G.dim
+def _inertia(s: Scenario, source: Source, G: MatrixLieGroup, n: int, spec=None, loc=("agents", "inertia")) -> np.ndarray:
+    """``(n, m, m)`` inertia (``spec`` at ``loc``: default the bodies', ``agents.inertia``); an ``m x m``
+    nested list is one shared matrix, even when ``n = m``. SE(n) bodies may give ``{mass, J}``:
+    ``diag(m I, J)`` in the twist order ``(v, omega)``."""
+    spec, m = s.agents.inertia if spec is None else spec, G.dim
     if isinstance(spec, MassInertia):
         parts = G.parts
         if not parts.rigid:
@@ -697,7 +698,8 @@ def build(source: Source) -> BuiltScenario:
     n = _agent_count(s, source)
     if n < 2 and s.objective != 3:
         raise source.error(("agents",), f"objective {s.objective} needs at least 2 agents (one has nobody to agree with)")
-    agents = Agents.build(G, n, _inertia(s, source, G, n), _alpha(s, source, n))
+    alpha = _alpha(s, source, n)
+    agents = Agents.build(G, n, _inertia(s, source, G, n), alpha)
     g0, v0 = _initial_states(s, source, G, n)
     run = _run_settings(s, source)
     graph, schedule = _graph(s, source, n, run.t_final)
@@ -705,6 +707,9 @@ def build(source: Source) -> BuiltScenario:
     if schedule is None and not check.runnable:
         raise source.error(("graph",), "; ".join(check.problems))
     c = s.controller
+    # the inertia the law believes; the bodies keep agents.inertia (model mismatch, lcons.plant)
+    believed = agents if c.inertia is None else \
+        Agents.build(G, n, _inertia(s, source, G, n, c.inertia, ("controller", "inertia")), alpha)
     Law, options = _law(s, source)
     try:
         reason = Law.refusal(G)
@@ -735,7 +740,7 @@ def build(source: Source) -> BuiltScenario:
         raise source.error(("controller", "R_diss"), str(exc)) from None
     reference = _reference(s, source, G)
     try:
-        law = Law(agents, graph, psi, gains, reference, segment=schedule is not None, options=options)
+        law = Law(believed, graph, psi, gains, reference, segment=schedule is not None, options=options)
     except ValueError as exc:
         raise source.error(_option_key(c), str(exc)) from None
     except Exception as exc:  # noqa: BLE001 - a user's law: one line, not a traceback
@@ -748,18 +753,30 @@ def build(source: Source) -> BuiltScenario:
             raise source.error(("controller", "law"), f"fails the law harness: {exc}") from None
         except Exception as exc:  # noqa: BLE001 - a method that raises is a failed check
             raise source.error(("controller", "law"), f"fails the law harness: {type(exc).__name__}: {exc}") from None
+    warnings = []
+    loop = build_loop(s, source, G, graph, agents, believed, law, None if run.rtol is not None else run.dt, 0.0,
+                      run.t_final, warnings)
+    if loop is not None:
+        if schedule is not None:
+            key = next(k for k in ("communication", "actuation", "disturbance", "controller") if getattr(s, k) is not None)
+            raise source.error((key, "inertia") if key == "controller" else (key,),
+                               "real links and actuators run on a fixed graph for now, not a switching one")
+        if run.backend == "compiled":
+            raise source.error(("integrator", "backend"), "real links and actuators (communication, actuation, "
+                                                          "disturbance, controller.inertia) run on numpy")
     try:
         resolve_backend(law, run.backend)
     except ValueError as exc:
         raise source.error(("integrator", "backend"), str(exc)) from None
-    warnings = []
     if schedule is not None:
         warnings.append(switching_warning(schedule.check(run.t_final), graph.directed))
+    elif loop is not None:
+        warnings.append(f"no theorem covers this loop: {loop.assumption_broken()}")
     elif law.user or law.result() is None:
         if law.user:
             warnings.append(f"law {law.law_name} is your own: no theorem known to lcons covers it")
         else:
             whose = "the paper" if law.law_name == "paper" else f"law {law.law_name}'s source"
             warnings.append(f"no theorem of {whose} covers this case: {'; '.join(check.problems) or 'its graph'}")
-    problem = Problem(law, g0, v0, schedule=schedule, **run.problem_fields())
+    problem = Problem(law, g0, v0, schedule=schedule, loop=loop, **run.problem_fields())
     return BuiltScenario(scenario=run.resolve_into(s), problem=problem, warnings=warnings, source=source)

@@ -134,6 +134,87 @@ class ReshapeSpec(_Strict):
     rho_rad: float = Field(gt=0)  #: rad, where the geodesic pull starts to taper (docs/laws.md#geodesic)
 
 
+#: a seed: a number, or a list of them (a Monte Carlo member's: the scenario's, then the member's)
+Seed = Annotated[int, Field(ge=0)] | list[Annotated[int, Field(ge=0)]]
+Seconds = Annotated[float, Field(ge=0)]
+
+
+class UniformDelay(_Strict):
+    """A delay per link, uniform in ``[lo, hi]`` s, drawn once from ``seed`` (an undirected link: one for both ways)."""
+
+    uniform: list[Seconds] = Field(min_length=2, max_length=2)
+    seed: Seed
+
+
+class LinkDelays(_Strict):
+    """Delays of named links ``[a, b, seconds]`` (agents 1..n, ``r``: the reference), ``others`` for the rest."""
+
+    links: list[list[Union[int, str, float]]] = Field(min_length=1)
+    others: Seconds = 0.0
+
+
+class DelaySpec(_Strict):
+    seconds: Seconds | UniformDelay | LinkDelays  #: s: one for every link, per link, or random per link
+    #: relative: the relative state an agent uses is tau old (both ends); received: the neighbour's state is
+    model: Literal["relative", "received"] = "relative"
+
+
+class NoiseSpec(_Strict):
+    """Gaussian measurement noise at each sample, per link, standard deviations."""
+
+    attitude_deg: Annotated[float, Field(ge=0)] = 0.0  #: deg, on the relative rotation (exp of the algebra)
+    rate_deg_s: Annotated[float, Field(ge=0)] = 0.0  #: deg/s, on the neighbour's angular velocity
+    position_m: Annotated[float, Field(ge=0)] = 0.0  #: m, on the relative position (R^n: its coordinates)
+    velocity_m_s: Annotated[float, Field(ge=0)] = 0.0  #: m/s, on the neighbour's linear velocity
+    seed: Seed
+
+
+class CommunicationSpec(_Strict):
+    """What the links deliver: late, sampled and held, noisy (docs/scenario.md#communication)."""
+
+    delay: DelaySpec | None = None
+    sample_period_s: float | None = Field(default=None, gt=0)  #: s: neighbour information held between samples
+    jitter_s: Annotated[float, Field(ge=0)] = 0.0  #: s: each sample late by U(0, jitter_s)
+    jitter_seed: Seed = 0
+    noise: NoiseSpec | None = None  #: at the samples (needs sample_period_s)
+
+
+class SaturationSpec(_Strict):
+    torque: float | None = Field(default=None, gt=0)  #: N m, on the angular input components
+    force: float | None = Field(default=None, gt=0)  #: N, on the linear ones (R^n: its inputs)
+    mode: Literal["norm", "axis"] = "norm"  #: norm: the block's norm, direction kept; axis: each component
+
+
+class ActuationSpec(_Strict):
+    saturation: SaturationSpec | None = None
+
+
+class SinusoidDisturbanceSpec(_Strict):
+    amplitude: list[Any] | float  #: N m or N: one per component, one for all, or one list per agent
+    frequency_hz: Annotated[float, Field(ge=0)] | list[Annotated[float, Field(ge=0)]]
+    phase_deg: float | list[float] = 0.0
+
+
+class RandomDisturbanceSpec(_Strict):
+    std: Annotated[float, Field(ge=0)] | list[Annotated[float, Field(ge=0)]]  #: N m or N, stationary
+    correlation_s: float = Field(gt=0)  #: s, the process's correlation time
+    hold_s: float | None = Field(default=None, gt=0)  #: s between jumps, default correlation_s / 10
+    seed: Seed
+
+
+class DisturbanceProcess(_Strict):
+    """One of ``constant`` (N m or N: per component, one for all, or per agent), ``sinusoid``, ``random``."""
+
+    constant: list[Any] | float | None = None
+    sinusoid: SinusoidDisturbanceSpec | None = None
+    random: RandomDisturbanceSpec | None = None
+
+
+class DisturbanceSpec(_Strict):
+    torque: DisturbanceProcess | None = None  #: on the angular components
+    force: DisturbanceProcess | None = None  #: on the linear ones
+
+
 class ControllerSpec(_Strict):
     #: the closed loop: the paper's law of the objective (the default, left out of resolved scenarios so
     #: that they and sweep uids read as before laws existed), a baseline of the literature, or the
@@ -147,6 +228,8 @@ class ControllerSpec(_Strict):
     P: list[float] | None = None  #: weights of the error function's rotation part (R^n: of its coordinates), default all 1
     position_weight: float | None = Field(default=None, gt=0)  #: SE(n): k of k/2 |p|^2 (1/m^2 scale), default 1
     R_diss: list[list[float]] | None = None  #: dissipation matrix, default KD * I
+    #: the inertia the law believes (as agents.inertia); default the bodies' own (no model mismatch)
+    inertia: list[Any] | MassInertia | None = None
 
 
 class ConstantProfile(_Strict):
@@ -204,6 +287,9 @@ class Scenario(_Strict):
     graph: GraphSpec
     controller: ControllerSpec
     reference: ReferenceSpec | None = None
+    communication: CommunicationSpec | None = None  #: delays, sampled data, noise (default: exact and instant)
+    actuation: ActuationSpec | None = None  #: saturation (default: unbounded inputs)
+    disturbance: DisturbanceSpec | None = None  #: inputs added to the applied ones
     integrator: IntegratorSpec = IntegratorSpec()
     output: OutputSpec = OutputSpec()
 

@@ -29,6 +29,9 @@ class TraceContent:
     switching: bool = False
     #: the law's optional diagnostics (``ConsensusLaw.diagnostics``); None: any a law of the objective may record
     diagnostics: tuple[str, ...] | None = None
+    #: what a loop with real links and actuators adds (lcons.plant.Loop.features): "loop" (any),
+    #: "saturation", "disturbance", "delay"; empty: the ideal closed loop
+    loop: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,8 @@ class Variable:
     view: str | None = None  #: present when the group has this view
     switching: bool | None = None  #: True: switching graphs only; None: either
     diagnostic: bool = False  #: present when the law records it (its name in ``ConsensusLaw.diagnostics``)
+    loop: str | None = None  #: present when the run's loop has this feature (TraceContent.loop)
+    ideal: bool = False  #: an identity of the ideal closed loop only: absent when the loop has real links or actuators
     required: bool = False  #: a file without it (where it belongs) is not an lcons trace
     summary: bool = False  #: a scalar per record that simulate keeps in memory for summaries
     per_member: bool = False  #: recorded for every member of a batch (lcons.ensemble)
@@ -56,8 +61,9 @@ class Variable:
 
     def present(self, content: TraceContent) -> bool:
         recorded = not self.diagnostic or content.diagnostics is None or self.name in content.diagnostics
+        looped = (self.loop is None or self.loop in content.loop) and not (self.ideal and content.loop)
         return (content.objective in self.objectives and (self.view is None or self.view in content.views)
-                and (self.switching is None or self.switching == content.switching) and recorded)
+                and (self.switching is None or self.switching == content.switching) and recorded and looped)
 
     def units(self, vocabulary: Vocabulary, names: tuple[str, ...]) -> str:
         return self.unit if isinstance(self.unit, str) else self.unit(vocabulary, names)
@@ -87,8 +93,14 @@ def _rows() -> tuple[Variable, ...]:
                  "group elements g_i (SO(3): R_i, body to inertial)", "group elements", required=True),
         Variable("agents/v", ("time", "agent", "component"), _velocity, "body velocities v_i (g' = g hat(v))",
                  "Body velocities", required=True),
-        Variable("agents/u", ("time", "agent", "component"), _input, "control inputs u = I v' - ad*_v (I v)",
+        Variable("agents/u", ("time", "agent", "component"), _input,
+                 "control inputs u = I v' - ad*_v (I v); with actuators (lcons.plant): the applied input, after saturation",
                  "Control inputs", required=True),
+        Variable("agents/u_commanded", ("time", "agent", "component"), _input,
+                 "the input the law commands, from what its links show it (before the actuators)", "Commanded inputs",
+                 loop="loop"),
+        Variable("agents/disturbance", ("time", "agent", "component"), _input,
+                 "the disturbance added to the applied input", "Disturbances", loop="disturbance"),
     ]
     for view, (dims, description, label) in _VIEWS.items():
         rows.append(Variable(f"agents/{view}", ("time", "agent") + dims, _VIEW_UNITS[view], description, label,
@@ -109,9 +121,9 @@ def _rows() -> tuple[Variable, ...]:
                  objectives=_O23, diagnostic=True),
         Variable("metrics/lyapunov_rate", ("time",), lambda v, n: v.power,
                  "dV/dt in closed form: V1's (objective I), or a baseline law's energy's", "Lyapunov rate",
-                 objectives=frozenset({1, 2}), diagnostic=True),
+                 objectives=frozenset({1, 2}), diagnostic=True, ideal=True),
         Variable("metrics/lyapunov_rate", ("time", "agent"), lambda v, n: v.power, "each agent's dV2/dt in closed form",
-                 "Lyapunov rate", objectives=_O3, diagnostic=True),
+                 "Lyapunov rate", objectives=_O3, diagnostic=True, ideal=True),
         Variable("metrics/disagreement", ("time",), lambda v, n: v.distance,
                  "max over edges of |log(g_j^-1 g_i)| (a switching graph: over its union's edges)", "max edge distance",
                  required=True, summary=True, per_member=True),
@@ -120,6 +132,10 @@ def _rows() -> tuple[Variable, ...]:
                  objectives=frozenset({2}), summary=True, diagnostic=True),
         Variable("metrics/constraint", ("time",), "1", "max over agents of the distance from the group (SO(3): ||R^T R - I||_F)",
                  "constraint error", required=True, summary=True, per_member=True),
+        Variable("metrics/saturated", ("time",), "1", "fraction of agents whose commanded input the actuators clipped",
+                 "saturated", loop="saturation", summary=True),
+        Variable("graph/delay", ("edge",), "s", "each edge's communication delay (rows of graph/edges)", "delay",
+                 loop="delay", timeless=True),
         Variable("graph/edges", ("edge", "end"), "1", "rows (i, j): i receives from j, 0-based; the reference is n "
                  "(a switching graph: its union)", "edges", required=True, timeless=True),
         Variable("metrics/active_edges", ("time",), "1", "links up at the record (right-continuous at a switch)",
@@ -182,11 +198,12 @@ COORDINATE_LABELS = {
 
 
 def content_of(objective: int, group: MatrixLieGroup | None, switching: bool = False,
-               diagnostics: tuple[str, ...] | None = None) -> TraceContent:
+               diagnostics: tuple[str, ...] | None = None, loop: tuple[str, ...] = ()) -> TraceContent:
     """The content of a trace of ``objective`` on ``group`` (None: a group lcons cannot name: no
-    views) by a law recording ``diagnostics`` (None: not known, any the objective's laws may record)."""
+    views) by a law recording ``diagnostics`` (None: not known, any the objective's laws may record),
+    closed through a loop with ``loop``'s features (lcons.plant.Loop.features)."""
     return TraceContent(int(objective), () if group is None else group.parts.views, bool(switching),
-                        None if diagnostics is None else tuple(diagnostics))
+                        None if diagnostics is None else tuple(diagnostics), tuple(loop))
 
 
 def present(content: TraceContent) -> tuple[Variable, ...]:
@@ -215,9 +232,11 @@ def dimensions(key: str, ndim: int) -> tuple[str, ...]:
     return ("time",) + tuple(f"{base}_{k}" for k in range(1, ndim)) if ndim else ()
 
 
-def trace_units(law, schedule=None) -> dict[str, str]:
-    """The ``units`` of every dataset a run of ``law`` (on ``schedule`` if the graph switches) records."""
-    return units_for(law.group, content_of(law.objective, law.group, schedule is not None, law.diagnostics))
+def trace_units(law, schedule=None, loop=None) -> dict[str, str]:
+    """The ``units`` of every dataset a run of ``law`` (on ``schedule`` if the graph switches;
+    through ``loop``, a :class:`lcons.plant.Loop`, if any) records."""
+    features = () if loop is None else loop.features
+    return units_for(law.group, content_of(law.objective, law.group, schedule is not None, law.diagnostics, features))
 
 
 def trace_coordinates(law) -> dict[str, tuple[str, ...]]:

@@ -1,0 +1,166 @@
+"""What each link's receiver knows of its neighbour: late (a delay), held (sampled data), noisy.
+
+A law computes its pair errors from the two ends of each edge (lcons.objectives.pairs); here the
+ends are the states at ``t - tau`` (delay, from the run's :class:`~lcons.plant.history.History`),
+or those of the last delivered sample (zero-order hold), with the measured relative element the
+true one times ``exp`` of a Gaussian algebra element (noise on the group). The ``relative``
+model delays or samples both ends; ``received`` only the neighbour's (docs/design.md#communication).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..groups.base import Array, MatrixLieGroup
+from ..integrators.rkmk import State
+
+MODELS = ("relative", "received")
+
+
+@dataclass(frozen=True)
+class LinkEnds:
+    """The ends of every edge as its receiver sees them: ``g_ij = g_send^{-1} g_recv``."""
+
+    g_recv: Array  #: (E, d, d)
+    g_send: Array  #: (E, d, d)
+    v_recv: Array  #: (E, m)
+    v_send: Array  #: (E, m)
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Gaussian measurement noise drawn at each sample, per link: on the relative element's algebra
+    coordinates (rad on rotation components, m on translations) and on the neighbour's velocity."""
+
+    element_std: Array  #: (m,)
+    velocity_std: Array  #: (m,)
+    seed: int
+
+    def draw(self, rng: np.random.Generator, edges: int) -> tuple[Array, Array]:
+        m = self.element_std.size
+        return rng.standard_normal((edges, m)) * self.element_std, rng.standard_normal((edges, m)) * self.velocity_std
+
+
+@dataclass(frozen=True)
+class Communication:
+    """The links' settings: delays (s) per edge, the sampling instants and the noise."""
+
+    model: str = "relative"
+    delays: Array = field(default_factory=lambda: np.zeros(0))  #: (E,) per edge of the graph, s
+    sample_period: float | None = None  #: s; None: continuous
+    jitter: float = 0.0  #: s, each sample instant late by U(0, jitter)
+    jitter_seed: int = 0
+    noise: Noise | None = None
+
+    def __post_init__(self):
+        if self.model not in MODELS:
+            raise ValueError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
+        if self.noise is not None and self.sample_period is None:
+            raise ValueError("measurement noise is drawn at samples: give a sample period")
+
+    @property
+    def delayed(self) -> bool:
+        return bool(self.delays.size) and bool(np.max(self.delays) > 0)
+
+    @property
+    def ideal(self) -> bool:
+        return not self.delayed and self.sample_period is None
+
+    def sample_times(self, t0: float, t_final: float) -> Array:
+        """``t0, t0 + T + d_1, t0 + 2T + d_2, ...`` before ``t_final``, ``d_k ~ U(0, jitter)`` (seeded)."""
+        T = self.sample_period
+        k = np.arange(int(math.floor((t_final - t0) / T * (1 + 1e-12))) + 1, dtype=float)
+        late = np.random.default_rng(self.jitter_seed).uniform(0.0, self.jitter, k.size) if self.jitter > 0 else np.zeros(k.size)
+        late[0] = 0.0
+        times = t0 + k * T + late
+        return times[times < t_final]
+
+    def breaks(self, t0: float, t_final: float, order: int) -> Array:
+        """Where the field loses smoothness: sample instants and their deliveries ``t_k + tau``;
+        without sampling, ``t0 + j tau`` for ``j = 1..order`` (the method of steps: past the
+        method's order the solution is smooth enough not to matter)."""
+        taus = np.unique(self.delays[self.delays > 0])
+        if self.sample_period is not None:
+            samples = self.sample_times(t0, t_final)
+            out = [samples] + [samples + tau for tau in taus]
+        else:
+            out = [t0 + tau * np.arange(1, order + 1) for tau in taus]
+        times = np.unique(np.concatenate(out)) if out else np.empty(0)
+        return times[(times > t0) & (times < t_final)]
+
+
+class Links:
+    """The run-time side of :class:`Communication` for one law: its history or its samples, and the
+    ends each link's receiver sees at ``t`` within a step from ``step_start``."""
+
+    def __init__(self, comm: Communication, group: MatrixLieGroup, receiver: Array, sender: Array, history=None):
+        self.comm, self.group = comm, group
+        self.receiver, self.sender = np.asarray(receiver), np.asarray(sender)
+        self.history = history
+        self.tau = np.broadcast_to(comm.delays, self.receiver.shape) if comm.delays.size else np.zeros(self.receiver.size)
+        self._relative = comm.model == "relative"
+        self._uniform = bool(self.tau.size) and bool(np.all(self.tau == self.tau[0]))
+        self._rng = np.random.default_rng(comm.noise.seed) if comm.noise is not None else None
+        self._samples: list[tuple[float, Array, Array, Array | None]] = []  # (t_k, g nodes, v nodes, noise)
+        self._stacked: tuple | None = None  # the kept samples as arrays, rebuilt when a sample is taken
+
+    # -- sampled data --------------------------------------------------------------------------
+    def sample(self, t: float, g_nodes: Array, v_nodes: Array) -> None:
+        """Take the sample at ``t`` (every node's state, and this sample's noise draws)."""
+        noise = None if self._rng is None else self.comm.noise.draw(self._rng, self.receiver.size)
+        self._samples.append((float(t), np.array(g_nodes), np.array(v_nodes), noise))
+        # keep what a delivery can still need: the samples from the one held by the slowest link
+        horizon = t - (float(np.max(self.tau)) if self.tau.size else 0.0)
+        while len(self._samples) > 1 and self._samples[1][0] <= horizon:
+            self._samples.pop(0)
+        kept = self._samples
+        self._stacked = (np.array([s[0] for s in kept]), np.stack([s[1] for s in kept]), np.stack([s[2] for s in kept]),
+                         None if noise is None else (np.stack([s[3][0] for s in kept]), np.stack([s[3][1] for s in kept])))
+
+    def _held(self, step_start: float) -> Array:
+        """Per edge, the index (into the kept samples) of the one delivered by ``step_start``."""
+        tol = 1e-9 * max(1.0, abs(step_start))
+        return np.maximum(np.searchsorted(self._stacked[0], step_start - self.tau + tol, side="right") - 1, 0)
+
+    # -- the ends --------------------------------------------------------------------------------
+    def ends(self, t: float, step_start: float, g_nodes: Array, v_nodes: Array) -> LinkEnds:
+        """What each receiver sees at ``t`` (current nodes ``g_nodes``, ``v_nodes``)."""
+        recv, send = self.receiver, self.sender
+        g_recv, v_recv = g_nodes[recv], v_nodes[recv]
+        noise = None
+        if self.comm.sample_period is not None:
+            which = self._held(step_start)
+            _, g_s, v_s, drawn = self._stacked
+            g_send, v_send = g_s[which, send], v_s[which, send]
+            if self._relative:
+                g_recv, v_recv = g_s[which, recv], v_s[which, recv]
+            if drawn is not None:
+                edge = np.arange(recv.size)
+                noise = (drawn[0][which, edge], drawn[1][which, edge])
+        elif self.history is not None and self._uniform:  # one delay: every node at one time
+            g_then, v_then = self.history.nodes_at(t - float(self.tau[0]))
+            g_send, v_send = g_then[send], v_then[send]
+            if self._relative:
+                g_recv, v_recv = g_then[recv], v_then[recv]
+        elif self.history is not None:
+            both = np.concatenate([send, recv]) if self._relative else send
+            g_then, v_then = self.history.at(np.concatenate([t - self.tau] * (2 if self._relative else 1)), both)
+            E = send.size
+            g_send, v_send = g_then[:E], v_then[:E]
+            if self._relative:
+                g_recv, v_recv = g_then[E:], v_then[E:]
+        else:
+            g_send, v_send = g_nodes[send], v_nodes[send]
+        if noise is not None:
+            G = self.group
+            g_recv = G.compose(g_recv, G.exp(noise[0]))  # g_send^-1 g_recv exp(xi): the relative element, noisy
+            v_send = v_send + noise[1]
+        return LinkEnds(g_recv, g_send, v_recv, v_send)
+
+
+def history_start(state: State) -> State:
+    """The state a history starts from (copied: the integrators may reuse their arrays)."""
+    return State(np.array(state.g), np.array(state.v), None if state.g_driven is None else np.array(state.g_driven))

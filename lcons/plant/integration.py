@@ -1,0 +1,69 @@
+"""The method of steps for a :class:`~lcons.plant.loop.Loop`: steps that land on its breaks.
+
+Fixed steps are cut where a sample is taken or delivered, a delay's breaking point ``t0 + j tau``
+falls or a disturbance jumps, and each step joins the history as a cubic Hermite; adaptive ones
+go through :class:`~lcons.integrators.adaptive.AdaptiveRKMK` with those breaks, no step longer
+than the shortest delay (so every stage's delayed state is in the history), and the tableau's
+dense output as the history.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from ..integrators.rkmk import RKMK, State, StepGrid
+from .loop import Loop
+
+#: a break within this fraction of a step of a grid point is that grid point (as lcons.switching)
+_SNAP = 1e-9
+
+
+def fixed_steps(loop: Loop, stepper: RKMK, state: State, grid: StepGrid, every: int,
+                driven_velocity=None) -> Iterator[tuple[int, float, State]]:
+    """Fixed steps on ``grid``, cut at the loop's breaks; records at every ``every``-th grid step and the last."""
+    t0, b = grid.t0, stepper.tableau.b
+    loop.prepare(state, t0, grid.t_final)
+    breaks = loop.breaks(t0, grid.t_final, stepper.order)
+    loop.start(t0, state)
+    yield 0, t0, state
+    first = loop.rhs(t0, state)
+
+    def piece(t: float, h: float, state: State, first):
+        st = stepper.stages(loop.rhs, t, h, state, driven_velocity, first)
+        end = stepper.combine(state, h, b, st)
+        loop.jump(t + h, end)  # samples taken at t + h, a hybrid law's jump; the next step starts there
+        after = loop.rhs(t + h, end)  # its delayed states are at most t + h - tau <= t: in the history
+        if loop.history is not None:
+            driven_u = h * st.kd.combination(b) if st.kd else None
+            loop.hermite(t, h, state, end, h * st.k.combination(b), first, after, driven_u, driven_velocity)
+        return end, after
+
+    q, last = 0, len(grid) - 1
+    for n in range(last):
+        a, e = grid[n], grid[n + 1]
+        tol = _SNAP * (e - a)
+        while q < breaks.size and breaks[q] <= a + tol:
+            q += 1
+        t = a
+        while q < breaks.size and breaks[q] < e - tol:
+            s = float(breaks[q])
+            state, first = piece(t, s - t, state, first)
+            t = s
+            q += 1
+        state, first = piece(t, e - t, state, first)
+        if (n + 1) % every == 0 or n + 1 == last:
+            yield n + 1, e, state
+
+
+def adaptive_steps(loop: Loop, integ, state: State, t0: float, t_final: float, outs: np.ndarray | None,
+                   every: int | None, driven_velocity=None) -> Iterator[tuple[int, float, State]]:
+    """``integ`` (an AdaptiveRKMK with dense output) on the loop: breaks, history, at most the shortest delay a step."""
+    if loop.delayed and integ.tableau.dense is None:
+        raise ValueError(f"a delayed run needs a method with dense output, not {integ.tableau.name}")
+    loop.prepare(state, t0, t_final, integ.dense_weights)
+    integ.max_step = min(integ.max_step, loop.shortest_delay)
+    breaks = loop.breaks(t0, t_final, integ.tableau.order)
+    yield from integ.iterate(loop.rhs, state, t0, t_final, outs, driven_velocity, every=every, memory=loop,
+                             breaks=breaks, watch=loop)

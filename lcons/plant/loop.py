@@ -1,0 +1,243 @@
+"""A law closed through real links and actuators around bodies of their own inertia.
+
+The law (built with the inertia it believes) sees its links through :class:`Links`; the input it
+commands, ``u_c = I_law v'_law - ad*_v (I_law v)``, passes the actuators; the bodies, with the
+plant's inertia, get the applied input plus the disturbance. With none of that configured a run
+never builds a :class:`Loop` (today's closed loop, bit for bit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..groups.base import Array
+from ..integrators.rkmk import State
+from ..mechanics import Agents
+from ..objectives.base import ConsensusLaw, Evaluation
+from .actuation import Actuation
+from .communication import Communication, Links, history_start
+from .history import History, hermite_weights
+
+
+class Loop:
+    """The closed loop of ``law`` with ``plant`` bodies, ``communication`` links and ``actuation``.
+
+    Integrators drive it through :meth:`rhs`, :meth:`start` / :meth:`jump` (its memory: samples,
+    and a hybrid law's own), :meth:`begin` / :meth:`accepted` (its history) and :meth:`breaks`;
+    records come from :meth:`record`.
+    """
+
+    def __init__(self, law: ConsensusLaw, plant: Agents | None = None, communication: Communication | None = None,
+                 actuation: Actuation | None = None):
+        self.law = law
+        self.plant = law.agents if plant is None else plant
+        self.communication = communication if communication is not None and not communication.ideal else None
+        self.actuation = actuation or Actuation()
+        self.links: Links | None = None
+        self.history: History | None = None
+        self._step_start = 0.0
+        self._next_sample = 0
+        self._samples = np.empty(0)
+        self._fixed = False
+        self._links_only = self.plant is law.agents and self.actuation.saturation is None and not self.actuation.disturbances
+
+    # -- what the run needs to know ------------------------------------------------------------
+    @property
+    def features(self) -> tuple[str, ...]:
+        """What its traces add (lcons.trace.variables.TraceContent.loop)."""
+        act = self.actuation
+        return (("loop",) + (("saturation",) if act.saturation is not None else ())
+                + (("disturbance",) if act.disturbances else ()) + (("delay",) if self.delayed else ()))
+
+    def settings(self) -> list[tuple[str, str]]:
+        """``(what, in words)`` of each departure from the ideal loop (``lcons validate`` prints them)."""
+        rows = []
+        comm, act = self.communication, self.actuation
+        if comm is not None:
+            if comm.delayed:
+                taus = comm.delays
+                spread = f"{taus[0]:g} s on every link" if np.all(taus == taus[0]) else \
+                    f"{np.min(taus):g} to {np.max(taus):g} s per link"
+                what = "the relative states are" if comm.model == "relative" else "the neighbour's state is"
+                rows.append(("delay", f"{spread} ({comm.model}: {what} that old; constant history before t = 0)"))
+            if comm.sample_period is not None:
+                jitter = f", each instant late by up to {comm.jitter:g} s" if comm.jitter else ""
+                rows.append(("sampling", f"every {comm.sample_period:g} s{jitter}; neighbour information held between samples"))
+            if comm.noise is not None:
+                rows.append(("noise", f"Gaussian at each sample: relative element std {_std(comm.noise.element_std)}, "
+                                      f"neighbour velocity std {_std(comm.noise.velocity_std)} (SI, per component)"))
+        if act.saturation is not None:
+            sat = act.saturation
+            bounds = [f"{name} {bound:g} {unit}" for name, bound, unit in (("torque", sat.torque, "N m"), ("force", sat.force, "N"))
+                      if np.isfinite(bound)]
+            rows.append(("saturation", f"{', '.join(bounds)} ({'the norm of each block' if sat.mode == 'norm' else 'each component'})"))
+        for _, d in act.disturbances:
+            rows.append(("disturbance", type(d).__name__.replace("Disturbance", "").lower()))
+        if self.plant is not self.law.agents:
+            rows.append(("model", "the law believes controller.inertia; the bodies have agents.inertia"))
+        return rows
+
+    def assumption_broken(self) -> str:
+        """Which of the theorems' assumptions (exact instant information, unbounded inputs, a known
+        model, no disturbance) this loop drops, in words."""
+        return "the theorems assume exact, instant information, unbounded inputs and a known model; this loop has " + \
+            ", ".join(what for what, _ in self.settings())
+
+    def attributes(self) -> dict[str, object]:
+        """Trace attributes: the settings as numbers (the resolved scenario in ``config`` has them all)."""
+        out: dict[str, object] = {"loop": "; ".join(f"{k}: {v}" for k, v in self.settings())}
+        comm, sat = self.communication, self.actuation.saturation
+        if comm is not None:
+            out.update(delay_model=comm.model, delay_max_s=float(np.max(comm.delays, initial=0.0)),
+                       sample_period_s=float(comm.sample_period or 0.0), jitter_s=float(comm.jitter))
+        if sat is not None:
+            out.update(saturation_torque_N_m=float(sat.torque), saturation_force_N=float(sat.force), saturation_mode=sat.mode)
+        out["model_mismatch"] = int(self.plant is not self.law.agents)
+        return out
+
+    @property
+    def delayed(self) -> bool:
+        return self.communication is not None and self.communication.delayed
+
+    @property
+    def shortest_delay(self) -> float:
+        return float(np.min(self.communication.delays[self.communication.delays > 0])) if self.delayed else np.inf
+
+    def breaks(self, t0: float, t_final: float, order: int) -> Array:
+        """Times steps must land on: samples, deliveries, delay breaking points, disturbance jumps."""
+        parts = [self.actuation.jumps(t0, t_final)]
+        if self.communication is not None:
+            parts.append(self.communication.breaks(t0, t_final, order))
+        times = np.unique(np.concatenate(parts))
+        return times[(times > t0) & (times < t_final)]
+
+    def prepare(self, state: State, t0: float, t_final: float, weights=None) -> None:
+        """Set up the history (``weights``: the interpolant's, or None for fixed steps' Hermite) and samples."""
+        comm = self.communication
+        self._fixed = weights is None
+        if comm is None:
+            return
+        kernel = self.law.kernel
+        history = None
+        if comm.delayed and comm.sample_period is None:
+            ref = self.law.reference
+            history = History(self.law.group, history_start(state), t0, float(np.max(comm.delays)),
+                              hermite_weights if weights is None else weights,
+                              None if ref is None else ref.velocity.value)
+        self.history = history
+        self.links = Links(comm, self.law.group, kernel.receiver, kernel.sender, history)
+        if comm.sample_period is not None:
+            self._samples = comm.sample_times(t0, t_final)
+
+    # -- memory: samples and a hybrid law's links ----------------------------------------------
+    def _take_samples(self, t: float, state: State) -> bool:
+        taken = False
+        tol = 1e-9 * max(1.0, abs(t))
+        while self._next_sample < self._samples.size and self._samples[self._next_sample] <= t + tol:
+            g, v = self.law.nodes(t, state)
+            self.links.sample(t, g, v)
+            self._next_sample += 1
+            taken = True
+        return taken
+
+    def start(self, t: float, state: State) -> None:
+        self._step_start = t
+        if self.links is not None and self._samples.size:
+            self._take_samples(t, state)
+        with self._seen(t, state):
+            self.law.start(t, state)
+
+    def jump(self, t: float, state: State) -> bool:
+        sampled = self.links is not None and self._samples.size and self._take_samples(t, state)
+        self._step_start = t
+        with self._seen(t, state):
+            jumped = self.law.jump(t, state)
+        return bool(sampled) or jumped
+
+    # -- history -------------------------------------------------------------------------------
+    def begin(self, t: float) -> None:
+        self._step_start = t
+
+    def accepted(self, integ, rhs, step, driven_velocity) -> None:
+        """An adaptive step: its dense output's stages (DOP853's extra ones evaluated once) join the history."""
+        if self.history is None:
+            return
+        integ.dense(rhs, step, [], driven_velocity)
+        st = step.dense_stages or step.stages
+        r, h = st.k.count, step.h
+        Ud = h * st.kd.buf[:r] if st.kd else None
+        self.history.append(step.t, h, step.start, h * st.k.buf[:r], h * st.l.buf[:r], Ud)
+
+    def hermite(self, t: float, h: float, start: State, end: State, end_u: Array, first, last, driven_u=None,
+                driven_velocity=None) -> None:
+        """A fixed step's cubic Hermite in the chart at its start: ``end_u`` its increment, ``first``
+        and ``last`` the field at its ends (``driven_u``: the driven element's increment)."""
+        if self.history is None:
+            return
+        G = self.law.group
+        U = np.stack([h * first[0], end_u, h * G.dexpinv(end_u, last[0])])
+        V = np.stack([h * first[1], end.v - start.v, h * last[1]])
+        Ud = None
+        if driven_u is not None:
+            Ud = np.stack([h * driven_velocity(t), driven_u, h * G.dexpinv(driven_u, driven_velocity(t + h))])
+        self.history.append(t, h, start, U, V, Ud)
+
+    # -- the field -----------------------------------------------------------------------------
+    def _seen(self, t: float, state: State):
+        return _Seeing(self, t, state)
+
+    def commanded(self, t: float, state: State) -> Array:
+        """The input the law commands at ``t``, from what its links show it."""
+        law = self.law
+        with self._seen(t, state):
+            acc = law.acceleration(t, state)
+        return law.agents.torque(state.v, acc)
+
+    def _input(self, t: float, state: State) -> tuple[Array, Array, Array | None, Array | None]:
+        u_c = self.commanded(t, state)
+        u, saturated = self.actuation.applied(u_c)
+        d = self.actuation.disturbance(t, self._step_start, u.shape)
+        return u_c, u, saturated, d
+
+    def rhs(self, t: float, state: State) -> tuple[Array, Array]:
+        if self._links_only:  # the law's own acceleration, from what it sees: no torque round trip
+            with self._seen(t, state):
+                return state.v, self.law.acceleration(t, state)
+        _, u, _, d = self._input(t, state)
+        return state.v, self.plant.acceleration(state.v, u if d is None else u + d)
+
+    def record(self, t: float, state: State) -> tuple[Evaluation, dict[str, Array]]:
+        """The law's evaluation at the true state (energies, disagreement) and what the loop adds:
+        the applied input replaces the law's, with the commanded one, the disturbance and the
+        fraction of agents saturated beside it."""
+        self._step_start = t
+        ev = self.law.evaluate(t, state)
+        u_c, u, saturated, d = self._input(t, state)
+        extra = {"agents/u_commanded": u_c}
+        if saturated is not None:
+            extra["metrics/saturated"] = np.float64(np.mean(saturated))
+        if d is not None:
+            extra["agents/disturbance"] = d
+        acc = self.plant.acceleration(state.v, u if d is None else u + d)
+        return Evaluation(acceleration=acc, torque=u, lyapunov=ev.lyapunov, lyapunov_agent=ev.lyapunov_agent,
+                          disagreement=ev.disagreement, coupling_residual=ev.coupling_residual), extra
+
+
+def _std(std: Array) -> str:
+    return "[" + ", ".join(f"{x:.3g}" for x in std) + "]"
+
+
+class _Seeing:
+    """Sets the law's kernel to the links' ends for one evaluation (no-op without communication)."""
+
+    def __init__(self, loop: Loop, t: float, state: State):
+        self.loop, self.t, self.state = loop, t, state
+
+    def __enter__(self):
+        loop = self.loop
+        if loop.links is not None:
+            g, v = loop.law.nodes(self.t, self.state)
+            loop.law.kernel.links = loop.links.ends(self.t, loop._step_start, g, v)
+
+    def __exit__(self, *exc):
+        self.loop.law.kernel.links = None
