@@ -68,9 +68,10 @@ class Loop:
                                       f"neighbour velocity std {_std(comm.noise.velocity_std)} (SI, per component)"))
         if act.saturation is not None:
             sat = act.saturation
-            bounds = [f"{name} {bound:g} {unit}" for name, bound, unit in (("torque", sat.torque, "N m"), ("force", sat.force, "N"))
-                      if np.isfinite(bound)]
-            rows.append(("saturation", f"{', '.join(bounds)} ({'the norm of each block' if sat.mode == 'norm' else 'each component'})"))
+            limits = (("torque", sat.torque, "N m"), ("force", sat.force, "N"))
+            bounds = ", ".join(f"{name} {bound:g} {unit}" for name, bound, unit in limits if np.isfinite(bound))
+            how = "the norm of each block" if sat.mode == "norm" else "each component"
+            rows.append(("saturation", f"{bounds} ({how})"))
         for _, d in act.disturbances:
             rows.append(("disturbance", type(d).__name__.replace("Disturbance", "").lower()))
         if self.plant is not self.law.agents:

@@ -29,11 +29,11 @@ from ..sampling import random_states
 from ..schedule import GraphSchedule
 from ..simulate import Problem, resolve_backend
 from ..testing import GroupCheckError, check_law
+from .loop import build_loop
 from .schema import MassInertia, PythonGroup, Scenario, UserLawSpec, schema_has_path
 from .source import Source, apply_override, load_source
 from .user_code import UserCodeError
 from .user_groups import UserGroupError, load_user_group
-from .loop import build_loop
 from .user_laws import load_user_law
 
 

@@ -101,7 +101,8 @@ def _noise(s: Scenario, source: Source, G: MatrixLieGroup) -> Noise:
     spec = s.communication.noise
     angular = G.parts.angular_components(G.dim)
     element, velocity = np.zeros(G.dim), np.zeros(G.dim)
-    for key, mask, target, scale in (("attitude_deg", angular, element, math.pi / 180), ("rate_deg_s", angular, velocity, math.pi / 180),
+    deg = math.pi / 180
+    for key, mask, target, scale in (("attitude_deg", angular, element, deg), ("rate_deg_s", angular, velocity, deg),
                                      ("position_m", ~angular, element, 1.0), ("velocity_m_s", ~angular, velocity, 1.0)):
         value = getattr(spec, key)
         if value and not np.any(mask):
@@ -148,9 +149,9 @@ def _disturbances(s: Scenario, source: Source, G: MatrixLieGroup, n: int, t0: fl
             process = ConstantDisturbance(_block(source, loc + ("constant",), spec.constant, n, k, "constant"))
         elif kind == "sinusoid":
             sn = spec.sinusoid
-            process = SinusoidDisturbance(_block(source, loc + ("sinusoid", "amplitude"), sn.amplitude, n, k, "amplitude"),
-                                          _block(source, loc + ("sinusoid", "frequency_hz"), sn.frequency_hz, n, k, "frequency_hz"),
-                                          np.deg2rad(_block(source, loc + ("sinusoid", "phase_deg"), sn.phase_deg, n, k, "phase_deg")))
+            amplitude, frequency, phase = (_block(source, loc + ("sinusoid", key), getattr(sn, key), n, k, key)
+                                           for key in ("amplitude", "frequency_hz", "phase_deg"))
+            process = SinusoidDisturbance(amplitude, frequency, np.deg2rad(phase))
         else:
             rn = spec.random
             std = _block(source, loc + ("random", "std"), rn.std, 1, k, "std")[0]
