@@ -187,25 +187,29 @@ class Loop:
     def _seen(self, t: float, state: State):
         return _Seeing(self, t, state)
 
-    def commanded(self, t: float, state: State) -> Array:
-        """The input the law commands at ``t``, from what its links show it."""
-        law = self.law
+    def _input(self, t: float, state: State) -> tuple[Array, Array, Array, Array | None, Array | None]:
+        """``(law's acceleration, commanded, applied, saturated agents or None, disturbance or None)``."""
         with self._seen(t, state):
-            acc = law.acceleration(t, state)
-        return law.agents.torque(state.v, acc)
-
-    def _input(self, t: float, state: State) -> tuple[Array, Array, Array | None, Array | None]:
-        u_c = self.commanded(t, state)
+            acc = self.law.acceleration(t, state)
+        u_c = self.law.agents.torque(state.v, acc)
         u, saturated = self.actuation.applied(u_c)
-        d = self.actuation.disturbance(t, self._step_start, u.shape)
-        return u_c, u, saturated, d
+        return acc, u_c, u, saturated, self.actuation.disturbance(t, self._step_start, u.shape)
+
+    def _acceleration(self, state: State, acc: Array, u: Array, saturated: Array | None, d: Array | None) -> Array:
+        """The bodies' acceleration; where nothing stands between law and body (the agent unclipped, no
+        disturbance, the model known) the law's own, bit for bit, not its torque's round trip."""
+        if self.plant is self.law.agents and d is None:
+            if saturated is None or not np.any(saturated):
+                return acc
+            return np.where(saturated[..., None], self.plant.acceleration(state.v, u), acc)
+        return self.plant.acceleration(state.v, u if d is None else u + d)
 
     def rhs(self, t: float, state: State) -> tuple[Array, Array]:
-        if self._links_only:  # the law's own acceleration, from what it sees: no torque round trip
+        if self._links_only:  # the law's own acceleration, from what it sees
             with self._seen(t, state):
                 return state.v, self.law.acceleration(t, state)
-        _, u, _, d = self._input(t, state)
-        return state.v, self.plant.acceleration(state.v, u if d is None else u + d)
+        acc, _, u, saturated, d = self._input(t, state)
+        return state.v, self._acceleration(state, acc, u, saturated, d)
 
     def record(self, t: float, state: State) -> tuple[Evaluation, dict[str, Array]]:
         """The law's evaluation at the true state (energies, disagreement) and what the loop adds:
@@ -213,13 +217,13 @@ class Loop:
         fraction of agents saturated beside it."""
         self._step_start = t
         ev = self.law.evaluate(t, state)
-        u_c, u, saturated, d = self._input(t, state)
+        acc, u_c, u, saturated, d = self._input(t, state)
         extra = {"agents/u_commanded": u_c}
         if saturated is not None:
             extra["metrics/saturated"] = np.float64(np.mean(saturated))
         if d is not None:
             extra["agents/disturbance"] = d
-        acc = self.plant.acceleration(state.v, u if d is None else u + d)
+        acc = self._acceleration(state, acc, u, saturated, d)
         return Evaluation(acceleration=acc, torque=u, lyapunov=ev.lyapunov, lyapunov_agent=ev.lyapunov_agent,
                           disagreement=ev.disagreement, coupling_residual=ev.coupling_residual), extra
 

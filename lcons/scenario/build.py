@@ -708,8 +708,11 @@ def build(source: Source) -> BuiltScenario:
         raise source.error(("graph",), "; ".join(check.problems))
     c = s.controller
     # the inertia the law believes; the bodies keep agents.inertia (model mismatch, lcons.plant)
-    believed = agents if c.inertia is None else \
-        Agents.build(G, n, _inertia(s, source, G, n, c.inertia, ("controller", "inertia")), alpha)
+    believed = agents
+    if c.inertia is not None:
+        I_law = _inertia(s, source, G, n, c.inertia, ("controller", "inertia"))
+        if not np.array_equal(I_law, agents.inertia):  # the same inertia given twice is no mismatch
+            believed = Agents.build(G, n, I_law, alpha)
     Law, options = _law(s, source)
     try:
         reason = Law.refusal(G)

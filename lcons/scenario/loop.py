@@ -93,6 +93,8 @@ def _communication(s: Scenario, source: Source, G: MatrixLieGroup, graph: Commun
             raise source.error(("communication", "noise"),
                                "measurement noise is drawn at samples: give communication.sample_period_s")
         noise = _noise(s, source, G)
+        if not (np.any(noise.element_std) or np.any(noise.velocity_std)):
+            noise = None  # zero noise: the sampled run without it, bit for bit
     return Communication(model=model, delays=delays, sample_period=T, jitter=c.jitter_s,
                          jitter_seed=_seed(c.jitter_seed), noise=noise)
 

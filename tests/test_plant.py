@@ -1,0 +1,452 @@
+"""Real communication and actuation (lcons.plant): the theory that exists, as tests.
+
+Delays: the exact delay margin of x'' = -Kp L x(t - tau) - KD x' on R^1, and an independent
+method-of-steps solution (scipy, chunk by chunk) of the relative, received and per-link models.
+Sampled data: first order in the period; with noise, the stationary covariance of the exact ZOH
+discretisation. Saturation bounds, model mismatch and disturbances against closed forms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+from lcons import graphs
+from lcons.groups import SO3, Rn
+from lcons.mechanics import Agents
+from lcons.objectives import Gains, PositionConsensus
+from lcons.plant import Actuation, Communication, Loop, Noise, RandomDisturbance, Saturation
+from lcons.plant.history import hermite_weights
+from lcons.scenario import load_scenario
+from lcons.simulate import Problem, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _law(graph, G=None, Kp=1.0, KD=2.0, inertia=None):
+    G = Rn(1) if G is None else G
+    n = graph.n_agents
+    agents = Agents.build(G, n, np.ones((n, G.dim)) if inertia is None else inertia)
+    return PositionConsensus(agents, graph, PositionConsensus.potential(G), Gains.build(G.dim, Kp, KD))
+
+
+def _laplacian(graph) -> np.ndarray:
+    A = np.zeros((graph.n_agents, graph.n_agents))
+    A[graph.receiver, graph.sender] = 1.0
+    return np.diag(A.sum(1)) - A
+
+
+def delay_margin(graph, Kp: float, KD: float) -> float:
+    """The smallest ``tau* = phi / w`` over the nonzero Laplacian eigenvalues (the issue's formula):
+    ``s = i w`` solves ``s^2 + KD s + Kp lambda e^{-s tau} = 0`` there."""
+    lam = np.linalg.eigvalsh(_laplacian(graph))
+    lam = lam[lam > 1e-9]
+    w = np.sqrt((-KD**2 + np.sqrt(KD**4 + 4 * Kp**2 * lam**2)) / 2)
+    return float(np.min(np.arctan2(KD * w, w**2) / w))
+
+
+X0 = np.array([1.0, -0.5, 0.3, -0.8, 0.6])
+
+
+def _run(law, loop, x0, t_final, **integ):
+    G = law.group
+    n = law.agents.n
+    settings = dict(method="dop853", rtol=1e-9, output_dt=0.5) if not integ else integ
+    return simulate(Problem(law, G.exp(x0[:n, None] * np.ones(G.dim)), np.zeros((n, G.dim)), t_final=t_final,
+                            loop=loop, backend="numpy", **settings))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("graph", [graphs.path(4), graphs.star(5)], ids=["path4", "star5"])
+def test_the_delay_margin_is_exact_on_r1(graph):
+    """At 0.9 of the margin the disagreement dies out; at 1.1 it grows: the rightmost mode crosses the
+    imaginary axis at tau* (path of 4: 0.687 s, star of 5: 0.392 s at Kp = 1, KD = 2)."""
+    Kp, KD = 1.0, 2.0
+    tau = delay_margin(graph, Kp, KD)
+    law = _law(graph, Kp=Kp, KD=KD)
+    finals = {}
+    for factor in (0.9, 1.1):
+        loop = Loop(law, communication=Communication(delays=np.full(graph.n_edges, factor * tau)))
+        out = _run(law, loop, X0, 100 * tau)
+        d, t = out["metrics/disagreement"], out["time"]
+        early, late = d[t <= 10 * tau].max(), d[t >= 85 * tau].max()
+        finals[factor] = late / early
+    assert finals[0.9] < 0.1, finals  # measured 0.02 (path), 0.03 (star)
+    assert finals[1.1] > 5.0, finals  # measured 13.5 (path), 15 (star)
+
+
+def test_the_delay_margin_formula_matches_the_characteristic_equation():
+    """At tau*, ``s = i w`` is a root of ``s^2 + KD s + Kp lambda e^{-s tau}`` for the critical eigenvalue."""
+    graph, Kp, KD = graphs.path(4), 1.3, 0.7
+    tau = delay_margin(graph, Kp, KD)
+    lam = np.linalg.eigvalsh(_laplacian(graph))
+    lam = lam[lam > 1e-9]
+    residuals = []
+    for lm in lam:
+        w = np.sqrt((-KD**2 + np.sqrt(KD**4 + 4 * Kp**2 * lm**2)) / 2)
+        s = 1j * w
+        residuals.append(abs(s**2 + KD * s + Kp * lm * np.exp(-s * np.arctan2(KD * w, w**2) / w)))
+    assert max(residuals) < 1e-12
+    assert tau == pytest.approx(min(np.arctan2(KD * w, w**2) / w for w in
+                                    np.sqrt((-KD**2 + np.sqrt(KD**4 + 4 * Kp**2 * lam**2)) / 2)), rel=1e-15)
+
+
+def _reference_dde(graph, Kp, KD, tau, model, x0, t_final):
+    """An independent solution of the delayed R^1 consensus by the method of steps with scipy: each
+    chunk of the shortest delay integrated by DOP853 at rtol 1e-12 from the earlier chunks' dense
+    output (constant history before 0), edge by edge."""
+    n = graph.n_agents
+    r, s = graph.receiver, graph.sender
+    tau = np.broadcast_to(tau, r.shape)
+    chunks = []
+
+    def past(t):
+        if t <= 0:
+            return np.concatenate([x0, np.zeros(n)])
+        for sol in chunks:
+            if sol.t_min <= t <= sol.t_max * (1 + 1e-14):  # (t + step) - tau may pass a chunk's end by an ulp
+                return sol(t)
+        raise AssertionError(t)
+
+    def f(t, y):
+        x, v = y[:n], y[n:]
+        grad = np.zeros(n)
+        for e in range(r.size):
+            then = past(t - tau[e])[:n]
+            x_r = then[r[e]] if model == "relative" else x[r[e]]
+            grad[r[e]] += x_r - then[s[e]]
+        return np.concatenate([v, -Kp * grad - KD * v])
+
+    step, t, y = float(np.min(tau)), 0.0, np.concatenate([x0, np.zeros(n)])
+    while t < t_final - 1e-12:
+        end = min(t + step, t_final)
+        sol = scipy.integrate.solve_ivp(f, (t, end), y, method="DOP853", rtol=1e-12, atol=1e-14, dense_output=True)
+        chunks.append(sol.sol)
+        t, y = end, sol.y[:, -1]
+    return past
+
+
+@pytest.mark.parametrize("model", ["relative", "received"])
+def test_delayed_runs_match_an_independent_method_of_steps(model):
+    """Relative and received models, one delay per link (uniform over [0.2, 0.5] s), adaptive and fixed
+    steps, against scipy chunk by chunk: 1e-8 (adaptive, rtol 1e-10), 1e-6 (RK4, dt = 0.01)."""
+    graph, Kp, KD = graphs.cycle(4), 1.0, 1.5
+    tau = np.random.default_rng(5).uniform(0.2, 0.5, graph.n_edges)
+    x0 = X0[:4]
+    T = 4.0
+    ref = _reference_dde(graph, Kp, KD, tau, model, x0, T)
+    law = _law(graph, Kp=Kp, KD=KD)
+    for settings, tol in ((dict(method="dop853", rtol=1e-10, atol=1e-12, output_dt=0.25), 1e-8),
+                          (dict(method="rk4", dt=0.01, record_every=25), 1e-6)):
+        loop = Loop(law, communication=Communication(model=model, delays=tau))
+        out = _run(law, loop, x0, T, **settings)
+        for k, t in enumerate(out["time"]):
+            want = ref(t)
+            assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - want[:4])) < tol, (settings["method"], t)
+            assert np.max(np.abs(out["agents/v"][k][:, 0] - want[4:])) < tol, (settings["method"], t)
+
+
+def test_fixed_steps_keep_their_order_across_the_delays_breaking_points():
+    """RK4 with the Hermite history, a delay (0.37 s) no multiple of dt: errors fall 16x per halving
+    (slope 4 from three dt), because steps are cut at t0 + j tau where the solution loses smoothness."""
+    graph, Kp, KD = graphs.path(3), 2.0, 1.0
+    x0 = X0[:3]
+    law = _law(graph, Kp=Kp, KD=KD)
+    comm = Communication(delays=np.full(graph.n_edges, 0.37))
+    T = 2.0
+    exact = _run(law, Loop(law, communication=comm), x0, T, method="dop853", rtol=1e-12, atol=1e-14, output_dt=1.0)
+    errors = []
+    dts = (0.04, 0.02, 0.01)
+    for dt in dts:
+        out = _run(law, Loop(law, communication=comm), x0, T, method="rk4", dt=dt, record_every=int(round(1.0 / dt)))
+        errors.append(np.max(np.abs(out["agents/v"][-1] - exact["agents/v"][-1])))
+    slope = np.polyfit(np.log(dts), np.log(errors), 1)[0]
+    assert 3.6 < slope < 4.6, (errors, slope)
+
+
+def test_a_delayed_run_on_so3_stays_on_the_group():
+    """Objective I on SO(3), 0.3 s delays, RK4: every record's ||R^T R - I|| at round-off (1e-14)."""
+    G = SO3
+    graph = graphs.path(4)
+    law = _law(graph, G=G, inertia=np.array([1.0, 2.0, 3.0]) * np.ones((4, 3)))
+    rng = np.random.default_rng(2)
+    g0 = G.exp(0.5 * rng.normal(size=(4, 3)))
+    loop = Loop(law, communication=Communication(delays=np.full(graph.n_edges, 0.3)))
+    out = simulate(Problem(law, g0, rng.normal(size=(4, 3)) * 0.3, method="rk4", dt=0.01, t_final=15.0, loop=loop,
+                           backend="numpy"))
+    assert out.status == "completed"
+    assert np.max(out["metrics/constraint"]) < 1e-13
+    assert out["metrics/disagreement"][-1] < 0.1 * out["metrics/disagreement"][0]
+
+
+def test_sampled_data_converges_to_the_continuous_run_at_first_order():
+    """ZOH of the neighbour information with periods h = 40, 20, 10 ms: the error against the continuous
+    run halves with h (slope 1.0 from three h, measured 0.99)."""
+    graph = graphs.path(4)
+    law = _law(graph, Kp=1.0, KD=2.0)
+    T, settings = 3.0, dict(method="dop853", rtol=1e-11, atol=1e-13, output_dt=1.0)
+    exact = _run(law, None, X0, T, **settings)
+    errors, periods = [], (0.04, 0.02, 0.01)
+    for h in periods:
+        out = _run(law, Loop(law, communication=Communication(sample_period=h)), X0, T, **settings)
+        errors.append(np.max(np.abs(out["agents/g"][-1] - exact["agents/g"][-1])))
+    slope = np.polyfit(np.log(periods), np.log(errors), 1)[0]
+    assert 0.9 < slope < 1.1, (errors, slope)
+
+
+@pytest.mark.slow
+def test_sampled_noise_has_the_covariance_of_the_exact_zoh_discretisation():
+    """R^1, objective I, 4 agents on a path, noise sigma on each link's measured relative position
+    held over h: at the samples z_{k+1} = F z_k - Kp Gamma S xi_k exactly (Phi = e^{A h}, Gamma its
+    integral), so the stationary covariance of the disagreement (coordinates U^T x, U^T v with U an
+    orthonormal basis of 1-perp) solves the discrete Lyapunov equation. Monte Carlo: 2000 independent
+    members (disjoint copies, each link its own noise) at t = 25 s (RK4 at the sample period: its error
+    on the continuous part, ~1e-6 relative, is far below the statistical bound). The estimate of E|U^T x|^2 has
+    standard deviation sqrt(2 tr(Sigma_xx^2) / N) for Gaussian states: the test allows 4 of them."""
+    graph, Kp, KD, h, sigma = graphs.path(4), 1.0, 2.0, 0.1, 0.05
+    n, N = graph.n_agents, 2000
+    # the exact discretisation
+    L = _laplacian(graph)
+    S = np.zeros((n, graph.n_edges))
+    S[graph.receiver, np.arange(graph.n_edges)] = 1.0  # sum of each receiver's links
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [np.zeros((n, n)), -KD * np.eye(n)]])
+    B = np.vstack([np.zeros((n, n)), np.eye(n)])
+    big = scipy.linalg.expm(np.block([[A, B], [np.zeros((n, 3 * n))]]) * h)
+    Phi, Gamma = big[: 2 * n, : 2 * n], big[: 2 * n, 2 * n:]
+    F = Phi - Kp * Gamma @ L @ np.hstack([np.eye(n), np.zeros((n, n))])
+    U = scipy.linalg.null_space(np.ones((1, n)))
+    P = scipy.linalg.block_diag(U.T, U.T)
+    Fy = P @ F @ P.T
+    Qy = P @ (Kp**2 * sigma**2 * Gamma @ S @ S.T @ Gamma.T) @ P.T
+    Sigma = scipy.linalg.solve_discrete_lyapunov(Fy, Qy)
+    Sxx = Sigma[: n - 1, : n - 1]
+    truth = np.trace(Sxx)
+    # Monte Carlo: N copies in one problem, from consensus at rest
+    law = _law(graph, Kp=Kp, KD=KD).copies(N)
+    noise = Noise(element_std=np.array([sigma]), velocity_std=np.zeros(1), seed=11)
+    loop = Loop(law, communication=Communication(sample_period=h, noise=noise))
+    # from rest at consensus the covariance settles as e^{-0.71 t} (twice the slowest mode's rate): by 25 s, 2e-8
+    out = simulate(Problem(law, Rn(1).exp(np.zeros((N * n, 1))), np.zeros((N * n, 1)), method="rk4", dt=h,
+                           t_final=25.0, output_dt=12.5, loop=loop, backend="numpy"))
+    x = out["agents/g"][-1][:, 0, -1].reshape(N, n)
+    estimate = np.mean(np.sum((x - x.mean(axis=1, keepdims=True)) ** 2, axis=1))
+    sd = np.sqrt(2 * np.trace(Sxx @ Sxx) / N)
+    assert abs(estimate - truth) < 4 * sd, (estimate, truth, sd)
+    assert sd / truth < 0.05  # the bound is tight: 4 sd is under 20 % of the value
+
+
+def test_noise_is_reproducible_from_its_seed_and_differs_between_seeds():
+    graph = graphs.path(4)
+    law = _law(graph)
+
+    def run(seed):
+        noise = Noise(element_std=np.array([0.01]), velocity_std=np.array([0.02]), seed=seed)
+        loop = Loop(law, communication=Communication(sample_period=0.05, noise=noise, jitter=0.01, jitter_seed=seed))
+        return _run(law, loop, X0, 2.0, method="rk4", dt=0.01)
+
+    a, b, c = run(3), run(3), run(4)
+    assert np.array_equal(a["agents/g"], b["agents/g"])
+    assert not np.array_equal(a["agents/g"], c["agents/g"])
+
+
+def test_saturation_bounds_the_applied_input_at_every_record():
+    """SO(3), objective I from 60-120 deg apart with Kp = 4: the commanded torque reaches ~5 N m, the
+    applied one never exceeds 0.5 N m (norm) or 0.3 N m per axis; saturated agents are counted."""
+    G = SO3
+    graph = graphs.path(3)
+    law = _law(graph, G=G, Kp=4.0, KD=2.0, inertia=np.ones(3))
+    g0 = G.exp(np.array([[0.0, 0.0, 0.0], [1.2, 0.0, 0.0], [0.0, 2.0, 0.5]]))
+    for mode, bound in (("norm", 0.5), ("axis", 0.3)):
+        sat = Saturation(G.parts.angular_components(3), torque=bound, mode=mode)
+        loop = Loop(law, actuation=Actuation(sat))
+        out = simulate(Problem(law, g0, np.zeros((3, 3)), method="rk4", dt=0.01, t_final=30.0, record_every=5,
+                               loop=loop, backend="numpy"))
+        u, u_c = out["agents/u"], out["agents/u_commanded"]
+        size = np.linalg.norm(u, axis=-1) if mode == "norm" else np.max(np.abs(u), axis=-1)
+        size_c = np.linalg.norm(u_c, axis=-1) if mode == "norm" else np.max(np.abs(u_c), axis=-1)
+        assert np.max(size) <= bound
+        assert np.max(size_c) > 4 * bound
+        assert np.array_equal(out["metrics/saturated"], np.mean(size_c > bound, axis=-1))
+        assert out["metrics/saturated"][0] > 0 and out["metrics/saturated"][-1] == 0
+        assert out["metrics/disagreement"][-1] < 1e-3  # bounded torque still meets, later
+
+
+def test_model_mismatch_is_the_plants_linear_system_on_r1():
+    """On R^1 the paper's objective I commands u = -Kp L x - KD v whatever inertia it believes; the bodies
+    of mass m obey m x'' = u: the run is expm of that system to 1e-10 (masses 1, 2, 0.5, 1.5; the law
+    believes 1)."""
+    graph, Kp, KD = graphs.cycle(4), 1.2, 0.7
+    m = np.array([1.0, 2.0, 0.5, 1.5])
+    law = _law(graph, Kp=Kp, KD=KD)
+    plant = Agents.build(Rn(1), 4, m[:, None])
+    x0 = X0[:4]
+    out = _run(law, Loop(law, plant=plant), x0, 5.0, method="dop853", rtol=1e-12, atol=1e-14, output_dt=1.0)
+    M = np.diag(1 / m)
+    A = np.block([[np.zeros((4, 4)), np.eye(4)], [-Kp * M @ _laplacian(graph), -KD * M]])
+    for k, t in enumerate(out["time"]):
+        y = scipy.linalg.expm(A * t) @ np.concatenate([x0, np.zeros(4)])
+        assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - y[:4])) < 1e-10
+    # and the law's believed inertia matters where the law uses it: the objective I law's torque is the same
+    assert np.allclose(out["agents/u"], out["agents/u_commanded"], rtol=0, atol=0)
+
+
+def test_a_constant_and_a_sinusoidal_disturbance_add_to_the_linear_system():
+    """x'' = -Kp L x - KD v + d(t) on R^1 with d = c + a sin(2 pi f t): against scipy to 1e-9."""
+    from lcons.plant import ConstantDisturbance, SinusoidDisturbance
+
+    graph, Kp, KD = graphs.path(3), 1.0, 1.0
+    law = _law(graph, Kp=Kp, KD=KD)
+    c = np.array([[0.1], [-0.2], [0.05]])
+    a, f = np.array([[0.3], [0.0], [0.1]]), np.full((3, 1), 0.4)
+    mask = np.ones(1, dtype=bool)
+    act = Actuation(None, ((mask, ConstantDisturbance(c)), (mask, SinusoidDisturbance(a, f, np.zeros((3, 1))))))
+    x0 = X0[:3]
+    out = _run(law, Loop(law, actuation=act), x0, 6.0, method="dop853", rtol=1e-12, atol=1e-14, output_dt=1.0)
+    L = _laplacian(graph)
+
+    def rhs(t, y):
+        d = c[:, 0] + a[:, 0] * np.sin(2 * np.pi * f[:, 0] * t)
+        return np.concatenate([y[3:], -Kp * L @ y[:3] - KD * y[3:] + d])
+
+    ref = scipy.integrate.solve_ivp(rhs, (0, 6), np.concatenate([x0, np.zeros(3)]), method="DOP853", rtol=1e-13,
+                                    atol=1e-14, t_eval=out["time"])
+    assert np.max(np.abs(out["agents/g"][:, :, 0, -1] - ref.y[:3].T)) < 1e-9
+    assert np.allclose(out["agents/disturbance"][:, :, 0], c[:, 0] + a[:, 0] * np.sin(2 * np.pi * f[:, 0] * out["time"][:, None]))
+
+
+def test_the_random_disturbance_is_the_exact_ou_discretisation():
+    """Stationary standard deviation ``std`` and lag-one correlation ``e^{-hold/c}`` over 2000 agents x 500
+    jumps (1e6 values: both estimates within 4 standard errors, ~0.003)."""
+    d = RandomDisturbance(np.array([0.5]), correlation_s=0.2, hold_s=0.05, seed=[1, 2], n=2000, t0=0.0, t_final=25.0)
+    x = np.stack([d.value(t, t) for t in 0.05 * np.arange(500) + 0.01])[..., 0]  # (500, 2000)
+    assert np.std(x) == pytest.approx(0.5, abs=4 * 0.5 / np.sqrt(2 * x.size / 10))
+    rho = np.mean(x[1:] * x[:-1]) / np.mean(x * x)
+    assert rho == pytest.approx(np.exp(-0.25), abs=0.01)
+    assert np.array_equal(d.jumps(0.0, 25.0)[:2], [0.05, 0.1])
+
+
+def test_hermite_weights_interpolate_the_ends():
+    w = hermite_weights(np.array([0.0, 1.0]))
+    assert np.array_equal(w, [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    # derivative at the ends: H10'(0) = 1, H11'(1) = 1
+    e = 1e-6
+    d0 = (hermite_weights(np.array([e])) - hermite_weights(np.array([0.0]))) / e
+    d1 = (hermite_weights(np.array([1.0])) - hermite_weights(np.array([1 - e]))) / e
+    assert np.allclose(d0, [1, 0, 0], atol=1e-5) and np.allclose(d1, [0, 0, 1], atol=1e-5)
+
+
+# -- scenarios -------------------------------------------------------------------------------------
+
+BASE = """
+name: plant
+group: SO3
+objective: 1
+agents:
+  inertia: [1.0, 2.0, 3.0]
+  initial:
+    - {euler_deg: [30, 0, 0]}
+    - {euler_deg: [0, 40, 0]}
+    - {euler_deg: [0, 0, 50]}
+graph: {kind: path}
+controller: {Kp: 1.0, KD: 2.0}
+integrator: {dt: 0.01, t_final: 3.0}
+"""
+
+
+def _scenario(tmp_path, extra: str = "", name="s.yaml") -> Path:
+    """BASE with ``extra``'s sections added (a section BASE has is replaced)."""
+    extra = textwrap.dedent(extra)
+    heads = {line.split(":")[0] for line in extra.splitlines() if line and not line[0].isspace()}
+    kept = [line for line in BASE.splitlines() if line.split(":")[0] not in heads or line.startswith(" ")]
+    path = tmp_path / name
+    path.write_text("\n".join(kept) + "\n" + extra)
+    return path
+
+
+@pytest.mark.parametrize("extra", [
+    "communication: {delay: {seconds: 0}}\n",
+    "actuation: {saturation: {torque: 1.0e+9}}\n",
+    "controller: {Kp: 1.0, KD: 2.0, inertia: [1.0, 2.0, 3.0]}\n",
+])
+def test_zero_delay_unbounded_saturation_and_equal_inertia_are_todays_run_bit_for_bit(tmp_path, extra):
+    base = load_scenario(_scenario(tmp_path))
+    other = load_scenario(_scenario(tmp_path, extra, "t.yaml"))
+    a, b = simulate(base.problem), simulate(dataclasses.replace(other.problem, backend=base.problem.backend))
+    for key in ("agents/g", "agents/v", "agents/u", "metrics/lyapunov", "metrics/disagreement"):
+        assert np.array_equal(a[key], b[key]), key
+
+
+def test_zero_noise_is_the_sampled_run_without_noise_bit_for_bit(tmp_path):
+    sampled = "communication: {sample_period_s: 0.05}\n"
+    quiet = "communication: {sample_period_s: 0.05, noise: {attitude_deg: 0, seed: 3}}\n"
+    a = simulate(load_scenario(_scenario(tmp_path, sampled)).problem)
+    b = simulate(load_scenario(_scenario(tmp_path, quiet, "t.yaml")).problem)
+    assert np.array_equal(a["agents/g"], b["agents/g"])
+
+
+def test_a_scenario_with_every_model_runs_and_records_them(tmp_path):
+    extra = """
+    communication:
+      delay: {seconds: {uniform: [0.05, 0.2], seed: 4}, model: received}
+      sample_period_s: 0.02
+      jitter_s: 0.005
+      noise: {attitude_deg: 0.2, rate_deg_s: 0.5, seed: 9}
+    actuation: {saturation: {torque: 0.3, mode: axis}}
+    disturbance: {torque: {random: {std: 0.01, correlation_s: 0.5, seed: 2}}}
+    """
+    built = load_scenario(_scenario(tmp_path, extra.replace("controller", "controller")))
+    out = simulate(built.problem)
+    assert out.status == "completed"
+    assert out.attrs["theorem"] == "none" and out.attrs["delay_model"] == "received"
+    for key in ("agents/u_commanded", "agents/disturbance", "metrics/saturated", "graph/delay"):
+        assert key in out.datasets
+    assert "metrics/lyapunov_rate" not in out.datasets  # an identity of the ideal loop only
+    assert np.max(np.abs(out["agents/u"])) <= 0.3
+    delays = out["graph/delay"]
+    edges = out["graph/edges"]
+    for (i, j), tau in zip(edges, delays):  # an undirected link: one delay both ways
+        assert tau == delays[(edges[:, 0] == j) & (edges[:, 1] == i)][0]
+    assert any("no theorem covers this loop" in w for w in built.warnings)
+
+
+@pytest.mark.parametrize("extra, key, words", [
+    ("communication: {delay: {seconds: -0.1}}\n", "communication.delay.seconds", "greater than or equal to 0"),
+    ("communication: {delay: {seconds: .nan}}\n", "communication.delay.seconds", ""),
+    ("communication: {delay: {seconds: 0.005}}\n", "communication.delay.seconds", "below integrator.dt"),
+    ("communication: {sample_period_s: 0.001}\n", "communication.sample_period_s", "below integrator.dt"),
+    ("communication: {sample_period_s: -1.0}\n", "communication.sample_period_s", "greater than 0"),
+    ("communication: {noise: {attitude_deg: 1.0, seed: 1}}\n", "communication.noise", "give communication.sample_period_s"),
+    ("communication: {sample_period_s: 0.05, noise: {position_m: 1.0, seed: 1}}\n", "communication.noise.position_m",
+     "no translation"),
+    ("communication: {sample_period_s: 0.05, jitter_s: 0.05}\n", "communication.jitter_s", "below the sample period"),
+    ("communication: {delay: {seconds: {uniform: [0.3, 0.1], seed: 1}}}\n", "communication.delay.seconds.uniform", "lo <= hi"),
+    ("communication: {delay: {seconds: {links: [[1, 3, 0.1]]}}}\n", "communication.delay.seconds.links[0]", "not a link"),
+    ("actuation: {saturation: {force: 1.0}}\n", "actuation.saturation.force", "torques only"),
+    ("actuation: {saturation: {torque: 0}}\n", "actuation.saturation.torque", "greater than 0"),
+    ("actuation: {saturation: {mode: norm}}\n", "actuation.saturation", "give a torque bound"),
+    ("disturbance: {torque: {constant: [1, 2]}}\n", "disturbance.torque.constant", "needs one number, 3"),
+    ("disturbance: {force: {constant: 1.0}}\n", "disturbance.force", "no linear input"),
+    ("disturbance: {torque: {constant: 1.0, random: {std: 1, correlation_s: 1, seed: 1}}}\n", "disturbance.torque",
+     "give one of"),
+    ("controller: {Kp: 1.0, KD: 2.0, inertia: [1.0, -2.0, 3.0]}\n", "controller.inertia", "not positive definite"),
+    ("integrator: {dt: 0.01, t_final: 3.0, backend: compiled}\nactuation: {saturation: {torque: 1.0}}\n",
+     "integrator.backend", "run on numpy"),
+])
+def test_bad_settings_are_one_line_with_the_key(tmp_path, extra, key, words):
+    from lcons.scenario.source import ScenarioError
+
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(_scenario(tmp_path, extra, "bad.yaml"))
+    message = str(err.value)
+    assert f": {key}: " in message and words in message and "\n" not in message, message
+
+
+def test_a_delay_longer_than_the_run_is_a_warning(tmp_path):
+    built = load_scenario(_scenario(tmp_path, "communication: {delay: {seconds: 5.0}}\n"))
+    assert any("not shorter than the run" in w for w in built.warnings)
