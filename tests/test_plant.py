@@ -97,10 +97,11 @@ def test_the_delay_margin_formula_matches_the_characteristic_equation():
                                     np.sqrt((-KD**2 + np.sqrt(KD**4 + 4 * Kp**2 * lam**2)) / 2)), rel=1e-15)
 
 
-def _reference_dde(graph, Kp, KD, tau, model, x0, t_final):
+def _reference_dde(graph, Kp, KD, tau, model, x0, t_final, relative_damping=False):
     """An independent solution of the delayed R^1 consensus by the method of steps with scipy: each
     chunk of the shortest delay integrated by DOP853 at rtol 1e-12 from the earlier chunks' dense
-    output (constant history before 0), edge by edge."""
+    output (constant history before 0), edge by edge. ``relative_damping``: ``-KD sum_j (v_i - v_j)``
+    over the delayed link (the chordal objective II law), else ``-KD v_i``."""
     n = graph.n_agents
     r, s = graph.receiver, graph.sender
     tau = np.broadcast_to(tau, r.shape)
@@ -116,12 +117,13 @@ def _reference_dde(graph, Kp, KD, tau, model, x0, t_final):
 
     def f(t, y):
         x, v = y[:n], y[n:]
-        grad = np.zeros(n)
+        grad, w = np.zeros(n), np.zeros(n)
         for e in range(r.size):
-            then = past(t - tau[e])[:n]
-            x_r = then[r[e]] if model == "relative" else x[r[e]]
-            grad[r[e]] += x_r - then[s[e]]
-        return np.concatenate([v, -Kp * grad - KD * v])
+            then = past(t - tau[e])
+            own = then if model == "relative" else y
+            grad[r[e]] += own[r[e]] - then[s[e]]
+            w[r[e]] += own[n + r[e]] - then[n + s[e]]
+        return np.concatenate([v, -Kp * grad - KD * (w if relative_damping else v)])
 
     step, t, y = float(np.min(tau)), 0.0, np.concatenate([x0, np.zeros(n)])
     while t < t_final - 1e-12:
@@ -150,6 +152,25 @@ def test_delayed_runs_match_an_independent_method_of_steps(model):
             want = ref(t)
             assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - want[:4])) < tol, (settings["method"], t)
             assert np.max(np.abs(out["agents/v"][k][:, 0] - want[4:])) < tol, (settings["method"], t)
+
+
+@pytest.mark.parametrize("model", ["relative", "received"])
+def test_delayed_velocities_match_the_method_of_steps(model):
+    """The chordal objective II law (u = -Kp sum grad - KD sum w_ij, on R^1 linear) uses the neighbours'
+    delayed velocities: the history's velocity interpolant, checked as the positions are."""
+    from lcons.objectives import law_class
+
+    graph, Kp, KD = graphs.path(4), 1.0, 1.0
+    tau = np.full(graph.n_edges, 0.3)
+    Law = law_class("chordal", 2)
+    law = Law(Agents.build(Rn(1), 4, np.ones((4, 1))), graph, Law.potential(Rn(1)), Gains.build(1, Kp, KD))
+    x0 = X0[:4]
+    ref = _reference_dde(graph, Kp, KD, tau, model, x0, 3.0, relative_damping=True)
+    for settings, tol in ((dict(method="dop853", rtol=1e-10, atol=1e-12, output_dt=0.5), 1e-8),
+                          (dict(method="rk4", dt=0.01, record_every=50), 1e-6)):
+        out = _run(law, Loop(law, communication=Communication(model=model, delays=tau)), x0, 3.0, **settings)
+        for k, t in enumerate(out["time"]):
+            assert np.max(np.abs(out["agents/v"][k][:, 0] - ref(t)[4:])) < tol, (settings["method"], t)
 
 
 def test_fixed_steps_keep_their_order_across_the_delays_breaking_points():
@@ -183,6 +204,51 @@ def test_a_delayed_run_on_so3_stays_on_the_group():
     assert out.status == "completed"
     assert np.max(out["metrics/constraint"]) < 1e-13
     assert out["metrics/disagreement"][-1] < 0.1 * out["metrics/disagreement"][0]
+
+
+def _zoh_reference(graph, Kp, KD, h, tau, x0, times):
+    """Exactly, by matrix exponentials between events: x'' = -Kp L x(t_k) - KD x' on
+    [t_k + tau, t_{k+1} + tau), the sample of t_k delivered tau later (before the first delivery,
+    the initial state's, as a constant history)."""
+    n = graph.n_agents
+    L = _laplacian(graph)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [np.zeros((n, n)), -KD * np.eye(n)]])
+    B = np.vstack([np.zeros((n, n)), np.eye(n)])
+    big = np.block([[A, B], [np.zeros((n, 3 * n))]])
+    T = float(np.max(times))
+    samples = h * np.arange(int(T / h) + 2)
+    events = np.unique(np.concatenate([samples, samples + tau, times]))
+    events = events[events <= T]
+    z = np.concatenate([x0, np.zeros(n)])
+    taken, held, out = {0: x0.copy()}, x0.copy(), {}
+    for a, b in zip(events[:-1], events[1:]):
+        if np.any(np.isclose(a, samples)):
+            taken[int(round(a / h))] = z[:n].copy()
+        delivered = [k for k in taken if k * h + tau <= a + 1e-12]
+        held = taken[max(delivered)] if delivered else x0
+        if np.any(np.isclose(a, times)):
+            out[round(a, 9)] = z.copy()
+        M = scipy.linalg.expm(big * (b - a))
+        z = M[: 2 * n, : 2 * n] @ z + M[: 2 * n, 2 * n:] @ (-Kp * L @ held)
+    out[round(events[-1], 9)] = z.copy()
+    return out
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.03, 0.05])
+def test_sampled_and_delayed_data_is_the_exact_zoh_solution(tau):
+    """Samples every 50 ms delivered tau later and held: the run is the piecewise exact solution
+    (matrix exponentials between samples and deliveries) to 1e-9, for no delay, a delay that is
+    no multiple of the period and one that is (a delivery at a sample instant)."""
+    graph, Kp, KD, h = graphs.path(4), 1.0, 2.0, 0.05
+    law = _law(graph, Kp=Kp, KD=KD)
+    comm = Communication(sample_period=h, delays=np.full(graph.n_edges, tau))
+    out = _run(law, Loop(law, communication=comm), X0[:4], 2.0, method="dop853", rtol=1e-12, atol=1e-14,
+               output_dt=0.25)
+    ref = _zoh_reference(graph, Kp, KD, h, tau, X0[:4], out["time"])
+    for k, t in enumerate(out["time"]):
+        z = ref[round(float(t), 9)]
+        assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - z[:4])) < 1e-9, t
+        assert np.max(np.abs(out["agents/v"][k][:, 0] - z[4:])) < 1e-9, t
 
 
 def test_sampled_data_converges_to_the_continuous_run_at_first_order():
