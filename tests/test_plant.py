@@ -173,6 +173,20 @@ def test_delayed_velocities_match_the_method_of_steps(model):
             assert np.max(np.abs(out["agents/v"][k][:, 0] - ref(t)[4:])) < tol, (settings["method"], t)
 
 
+def test_adaptive_steps_never_outrun_a_short_delay():
+    """A 50 ms delay on a slow, smooth run where rtol 1e-6 would take steps of seconds: steps stay within
+    the delay (every stage's delayed state is then in the history), matching scipy's method of steps to 1e-5."""
+    graph, Kp, KD = graphs.path(3), 0.2, 1.0
+    tau = np.full(graph.n_edges, 0.05)
+    law = _law(graph, Kp=Kp, KD=KD)
+    ref = _reference_dde(graph, Kp, KD, tau, "relative", X0[:3], 10.0)
+    out = _run(law, Loop(law, communication=Communication(delays=tau)), X0[:3], 10.0, method="dopri5", rtol=1e-6,
+               output_dt=2.0)
+    assert out.attrs["dt"] <= 0.05  # the mean accepted step
+    for k, t in enumerate(out["time"]):
+        assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - ref(t)[:3])) < 1e-5, t
+
+
 def test_fixed_steps_keep_their_order_across_the_delays_breaking_points():
     """RK4 with the Hermite history, a delay (0.37 s) no multiple of dt: errors fall 16x per halving
     (slope 4 from three dt), because steps are cut at t0 + j tau where the solution loses smoothness."""
@@ -242,13 +256,14 @@ def test_sampled_and_delayed_data_is_the_exact_zoh_solution(tau):
     graph, Kp, KD, h = graphs.path(4), 1.0, 2.0, 0.05
     law = _law(graph, Kp=Kp, KD=KD)
     comm = Communication(sample_period=h, delays=np.full(graph.n_edges, tau))
-    out = _run(law, Loop(law, communication=comm), X0[:4], 2.0, method="dop853", rtol=1e-12, atol=1e-14,
-               output_dt=0.25)
-    ref = _zoh_reference(graph, Kp, KD, h, tau, X0[:4], out["time"])
-    for k, t in enumerate(out["time"]):
-        z = ref[round(float(t), 9)]
-        assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - z[:4])) < 1e-9, t
-        assert np.max(np.abs(out["agents/v"][k][:, 0] - z[4:])) < 1e-9, t
+    for settings, tol in ((dict(method="dop853", rtol=1e-12, atol=1e-14, output_dt=0.25), 1e-9),
+                          (dict(method="rk4", dt=0.01, record_every=25), 1e-8)):
+        out = _run(law, Loop(law, communication=comm), X0[:4], 2.0, **settings)
+        ref = _zoh_reference(graph, Kp, KD, h, tau, X0[:4], out["time"])
+        for k, t in enumerate(out["time"]):
+            z = ref[round(float(t), 9)]
+            assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - z[:4])) < tol, (settings["method"], t)
+            assert np.max(np.abs(out["agents/v"][k][:, 0] - z[4:])) < tol, (settings["method"], t)
 
 
 def test_sampled_data_converges_to_the_continuous_run_at_first_order():
