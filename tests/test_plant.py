@@ -531,3 +531,39 @@ def test_bad_settings_are_one_line_with_the_key(tmp_path, extra, key, words):
 def test_a_delay_longer_than_the_run_is_a_warning(tmp_path):
     built = load_scenario(_scenario(tmp_path, "communication: {delay: {seconds: 5.0}}\n"))
     assert any("not shorter than the run" in w for w in built.warnings)
+
+
+# -- sweeps ----------------------------------------------------------------------------------------
+
+def test_sweep_members_draw_their_own_noise_and_lcons_run_of_a_member_reproduces_it(tmp_path):
+    """Monte Carlo members of a noisy, delayed point: each member's noise seed is (the scenario's, its own),
+    written into its resolved scenario; building that scenario again gives the member's run bit for bit;
+    such members run one at a time (a loop is not batched)."""
+    from lcons.scenario.build import build
+    from lcons.scenario.source import Source
+    from lcons.sweep import load_plan
+    from lcons.sweep.members import batching, run_member
+
+    _scenario(tmp_path, "communication: {delay: {seconds: 0.05}, sample_period_s: 0.05, "
+                        "noise: {attitude_deg: 1.0, seed: 7}}\n", "base.yaml")
+    (tmp_path / "sweep.yaml").write_text(textwrap.dedent("""
+        name: noisy
+        base: base.yaml
+        set: {integrator.t_final: 1.0}
+        grid:
+          controller.Kp: [1.0, 2.0]
+        monte_carlo: {count: 2, seed: 0, initial: {max_angle_deg: 30}}
+        converged: {disagreement_deg: 0.5}
+        """))
+    plan = load_plan(tmp_path / "sweep.yaml")
+    assert not batching(plan)
+    members = list(plan.members())
+    built = plan.build_point(0)
+    seeds = [plan.member_scenario(m, built)["communication"]["noise"]["seed"] for m in members[:2]]
+    assert seeds[0][0] == 7 and seeds[0] != seeds[1]
+    rows = [run_member(plan, m) for m in members[:2]]
+    assert rows[0]["final_disagreement"] != rows[1]["final_disagreement"]
+    again = build(Source(file=str(tmp_path / "x.yaml"), data=plan.member_scenario(members[1], built), lines={}))
+    solo = simulate(again.problem)
+    assert solo["metrics/disagreement"][-1] == rows[1]["final_disagreement"]
+    assert plan.uid(members[0], built) != plan.uid(members[1], built)

@@ -71,22 +71,28 @@ def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -
 
 def batching(plan: Plan) -> bool:
     """Whether members run in batches: Monte Carlo members do, unless every trace is kept (a kept
-    trace is the member's own run) or the graph switches (each member may have its own schedule,
-    and a batch shares one graph)."""
+    trace is the member's own run), the graph switches (each member may have its own schedule,
+    and a batch shares one graph) or the loop has real links or actuators (lcons.plant runs one
+    member at a time)."""
     if plan.spec.monte_carlo is None or plan.spec.keep_traces is True:
         return False
-    return not _switching(plan)
+    return not _solo(plan)
 
 
-def _switching(plan: Plan) -> bool:
-    """Whether some grid point's graph changes in time (every point is looked at only when a swept
-    key is a graph key; otherwise the first point tells)."""
+#: swept keys under which a grid point may gain a switching graph or a loop of its own
+_SOLO_KEYS = ("graph", "communication", "actuation", "disturbance", "controller.inertia")
+
+
+def _solo(plan: Plan) -> bool:
+    """Whether some grid point's graph changes in time or its loop is not the ideal one (every point is
+    looked at only when a swept key could make it so; otherwise the first point tells)."""
     cache = plan.__dict__.setdefault("_switching", [])
     if not cache:
         swept = [k for k, _ in plan.grid_axes] + list(plan.zip_keys)
-        points = range(len(plan.points)) if any(k.startswith("graph") for k in swept) else range(1)
+        points = range(len(plan.points)) if any(k.startswith(_SOLO_KEYS) for k in swept) else range(1)
         try:
-            cache.append(any(plan.build_point(p).problem.schedule is not None for p in points))
+            cache.append(any(plan.build_point(p).problem.schedule is not None or plan.build_point(p).problem.loop is not None
+                             for p in points))
         except Exception:  # noqa: BLE001 - a bad point: its members' rows say so, one by one
             cache.append(True)
     return cache[0]

@@ -206,6 +206,8 @@ class Plan:
         """What a member runs on: ``auto`` means the compiled kernels where the law has them (a
         sweep process loads them once for many members, so the short-run rule of ``lcons run``
         does not apply)."""
+        if built.problem.loop is not None:
+            return "numpy"  # real links and actuators (lcons.plant) run on numpy
         return resolve_backend(built.problem.law, built.scenario.integrator.backend)
 
     def member_scenario(self, member: Member, built: BuiltScenario) -> dict:
@@ -222,6 +224,10 @@ class Plan:
             failures = data["graph"].get("failures")
             if failures is not None:  # so that lcons run of it draws the member's own failures
                 failures["seed"] = member_failure_seed(failures["seed"], member.seed)
+            for path in MEMBER_SEEDS:  # and its own noise, jitter and random disturbances
+                parent = _dig(data, path[:-1])
+                if parent is not None and path[-1] in parent:
+                    parent[path[-1]] = member_failure_seed(parent[path[-1]], member.seed)
         return data
 
     def member_yaml(self, member: Member, built: BuiltScenario) -> str:
@@ -248,6 +254,12 @@ class Plan:
         problem = dataclasses.replace(built.problem, backend=self.backend(built))
         if member.seed is None:
             return problem
+        if problem.loop is not None and any(_dig(built.scenario.model_dump(), path) is not None for path in MEMBER_SEEDS):
+            # the member's own noise, jitter or disturbance: its scenario built as lcons run builds it
+            # (a member with a loop runs alone and takes seconds: building it is a small part of that)
+            data = self.member_scenario(member, built)
+            source = Source(file=self.base_file, data=data, lines=self.base_lines)
+            return dataclasses.replace(build(source).problem, backend=self.backend(built))
         # the point's random spec (as the scenario builder reads it), with the member's seed
         settings = random_settings(built.scenario.agents.initial.random)
         g0, v0 = random_states(built.problem.law.group, built.problem.law.agents.n, member.seed, **settings)
@@ -264,6 +276,20 @@ class Plan:
         settings = random_settings(built.scenario.agents.initial.random)
         law = built.problem.law
         return random_states_batch(law.group, law.agents.n, [m.seed for m in members], **settings)
+
+
+#: the seeds of a loop's random parts, which each Monte Carlo member draws for itself (as its failures)
+MEMBER_SEEDS = (("communication", "noise", "seed"), ("communication", "jitter_seed"),
+                ("disturbance", "torque", "random", "seed"), ("disturbance", "force", "random", "seed"))
+
+
+def _dig(data, path: tuple):
+    """``data[path[0]][path[1]]...``, or None where a key is missing."""
+    for key in path:
+        if not isinstance(data, dict) or data.get(key) is None:
+            return None
+        data = data[key]
+    return data
 
 
 def member_failure_seed(scenario_seed, member_seed) -> list[int]:
