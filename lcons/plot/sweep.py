@@ -70,7 +70,18 @@ LABELS = {
     "agents.count": "agents",
     "integrator.dt": "time step [s]",
     "integrator.rtol": "relative tolerance",
+    "communication.delay.seconds": "communication delay [s]",
+    "communication.sample_period_s": "sample period [s]",
+    "communication.jitter_s": "sample jitter [s]",
+    "communication.noise.attitude_deg": "attitude noise std [deg]",
+    "communication.noise.rate_deg_s": "rate noise std [deg/s]",
+    "communication.noise.position_m": "position noise std [m]",
+    "communication.noise.velocity_m_s": "velocity noise std [m/s]",
+    "actuation.saturation.torque": "torque bound [N m]",
+    "actuation.saturation.force": "force bound [N]",
 }
+#: swept keys after which the disagreement does not vanish: figures add its median at the end of the run
+NOISE_PREFIX = "communication.noise"
 
 
 def label(key: str) -> str:
@@ -110,6 +121,8 @@ def axis_figure(table: pd.DataFrame, axis: str, monte_carlo: bool):
         ax_t.set_ylabel("settle time [s]")
         ax_t.set_title("members that settled")
         ax_t.legend(loc="best")
+        if _wide(x):
+            ax_t.set_xscale("log")
         return fig
     fig, ax = plt.subplots(figsize=(3.5, 2.6), layout="constrained")
     frame = table.sort_values(axis)
@@ -150,17 +163,19 @@ def input_unit(group) -> str:
 
 
 def comparison_figure(table: pd.DataFrame, lines: list[str], axis: str | None, monte_carlo: bool,
-                      unit: str | None = None):
+                      unit: str | None = None, steady: bool = False):
     """One line per combination of the ``lines`` axes (a text axis such as ``controller.law``, and any
     axis zipped or crossed with it): the fraction converged (Wilson intervals, Monte Carlo), the
-    median settle time and the median peak torque, against the numeric ``axis`` (or at each value)."""
+    median settle time and the median peak torque, against the numeric ``axis`` (or at each value);
+    ``steady``: also the median final disagreement (a noisy loop's steady state), on a log scale."""
     text = "_line"
     def words(v) -> str:
         return f"{v:g}" if isinstance(v, float) else str(v)
 
     table = table.assign(_line=[", ".join(words(v) for v in row) for row in table[lines].itertuples(index=False)])
     values = list(dict.fromkeys(table[text]))  # in the sweep's order
-    panels = (["converged"] if monte_carlo else []) + ["settle_time_s", "peak_torque"]
+    panels = (["converged"] if monte_carlo else []) + ["settle_time_s", "peak_torque"] + \
+        (["final_disagreement_deg"] if steady else [])
     peaks: list[float] = []
     fig, axs = plt.subplots(len(panels), 1, sharex=True, figsize=(3.5, 1.5 * len(panels) + 0.7), squeeze=False,
                             layout="constrained")
@@ -185,9 +200,10 @@ def comparison_figure(table: pd.DataFrame, lines: list[str], axis: str | None, m
                 if panel == "peak_torque":
                     peaks.extend(med.to_numpy().tolist())
                 peak = "median peak |u|" + (f" [{unit}]" if unit else "")
-                ax.set_ylabel("median settle time [s]" if panel == "settle_time_s" else peak)
+                ax.set_ylabel({"settle_time_s": "median settle time [s]", "peak_torque": peak,
+                               "final_disagreement_deg": "median final\ndisagreement [deg]"}[panel])
     for ax, panel in zip(axs[:, 0], panels):
-        if panel == "peak_torque" and _wide(peaks):  # the medians drawn, not every member's
+        if (panel == "peak_torque" and _wide(peaks)) or panel == "final_disagreement_deg":  # the medians drawn
             ax.set_yscale("log")
     if axis is not None:
         axs[-1, 0].set_xlabel(label(axis))
@@ -243,8 +259,9 @@ def plot_sweep(directory: Path, out_dir: Path | None = None, fmt: str = "png") -
         if texts:  # laws (or another text axis) compared: one line per combination, against the longest numeric axis
             x = max(axes, key=lambda a: table[a].nunique()) if axes else None
             lines = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1 and a != x]
+            steady = any(a.startswith(NOISE_PREFIX) for a in _axes(record))
             figures["sweep-" + "-".join(texts) + (f"-{x}" if x else "")] = comparison_figure(
-                table, lines, x, monte_carlo, _unit_of(record))
+                table, lines, x, monte_carlo, _unit_of(record), steady)
         elif len(axes) == 1:
             figures["sweep-" + axes[0]] = axis_figure(table, axes[0], monte_carlo)
         elif len(axes) >= 2:
