@@ -260,9 +260,11 @@ def load_stepper(problem: Problem, state: State, backend: str, notify: Callable[
     return stepper, rhs
 
 
-def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, members: int = 1) -> Iterator[tuple[int, float, State]]:
+def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, members: int = 1,
+               loop: Loop | None = None) -> Iterator[tuple[int, float, State]]:
     """The recorded states of the run: fixed-step or adaptive, as the problem says (``members``:
-    independent members in ``state``, each with its own error norm; lcons.ensemble)."""
+    independent members in ``state``, each with its own error norm; lcons.ensemble); through
+    ``loop`` (this run's own, ``problem.loop.for_run()``) when the problem has one."""
     law = problem.law
     tableau = get_tableau(problem.method)
     driven_velocity = None if law.reference is None else law.reference.velocity.value
@@ -281,8 +283,8 @@ def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, member
         integ = _adaptive_integrator(problem, tableau, stepper, members)
         stats["integrator"] = integ
         every = None if outs is not None else problem.record_every
-        if problem.loop is not None:
-            yield from adaptive_steps(problem.loop, integ, state, problem.t0, problem.t_final, outs, every, driven_velocity)
+        if loop is not None:
+            yield from adaptive_steps(loop, integ, state, problem.t0, problem.t_final, outs, every, driven_velocity)
             return
         if switched is not None:
             yield from switched_adaptive(switched, factory, integ, state, problem.t0, problem.t_final, outs, every,
@@ -292,8 +294,8 @@ def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, member
         return
     every = problem.record_every if outs is None else record_stride(problem.output_dt, problem.dt)
     grid = StepGrid(problem.t0, problem.t_final, problem.dt)
-    if problem.loop is not None:
-        yield from fixed_steps(problem.loop, stepper, state, grid, every, driven_velocity)
+    if loop is not None:
+        yield from fixed_steps(loop, stepper, state, grid, every, driven_velocity)
         return
     if switched is not None:
         yield from switched_fixed(switched, factory, state, grid, every, driven_velocity)
@@ -325,7 +327,7 @@ def simulate(
         g_driven=None if ref is None else np.asarray(ref.g0, dtype=float),
     )
     _check_initial_state(law, state)
-    loop = problem.loop
+    loop = None if problem.loop is None else problem.loop.for_run()
     if loop is not None and problem.schedule is not None:
         raise ValueError("real links and actuators (lcons.plant) run on a fixed graph, not a switching one")
     units = trace_units(law, problem.schedule, loop)
@@ -350,7 +352,7 @@ def simulate(
         start = _time.perf_counter()
         # Overflow on the way to divergence is reported as a status, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
-            status, message = _run(law, trajectory(problem, state, stats, stepper, rhs), sink, summary, on_record,
+            status, message = _run(law, trajectory(problem, state, stats, stepper, rhs, loop=loop), sink, summary, on_record,
                                    problem.switched, effort, loop)
     except KeyboardInterrupt as exc:
         if not summary["time"]:

@@ -54,12 +54,16 @@ def delay_margin(graph, Kp: float, KD: float) -> float:
 X0 = np.array([1.0, -0.5, 0.3, -0.8, 0.6])
 
 
-def _run(law, loop, x0, t_final, **integ):
+def _problem_of(law, x0, t_final, loop=None, **integ):
     G = law.group
     n = law.agents.n
     settings = dict(method="dop853", rtol=1e-9, output_dt=0.5) if not integ else integ
-    return simulate(Problem(law, G.exp(x0[:n, None] * np.ones(G.dim)), np.zeros((n, G.dim)), t_final=t_final,
-                            loop=loop, backend="numpy", **settings))
+    return Problem(law, G.exp(x0[:n, None] * np.ones(G.dim)), np.zeros((n, G.dim)), t_final=t_final, loop=loop,
+                   backend="numpy", **settings)
+
+
+def _run(law, loop, x0, t_final, **integ):
+    return simulate(_problem_of(law, x0, t_final, loop, **integ))
 
 
 @pytest.mark.slow
@@ -334,6 +338,12 @@ def test_noise_is_reproducible_from_its_seed_and_differs_between_seeds():
     a, b, c = run(3), run(3), run(4)
     assert np.array_equal(a["agents/g"], b["agents/g"])
     assert not np.array_equal(a["agents/g"], c["agents/g"])
+    # one problem run twice (a benchmark, a sweep worker's members of one point): each run its own loop
+    problem = dataclasses.replace(_problem_of(law, X0, 2.0), loop=Loop(law, communication=Communication(
+        sample_period=0.05, delays=np.full(graph.n_edges, 0.1),
+        noise=Noise(element_std=np.array([0.01]), velocity_std=np.zeros(1), seed=1))))
+    first, second = simulate(problem), simulate(problem)
+    assert np.array_equal(first["agents/g"], second["agents/g"])
 
 
 def test_saturation_bounds_the_applied_input_at_every_record():

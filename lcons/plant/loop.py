@@ -41,6 +41,14 @@ class Loop:
         self._fixed = False
         self._links_only = self.plant is law.agents and self.actuation.saturation is None and not self.actuation.disturbances
 
+    def for_run(self) -> "Loop":
+        """A loop of its own for one run: the same settings around a copy of the law (whose kernel
+        this loop sets while it evaluates), with no history or samples yet. Runs of one problem, in
+        turn or in threads, share nothing."""
+        law = self.law._remade(self.law.agents, self.law.graph, self.law.segment)
+        plant = law.agents if self.plant is self.law.agents else self.plant
+        return Loop(law, plant, self.communication, self.actuation)
+
     # -- what the run needs to know ------------------------------------------------------------
     @property
     def features(self) -> tuple[str, ...]:
@@ -145,14 +153,17 @@ class Loop:
         self._step_start = t
         if self.links is not None and self._samples.size:
             self._take_samples(t, state)
-        with self._seen(t, state):
-            self.law.start(t, state)
+        if self.law.hybrid:  # its memory is set from what its links show it
+            with self._seen(t, state):
+                self.law.start(t, state)
 
     def jump(self, t: float, state: State) -> bool:
         sampled = self.links is not None and self._samples.size and self._take_samples(t, state)
         self._step_start = t
-        with self._seen(t, state):
-            jumped = self.law.jump(t, state)
+        jumped = False
+        if self.law.hybrid:
+            with self._seen(t, state):
+                jumped = self.law.jump(t, state)
         return bool(sampled) or jumped
 
     # -- history -------------------------------------------------------------------------------
