@@ -120,7 +120,7 @@ def _reference_dde(graph, Kp, KD, tau, model, x0, t_final, relative_damping=Fals
         raise AssertionError(t)
 
     def f(t, y):
-        x, v = y[:n], y[n:]
+        v = y[n:]
         grad, w = np.zeros(n), np.zeros(n)
         for e in range(r.size):
             then = past(t - tau[e])
