@@ -53,17 +53,22 @@ def main() -> None:
         simulate(real)
     ratios: dict[str, list[float]] = {name: [] for name in problems}
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in problems}
+    evaluations: dict[str, tuple] = {}
     for _ in range(args.repeat):
         for name, (base, real) in problems.items():
             a, b = simulate(base), simulate(real)
             ratios[name].append(b.wall_time_s / a.wall_time_s)
             times[name].append((a.wall_time_s, b.wall_time_s))
+            evaluations[name] = (a.attrs.get("rhs_evaluations"), b.attrs.get("rhs_evaluations"))
     print(f"machine: {platform.processor() or platform.machine()}, {platform.system()}, python {platform.python_version()}")
     for name in problems:
         a, b = np.median(np.array(times[name]), axis=0)
         r = np.array(ratios[name])
         print(f"{name:45s} ideal {a * 1e3:7.1f} ms  real {b * 1e3:7.1f} ms  ratio median {np.median(r):.2f} "
               f"(range {r.min():.2f}-{r.max():.2f})")
+        ea, eb = evaluations[name]
+        if ea:  # adaptive: how much of the ratio is the delayed solution's own steps, how much each evaluation
+            print(f"{'':45s} field evaluations {ea} and {eb} ({eb / ea:.2f}x); per evaluation {np.median(r) * ea / eb:.2f}x")
 
 
 if __name__ == "__main__":

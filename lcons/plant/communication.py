@@ -110,7 +110,10 @@ class Links:
     # -- sampled data --------------------------------------------------------------------------
     def sample(self, t: float, g_nodes: Array, v_nodes: Array) -> None:
         """Take the sample at ``t`` (every node's state, and this sample's noise draws)."""
-        noise = None if self._rng is None else self.comm.noise.draw(self._rng, self.receiver.size)
+        noise = None
+        if self._rng is not None:  # exp of each link's draw once per sample, not per evaluation
+            xi, eta = self.comm.noise.draw(self._rng, self.receiver.size)
+            noise = (self.group.exp(xi), eta)
         self._samples.append((float(t), np.array(g_nodes), np.array(v_nodes), noise))
         # keep what a delivery can still need: the samples from the one held by the slowest link
         horizon = t - (float(np.max(self.tau)) if self.tau.size else 0.0)
@@ -155,8 +158,7 @@ class Links:
         else:
             g_send, v_send = g_nodes[send], v_nodes[send]
         if noise is not None:
-            G = self.group
-            g_recv = G.compose(g_recv, G.exp(noise[0]))  # g_send^-1 g_recv exp(xi): the relative element, noisy
+            g_recv = self.group.compose(g_recv, noise[0])  # g_send^-1 g_recv exp(xi): the relative element, noisy
             v_send = v_send + noise[1]
         return LinkEnds(g_recv, g_send, v_recv, v_send)
 

@@ -17,9 +17,9 @@ from ..groups.base import Array, MatrixLieGroup
 from ..integrators.rkmk import State
 
 
-def hermite_weights(s: Array) -> Array:
+def hermite_weights(s) -> Array:
     """``(H10, H01, H11)(s)`` of the cubic Hermite ``u(s) = H10 u'(0) + H01 u(1) + H11 u'(1)`` with ``u(0) = 0``,
-    shape ``s.shape + (3,)``."""
+    shape ``s.shape + (3,)`` (``(3,)`` for a number)."""
     s = np.asarray(s, dtype=float)[..., None]
     s2 = s * s
     return np.concatenate([s - 2.0 * s2 + s2 * s, 3.0 * s2 - 2.0 * s2 * s, s2 * s - s2], axis=-1)
@@ -102,7 +102,7 @@ class History:
             return g, v
         k = min(int(np.searchsorted(self._t[: self._size], time, side="left")) - 1, self._size - 1)
         s = min(max((time - self._t[k]) / self._h[k], 0.0), 1.0)
-        w = self.weights(np.array([s]))[0]
+        w = self.weights(s)  # one time: the interpolant's scalar path
         U, V = self._U[k], self._V[k]
         g = G.compose(self._g[k], G.exp((w @ U.reshape(w.size, -1)).reshape(U.shape[1:])))
         v = self._v[k] + (w @ V.reshape(w.size, -1)).reshape(V.shape[1:])

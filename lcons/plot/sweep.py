@@ -134,18 +134,21 @@ def axis_figure(table: pd.DataFrame, axis: str, monte_carlo: bool):
 
 
 def heatmap_figure(table: pd.DataFrame, x: str, y: str, monte_carlo: bool):
-    """Two swept axes: median settle time (or the fraction converged, for Monte Carlo) over the grid."""
-    value = "converged" if monte_carlo else "settle_time_s"
-    grid = table.groupby([y, x])[value].agg("mean" if monte_carlo else "median").unstack(x)
-    fig, ax = plt.subplots(figsize=(3.5, 2.8), layout="constrained")
-    mesh = ax.imshow(grid.to_numpy(dtype=float), origin="lower", aspect="auto", cmap="viridis")
-    ax.grid(False)
-    ax.set_xticks(range(len(grid.columns)), [f"{v:g}" for v in grid.columns], rotation=45)
-    ax.set_yticks(range(len(grid.index)), [f"{v:g}" for v in grid.index])
-    ax.set_xlabel(label(x))
-    ax.set_ylabel(label(y))
-    fig.colorbar(mesh, ax=ax, label="fraction converged" if monte_carlo else "median settle time [s]")
-    ax.set_title("blank: never settled" if not monte_carlo else f"{len(table)} members")
+    """Two swept axes: the median settle time over the grid, and for Monte Carlo the fraction
+    converged beside it (the settle time over the members that settled)."""
+    panels = [("converged", "mean", "fraction converged")] if monte_carlo else []
+    panels.append(("settle_time_s", "median", "median settle time [s]"))
+    fig, axs = plt.subplots(1, len(panels), figsize=(3.5 * len(panels), 2.8), layout="constrained", squeeze=False)
+    for ax, (value, how, words) in zip(axs[0], panels):
+        grid = table.groupby([y, x])[value].agg(how).unstack(x)
+        mesh = ax.imshow(grid.to_numpy(dtype=float), origin="lower", aspect="auto", cmap="viridis")
+        ax.grid(False)
+        ax.set_xticks(range(len(grid.columns)), [f"{v:g}" for v in grid.columns], rotation=45)
+        ax.set_yticks(range(len(grid.index)), [f"{v:g}" for v in grid.index])
+        ax.set_xlabel(label(x))
+        ax.set_ylabel(label(y))
+        fig.colorbar(mesh, ax=ax, label=words)
+        ax.set_title(f"{len(table)} members" if value == "converged" else "blank: never settled")
     return fig
 
 
