@@ -138,7 +138,7 @@ def _reference_dde(graph, Kp, KD, tau, model, x0, t_final, relative_damping=Fals
     return past
 
 
-@pytest.mark.parametrize("model", ["relative", "received"])
+@pytest.mark.parametrize("model", ["relative", pytest.param("received", marks=pytest.mark.slow)])
 def test_delayed_runs_match_an_independent_method_of_steps(model):
     """Relative and received models, one delay per link (uniform over [0.2, 0.5] s), adaptive and fixed
     steps, against scipy chunk by chunk: 1e-8 (adaptive, rtol 1e-10), 1e-6 (RK4, dt = 0.01)."""
@@ -177,6 +177,7 @@ def test_delayed_velocities_match_the_method_of_steps(model):
             assert np.max(np.abs(out["agents/v"][k][:, 0] - ref(t)[4:])) < tol, (settings["method"], t)
 
 
+@pytest.mark.slow
 def test_adaptive_steps_never_outrun_a_short_delay():
     """A 50 ms delay on a slow, smooth run where rtol 1e-6 would take steps of seconds: steps stay within
     the delay (every stage's delayed state is then in the history), matching scipy's method of steps to 1e-5."""
@@ -217,7 +218,7 @@ def test_a_delayed_run_on_so3_stays_on_the_group():
     rng = np.random.default_rng(2)
     g0 = G.exp(0.5 * rng.normal(size=(4, 3)))
     loop = Loop(law, communication=Communication(delays=np.full(graph.n_edges, 0.3)))
-    out = simulate(Problem(law, g0, rng.normal(size=(4, 3)) * 0.3, method="rk4", dt=0.01, t_final=15.0, loop=loop,
+    out = simulate(Problem(law, g0, rng.normal(size=(4, 3)) * 0.3, method="rk4", dt=0.02, t_final=15.0, loop=loop,
                            backend="numpy"))
     assert out.status == "completed"
     assert np.max(out["metrics/constraint"]) < 1e-13
@@ -270,6 +271,7 @@ def test_sampled_and_delayed_data_is_the_exact_zoh_solution(tau):
             assert np.max(np.abs(out["agents/v"][k][:, 0] - z[4:])) < tol, (settings["method"], t)
 
 
+@pytest.mark.slow
 def test_sampled_data_converges_to_the_continuous_run_at_first_order():
     """ZOH of the neighbour information with periods h = 40, 20, 10 ms: the error against the continuous
     run halves with h (slope 1.0 from three h, measured 0.99)."""
@@ -356,7 +358,7 @@ def test_saturation_bounds_the_applied_input_at_every_record():
     for mode, bound in (("norm", 0.5), ("axis", 0.3)):
         sat = Saturation(G.parts.angular_components(3), torque=bound, mode=mode)
         loop = Loop(law, actuation=Actuation(sat))
-        out = simulate(Problem(law, g0, np.zeros((3, 3)), method="rk4", dt=0.01, t_final=30.0, record_every=5,
+        out = simulate(Problem(law, g0, np.zeros((3, 3)), method="dopri5", rtol=1e-6, t_final=30.0, output_dt=0.1,
                                loop=loop, backend="numpy"))
         u, u_c = out["agents/u"], out["agents/u_commanded"]
         size = np.linalg.norm(u, axis=-1) if mode == "norm" else np.max(np.abs(u), axis=-1)
