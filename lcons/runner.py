@@ -151,7 +151,8 @@ def run(built: BuiltScenario, out_dir: Path, scenario_file: str, on_record: Call
     """
     law = built.problem.law
     started = utc_now()
-    writer = TraceWriter(out_dir / "trace.h5", trace_units(law, built.problem.schedule), trace_coordinates(law),
+    units = trace_units(law, built.problem.schedule, built.problem.loop)
+    writer = TraceWriter(out_dir / "trace.h5", units, trace_coordinates(law),
                          overwrite=overwrite)
     stopped_by = None
     with writer:

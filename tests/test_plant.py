@@ -579,3 +579,29 @@ def test_sweep_members_draw_their_own_noise_and_lcons_run_of_a_member_reproduces
     solo = simulate(again.problem)
     assert solo["metrics/disagreement"][-1] == rows[1]["final_disagreement"]
     assert plan.uid(members[0], built) != plan.uid(members[1], built)
+
+
+def test_lcons_run_and_plot_a_saturated_run(tmp_path):
+    """Through the command line: exit 0, the trace opens in xarray with the loop's datasets and units,
+    and the input figure draws the commanded input (dashed) under each applied one."""
+    import xarray as xr
+    from typer.testing import CliRunner
+
+    from lcons.cli import app
+    from lcons.plot.figures import input_figure
+    from lcons.trace import read_trace
+
+    path = _scenario(tmp_path, "actuation: {saturation: {torque: 0.05}}\ncommunication: {delay: {seconds: 0.1}}\n")
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["run", str(path), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    with xr.open_dataset(out / "trace.h5", group="agents", engine="h5netcdf") as agents:
+        assert agents["u_commanded"].attrs["units"] == "N m" and agents["u_commanded"].dims == ("time", "agent", "component")
+    with xr.open_dataset(out / "trace.h5", group="metrics", engine="h5netcdf") as metrics:
+        assert float(metrics["saturated"][0]) > 0
+    trace = read_trace(out / "trace.h5")
+    assert trace.attrs["theorem"] == "none" and trace.attrs["delay_max_s"] == 0.1
+    fig = input_figure(trace)
+    assert all(len(ax.lines) == 2 * 3 for ax in fig.axes)
+    result = CliRunner().invoke(app, ["plot", str(out / "trace.h5")])
+    assert result.exit_code == 0 and (out / "input.png").exists(), result.output

@@ -109,8 +109,10 @@ def _agents_shown(n: int) -> tuple[int, str]:
     return shown, "" if shown == n else f" (first {shown} of {n} agents)"
 
 
-def _component_panels(trace: Trace, key: str, labels: list[str], unit, scale, title: str, reference: str | None):
-    """One panel per component; ``unit`` and ``scale`` are one for all panels or one per panel."""
+def _component_panels(trace: Trace, key: str, labels: list[str], unit, scale, title: str, reference: str | None,
+                      behind: str | None = None):
+    """One panel per component; ``unit`` and ``scale`` are one for all panels or one per panel;
+    ``behind``: a dataset of the same shape drawn thin and dashed under each agent's line."""
     data = np.asarray(trace[key])
     if data.ndim == 2:
         data = data[..., None]
@@ -123,9 +125,12 @@ def _component_panels(trace: Trace, key: str, labels: list[str], unit, scale, ti
     data = data * scales
     fig, axes = plt.subplots(m, 1, sharex=True, figsize=(3.5, 1.15 * m + 0.7), squeeze=False, layout="constrained")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    under = None if behind is None or behind not in trace else np.asarray(trace[behind]).reshape(data.shape) * scales
     for k in range(m):
         ax = axes[k, 0]
         for i in range(shown):
+            if under is not None:
+                ax.plot(t, under[:, i, k], color=colors[i % len(colors)], lw=0.6, ls="--", alpha=0.7)
             ax.plot(t, data[:, i, k], color=colors[i % len(colors)], label=f"agent {i + 1}")
         if reference is not None and reference in trace:
             ref = np.asarray(trace[reference]).reshape(len(t), -1)
@@ -229,6 +234,10 @@ def input_figure(trace: Trace):
     labels, units, scales = _twist_panels(trace, "agents/u")
     kinds = set(_component_units(trace, "agents/u"))
     title = "Control torques" if kinds == {"N m"} else "Control forces and torques" if kinds == {"N", "N m"} else "Control inputs"
+    commanded = "agents/u_commanded"
+    if commanded in trace and not np.array_equal(np.asarray(trace[commanded]), np.asarray(trace["agents/u"])):
+        title += " (applied; dashed: commanded)"  # the actuators clipped them
+        return _component_panels(trace, "agents/u", labels, units, scales, title, None, behind=commanded)
     return _component_panels(trace, "agents/u", labels, units, scales, title, None)
 
 

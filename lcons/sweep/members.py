@@ -218,8 +218,8 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
         keep = plan.spec.keep_traces
         writer = None
         if traces_dir is not None and keep:
-            writer = TraceWriter(Path(traces_dir) / f"member-{member.index:07d}" / "trace.h5", trace_units(law, problem.schedule),
-                                 trace_coordinates(law), overwrite=True)
+            writer = TraceWriter(Path(traces_dir) / f"member-{member.index:07d}" / "trace.h5",
+                                 trace_units(law, problem.schedule, problem.loop), trace_coordinates(law), overwrite=True)
         try:
             with np.errstate(all="ignore"):
                 started = utc_now()
