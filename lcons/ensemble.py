@@ -71,6 +71,8 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
     ``backend`` is resolved (``"numpy"`` or ``"compiled"``); ``batched_law`` is
     ``problem.law.copies(B)`` when the caller keeps one (it costs a graph check to build).
     """
+    if problem.loop is not None or problem.schedule is not None:  # each member has its own history and links
+        raise ValueError("members with real links or actuators, or a switching graph, run one at a time (simulate)")
     law = problem.law
     G, n = law.group, law.agents.n
     g0, v0 = np.asarray(g0, dtype=float), np.asarray(v0, dtype=float)
