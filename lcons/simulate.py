@@ -327,9 +327,7 @@ def simulate(
         g_driven=None if ref is None else np.asarray(ref.g0, dtype=float),
     )
     _check_initial_state(law, state)
-    loop = None if problem.loop is None else problem.loop.for_run()
-    if loop is not None and problem.schedule is not None:
-        raise ValueError("real links and actuators (lcons.plant) run on a fixed graph, not a switching one")
+    loop = None if problem.loop is None else problem.loop.for_run(problem.schedule)
     units = trace_units(law, problem.schedule, loop)
     memory = recorder is None
     sink: Recorder = MemoryRecorder() if memory else recorder
@@ -338,8 +336,8 @@ def simulate(
     if schedule is not None:
         for key, value in schedule_datasets(schedule, problem.t_final).items():
             sink.write_static(key, value)
-    if loop is not None and loop.delayed:
-        sink.write_static("graph/delay", np.broadcast_to(loop.communication.delays, (law.graph.n_edges,)).astype(float))
+    if loop is not None and loop.delayed:  # per row of graph/edges (a switching graph: its union)
+        sink.write_static("graph/delay", np.asarray(loop.communication.delays, dtype=float))
     summary: dict[str, list] = {k: [] for k in SUMMARY_KEYS if k in units}
     backend, why = choose_backend(problem, state)
     stats: dict = {"backend": backend}

@@ -605,3 +605,69 @@ def test_lcons_run_and_plot_a_saturated_run(tmp_path):
     assert all(len(ax.lines) == 2 * 3 for ax in fig.axes)
     result = CliRunner().invoke(app, ["plot", str(out / "trace.h5")])
     assert result.exit_code == 0 and (out / "input.png").exists(), result.output
+
+
+# -- switching graphs ------------------------------------------------------------------------------
+
+def test_a_switching_graph_that_never_changes_is_the_fixed_graph_bit_for_bit():
+    """Delays and saturation on a schedule of one path repeated (switches on the step grid): the same
+    steps, the same numbers as on the fixed path."""
+    from lcons.schedule import GraphSchedule
+
+    graph = graphs.path(4)
+    law = _law(graph, Kp=2.0)
+    sat = Saturation(np.zeros(1, dtype=bool), force=0.3)
+    comm = Communication(delays=np.full(graph.n_edges, 0.15))
+    loop = Loop(law, communication=comm, actuation=Actuation(sat))
+    schedule = GraphSchedule.piecewise([(0.0, graph), (0.5, graph), (1.2, graph)])
+    fixed = _run(law, loop, X0, 3.0, method="rk4", dt=0.01)
+    switching = simulate(dataclasses.replace(_problem_of(law, X0, 3.0, loop, method="rk4", dt=0.01), schedule=schedule))
+    for key in ("agents/g", "agents/v", "agents/u", "agents/u_commanded"):
+        assert np.array_equal(fixed[key], switching[key]), key
+
+
+def test_delays_on_a_switching_graph_match_the_method_of_steps():
+    """Every 0.4 s the path 1-2-3-4 and the star around 2 take turns, each link delaying 0.25 s
+    (relative model; a link that comes up sees its ends' states 0.25 s old at once): against scipy
+    chunk by chunk with the edge set of each segment, 1e-8 adaptive."""
+    from lcons.schedule import GraphSchedule
+
+    a, b = graphs.path(4), graphs.star(4, center=1)
+    T, period, tau = 3.0, 0.4, 0.25
+    schedule = GraphSchedule.periodic([a, b], period, 0.0, T)
+    union = schedule.union()
+    law = _law(a, Kp=1.0, KD=1.0)
+    x0 = X0[:4]
+    loop = Loop(law, communication=Communication(delays=np.full(union.n_edges, tau)))
+    out = simulate(dataclasses.replace(_problem_of(law, x0, T, loop, method="dop853", rtol=1e-10, atol=1e-12,
+                                                   output_dt=0.5), schedule=schedule))
+    n, chunks = 4, []
+
+    def past(t):
+        if t <= 0:
+            return np.concatenate([x0, np.zeros(n)])
+        for sol in chunks:
+            if sol.t_min <= t <= sol.t_max * (1 + 1e-14):
+                return sol(t)
+        raise AssertionError(t)
+
+    def field(edges):
+        def f(t, y):
+            then = past(t - tau)
+            grad = np.zeros(n)
+            for r, s in edges:
+                grad[r] += then[r] - then[s]
+            return np.concatenate([y[n:], -grad - y[n:]])
+        return f
+
+    cuts = np.unique(np.concatenate([np.arange(0, T + 1e-9, period), np.arange(0, T + 1e-9, tau), [T]]))
+    y = np.concatenate([x0, np.zeros(n)])
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        g = schedule.graph(schedule.topology_of[schedule.segment_at(lo)])
+        sol = scipy.integrate.solve_ivp(field(list(zip(g.receiver, g.sender))), (lo, hi), y, method="DOP853",
+                                        rtol=1e-12, atol=1e-14, dense_output=True)
+        chunks.append(sol.sol)
+        y = sol.y[:, -1]
+    for k, t in enumerate(out["time"]):
+        assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - past(t)[:n])) < 1e-8, t
+    assert np.array_equal(out["graph/delay"], np.full(union.n_edges, tau))

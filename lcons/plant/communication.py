@@ -10,6 +10,7 @@ model delays or samples both ends; ``received`` only the neighbour's (docs/desig
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,7 +50,8 @@ class Communication:
     """The links' settings: delays (s) per edge, the sampling instants and the noise."""
 
     model: str = "relative"
-    delays: Array = field(default_factory=lambda: np.zeros(0))  #: (E,) per edge of the graph, s
+    #: (E,) s, per edge of the graph (a switching graph: of its union, ``GraphSchedule.union()``)
+    delays: Array = field(default_factory=lambda: np.zeros(0))
     sample_period: float | None = None  #: s; None: continuous
     jitter: float = 0.0  #: s, each sample instant late by U(0, jitter)
     jitter_seed: int = 0
@@ -93,8 +95,13 @@ class Communication:
 
 
 class Links:
-    """The run-time side of :class:`Communication` for one law: its history or its samples, and the
-    ends each link's receiver sees at ``t`` within a step from ``step_start``."""
+    """The run-time side of :class:`Communication`: its history or its samples, and the ends each
+    link's receiver sees at ``t`` within a step from ``step_start``.
+
+    ``receiver``, ``sender`` are every edge the run may use (a switching graph's union), in the
+    order of ``Communication.delays`` and of the noise draws; a topology's edges are looked up in
+    them (:meth:`ends` takes the kernel of the law that holds).
+    """
 
     def __init__(self, comm: Communication, group: MatrixLieGroup, receiver: Array, sender: Array, history=None):
         self.comm, self.group = comm, group
@@ -102,14 +109,27 @@ class Links:
         self.history = history
         self.tau = np.broadcast_to(comm.delays, self.receiver.shape) if comm.delays.size else np.zeros(self.receiver.size)
         self._relative = comm.model == "relative"
-        self._uniform = bool(self.tau.size) and bool(np.all(self.tau == self.tau[0]))
+        self._index = {edge: k for k, edge in enumerate(zip(self.receiver.tolist(), self.sender.tolist()))}
+        self._edges: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # kernel -> its edges here
         self._rng = np.random.default_rng(comm.noise.seed) if comm.noise is not None else None
         self._samples: list[tuple[float, Array, Array, Array | None]] = []  # (t_k, g nodes, v nodes, noise)
         self._stacked: tuple | None = None  # the kept samples as arrays, rebuilt when a sample is taken
 
+    def _of(self, kernel) -> tuple[Array, Array, Array, Array, bool]:
+        """``kernel``'s receivers, senders, delays, indices among every edge, and whether one delay serves all."""
+        if kernel not in self._edges:
+            r, s = np.asarray(kernel.receiver), np.asarray(kernel.sender)
+            try:
+                idx = np.array([self._index[e] for e in zip(r.tolist(), s.tolist())], dtype=np.int64)
+            except KeyError as exc:
+                raise ValueError(f"edge {exc.args[0]} is not among the links the communication was set up for") from None
+            tau = self.tau[idx]
+            self._edges[kernel] = (r, s, tau, idx, bool(tau.size) and bool(np.all(tau == tau[0])))
+        return self._edges[kernel]
+
     # -- sampled data --------------------------------------------------------------------------
     def sample(self, t: float, g_nodes: Array, v_nodes: Array) -> None:
-        """Take the sample at ``t`` (every node's state, and this sample's noise draws)."""
+        """Take the sample at ``t`` (every node's state, and this sample's noise draws, one per link)."""
         noise = None
         if self._rng is not None:  # exp of each link's draw once per sample, not per evaluation
             xi, eta = self.comm.noise.draw(self._rng, self.receiver.size)
@@ -123,34 +143,33 @@ class Links:
         self._stacked = (np.array([s[0] for s in kept]), np.stack([s[1] for s in kept]), np.stack([s[2] for s in kept]),
                          None if noise is None else (np.stack([s[3][0] for s in kept]), np.stack([s[3][1] for s in kept])))
 
-    def _held(self, step_start: float) -> Array:
+    def _held(self, step_start: float, tau: Array) -> Array:
         """Per edge, the index (into the kept samples) of the one delivered by ``step_start``."""
         tol = 1e-9 * max(1.0, abs(step_start))
-        return np.maximum(np.searchsorted(self._stacked[0], step_start - self.tau + tol, side="right") - 1, 0)
+        return np.maximum(np.searchsorted(self._stacked[0], step_start - tau + tol, side="right") - 1, 0)
 
     # -- the ends --------------------------------------------------------------------------------
-    def ends(self, t: float, step_start: float, g_nodes: Array, v_nodes: Array) -> LinkEnds:
-        """What each receiver sees at ``t`` (current nodes ``g_nodes``, ``v_nodes``)."""
-        recv, send = self.receiver, self.sender
+    def ends(self, kernel, t: float, step_start: float, g_nodes: Array, v_nodes: Array) -> LinkEnds:
+        """What each receiver of ``kernel``'s edges sees at ``t`` (current nodes ``g_nodes``, ``v_nodes``)."""
+        recv, send, tau, idx, uniform = self._of(kernel)
         g_recv, v_recv = g_nodes[recv], v_nodes[recv]
         noise = None
         if self.comm.sample_period is not None:
-            which = self._held(step_start)
+            which = self._held(step_start, tau)
             _, g_s, v_s, drawn = self._stacked
             g_send, v_send = g_s[which, send], v_s[which, send]
             if self._relative:
                 g_recv, v_recv = g_s[which, recv], v_s[which, recv]
             if drawn is not None:
-                edge = np.arange(recv.size)
-                noise = (drawn[0][which, edge], drawn[1][which, edge])
-        elif self.history is not None and self._uniform:  # one delay: every node at one time
-            g_then, v_then = self.history.nodes_at(t - float(self.tau[0]))
+                noise = (drawn[0][which, idx], drawn[1][which, idx])
+        elif self.history is not None and uniform:  # one delay: every node at one time
+            g_then, v_then = self.history.nodes_at(t - float(tau[0]))
             g_send, v_send = g_then[send], v_then[send]
             if self._relative:
                 g_recv, v_recv = g_then[recv], v_then[recv]
         elif self.history is not None:
             both = np.concatenate([send, recv]) if self._relative else send
-            g_then, v_then = self.history.at(np.concatenate([t - self.tau] * (2 if self._relative else 1)), both)
+            g_then, v_then = self.history.at(np.concatenate([t - tau] * (2 if self._relative else 1)), both)
             E = send.size
             g_send, v_send = g_then[:E], v_then[:E]
             if self._relative:

@@ -39,15 +39,27 @@ class Loop:
         self._next_sample = 0
         self._samples = np.empty(0)
         self._fixed = False
+        self.switched = None  #: the law on every topology of a switching graph (set by for_run)
         self._links_only = self.plant is law.agents and self.actuation.saturation is None and not self.actuation.disturbances
 
-    def for_run(self) -> "Loop":
+    def for_run(self, schedule=None) -> "Loop":
         """A loop of its own for one run: the same settings around a copy of the law (whose kernel
-        this loop sets while it evaluates), with no history or samples yet. Runs of one problem, in
-        turn or in threads, share nothing."""
+        this loop sets while it evaluates), on ``schedule``'s topologies if the graph switches, with
+        no history or samples yet. Runs of one problem, in turn or in threads, share nothing."""
         law = self.law._remade(self.law.agents, self.law.graph, self.law.segment)
         plant = law.agents if self.plant is self.law.agents else self.plant
-        return Loop(law, plant, self.communication, self.actuation)
+        loop = Loop(law, plant, self.communication, self.actuation)
+        if schedule is not None:
+            if law.hybrid:
+                raise ValueError("a hybrid law (a memory per link) runs with real links on a fixed graph only")
+            from ..switching import SwitchedLaw  # noqa: PLC0415 - switching imports the laws, as this module does
+
+            loop.switched = SwitchedLaw(law, schedule)
+        return loop
+
+    def law_at(self, t: float) -> ConsensusLaw:
+        """The law holding at ``t`` (a switching graph: its topology's, right-continuous)."""
+        return self.law if self.switched is None else self.switched.law_at(t)
 
     # -- what the run needs to know ------------------------------------------------------------
     @property
@@ -117,6 +129,8 @@ class Loop:
         parts = [self.actuation.jumps(t0, t_final)]
         if self.communication is not None:
             parts.append(self.communication.breaks(t0, t_final, order))
+        if self.switched is not None:
+            parts.append(self.switched.switches(t0, t_final))
         times = np.unique(np.concatenate(parts))
         return times[(times > t0) & (times < t_final)]
 
@@ -126,7 +140,7 @@ class Loop:
         self._fixed = weights is None
         if comm is None:
             return
-        kernel = self.law.kernel
+        edges = self.law.graph if self.switched is None else self.switched.schedule.union()
         history = None
         if comm.delayed and comm.sample_period is None:
             ref = self.law.reference
@@ -134,7 +148,7 @@ class Loop:
                               hermite_weights if weights is None else weights,
                               None if ref is None else ref.velocity.value)
         self.history = history
-        self.links = Links(comm, self.law.group, kernel.receiver, kernel.sender, history)
+        self.links = Links(comm, self.law.group, edges.receiver, edges.sender, history)
         if comm.sample_period is not None:
             self._samples = comm.sample_times(t0, t_final)
 
@@ -154,7 +168,7 @@ class Loop:
         if self.links is not None and self._samples.size:
             self._take_samples(t, state)
         if self.law.hybrid:  # its memory is set from what its links show it
-            with self._seen(t, state):
+            with self._seen(self.law, t, state):
                 self.law.start(t, state)
 
     def jump(self, t: float, state: State) -> bool:
@@ -162,7 +176,7 @@ class Loop:
         self._step_start = t
         jumped = False
         if self.law.hybrid:
-            with self._seen(t, state):
+            with self._seen(self.law, t, state):
                 jumped = self.law.jump(t, state)
         return bool(sampled) or jumped
 
@@ -195,14 +209,14 @@ class Loop:
         self.history.append(t, h, start, U, V, Ud)
 
     # -- the field -----------------------------------------------------------------------------
-    def _seen(self, t: float, state: State):
-        return _Seeing(self, t, state)
+    def _seen(self, law: ConsensusLaw, t: float, state: State):
+        return _Seeing(self, law, t, state)
 
-    def _input(self, t: float, state: State) -> tuple[Array, Array, Array, Array | None, Array | None]:
+    def _input(self, law: ConsensusLaw, t: float, state: State) -> tuple[Array, Array, Array, Array | None, Array | None]:
         """``(law's acceleration, commanded, applied, saturated agents or None, disturbance or None)``."""
-        with self._seen(t, state):
-            acc = self.law.acceleration(t, state)
-        u_c = self.law.agents.torque(state.v, acc)
+        with self._seen(law, t, state):
+            acc = law.acceleration(t, state)
+        u_c = law.agents.torque(state.v, acc)
         u, saturated = self.actuation.applied(u_c)
         return acc, u_c, u, saturated, self.actuation.disturbance(t, self._step_start, u.shape)
 
@@ -216,10 +230,11 @@ class Loop:
         return self.plant.acceleration(state.v, u if d is None else u + d)
 
     def rhs(self, t: float, state: State) -> tuple[Array, Array]:
+        law = self.law_at(self._step_start)  # steps never straddle a switch: the law of the step's start
         if self._links_only:  # the law's own acceleration, from what it sees
-            with self._seen(t, state):
-                return state.v, self.law.acceleration(t, state)
-        acc, _, u, saturated, d = self._input(t, state)
+            with self._seen(law, t, state):
+                return state.v, law.acceleration(t, state)
+        acc, _, u, saturated, d = self._input(law, t, state)
         return state.v, self._acceleration(state, acc, u, saturated, d)
 
     def record(self, t: float, state: State) -> tuple[Evaluation, dict[str, Array]]:
@@ -227,8 +242,9 @@ class Loop:
         the applied input replaces the law's, with the commanded one, the disturbance and the
         fraction of agents saturated beside it."""
         self._step_start = t
-        ev = self.law.evaluate(t, state)
-        acc, u_c, u, saturated, d = self._input(t, state)
+        law = self.law_at(t)
+        ev = law.evaluate(t, state)
+        acc, u_c, u, saturated, d = self._input(law, t, state)
         extra = {"agents/u_commanded": u_c}
         if saturated is not None:
             extra["metrics/saturated"] = np.float64(np.mean(saturated))
@@ -244,16 +260,16 @@ def _std(std: Array) -> str:
 
 
 class _Seeing:
-    """Sets the law's kernel to the links' ends for one evaluation (no-op without communication)."""
+    """Sets ``law``'s kernel to the links' ends for one evaluation (no-op without communication)."""
 
-    def __init__(self, loop: Loop, t: float, state: State):
-        self.loop, self.t, self.state = loop, t, state
+    def __init__(self, loop: Loop, law: ConsensusLaw, t: float, state: State):
+        self.loop, self.law, self.t, self.state = loop, law, t, state
 
     def __enter__(self):
-        loop = self.loop
+        loop, law = self.loop, self.law
         if loop.links is not None:
-            g, v = loop.law.nodes(self.t, self.state)
-            loop.law.kernel.links = loop.links.ends(self.t, loop._step_start, g, v)
+            g, v = law.nodes(self.t, self.state)
+            law.kernel.links = loop.links.ends(law.kernel, self.t, loop._step_start, g, v)
 
     def __exit__(self, *exc):
-        self.loop.law.kernel.links = None
+        self.law.kernel.links = None

@@ -757,13 +757,15 @@ def build(source: Source) -> BuiltScenario:
         except Exception as exc:  # noqa: BLE001 - a method that raises is a failed check
             raise source.error(("controller", "law"), f"fails the law harness: {type(exc).__name__}: {exc}") from None
     warnings = []
-    loop = build_loop(s, source, G, graph, agents, believed, law, None if run.rtol is not None else run.dt, 0.0,
+    # a switching graph's links are its union's: delays are per link of the union
+    links = graph if schedule is None else schedule.union()
+    loop = build_loop(s, source, G, links, agents, believed, law, None if run.rtol is not None else run.dt, 0.0,
                       run.t_final, warnings)
     if loop is not None:
-        if schedule is not None:
+        if schedule is not None and law.hybrid:
             key = next(k for k in ("communication", "actuation", "disturbance", "controller") if getattr(s, k) is not None)
             raise source.error((key, "inertia") if key == "controller" else (key,),
-                               "real links and actuators run on a fixed graph for now, not a switching one")
+                               "a hybrid law (a memory per link) runs with real links and actuators on a fixed graph only")
         if run.backend == "compiled":
             raise source.error(("integrator", "backend"), "real links and actuators (communication, actuation, "
                                                           "disturbance, controller.inertia) run on numpy")
