@@ -530,6 +530,9 @@ def test_a_scenario_with_every_model_runs_and_records_them(tmp_path):
     ("controller: {Kp: 1.0, KD: 2.0, inertia: [1.0, -2.0, 3.0]}\n", "controller.inertia", "not positive definite"),
     ("integrator: {dt: 0.01, t_final: 3.0, backend: compiled}\nactuation: {saturation: {torque: 1.0}}\n",
      "integrator.backend", "run on numpy"),
+    ("controller: {Kp: 1.0, KD: 2.0, law: quaternion, lifting: hysteresis, delta: 0.2}\n"
+     "graph: {kind: path, failures: {rate_hz: 0.5, mean_outage_s: 1.0, seed: 1}}\ncommunication: {delay: {seconds: 0.1}}\n",
+     "communication", "fixed graph only"),
 ])
 def test_bad_settings_are_one_line_with_the_key(tmp_path, extra, key, words):
     from lcons.scenario.source import ScenarioError
