@@ -674,3 +674,60 @@ def test_delays_on_a_switching_graph_match_the_method_of_steps():
     for k, t in enumerate(out["time"]):
         assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - past(t)[:n])) < 1e-8, t
     assert np.array_equal(out["graph/delay"], np.full(union.n_edges, tau))
+
+
+@pytest.mark.parametrize("model", ["relative", "received"])
+def test_a_delayed_reference_matches_the_method_of_steps(model):
+    """Objective III (the chordal tracking law, linear on R^1: u_i = -Kp sum (x_i - x_j) - KD sum (v_i - v_j)
+    over parents, plus the reference's acceleration now at informed agents) on the out-tree r -> 1 -> 2,
+    r -> 3, the reference moving at 0.5 sin(2 pi 0.3 t): the informed agents see the reference 0.2 s old
+    (its element from the history, its velocity the known profile then), against scipy to 1e-8."""
+    from lcons.objectives import law_class
+    from lcons.reference import Reference, sinusoid
+
+    G, n, tau, Kp, KD = Rn(1), 3, 0.2, 2.0, 1.5
+    graph = graphs.CommunicationGraph.directed_from_arcs(n, [(3, 0), (0, 1), (3, 2)])
+    profile = sinusoid([0.5], [0.3])
+    ref = Reference(G.exp(np.array([0.4])), profile)
+    Law = law_class("chordal", 3)
+    law = Law(Agents.build(G, n, np.ones((n, 1))), graph, Law.potential(G), Gains.build(1, Kp, KD), ref)
+    x0 = np.array([0.0, -0.3, 0.8])
+    loop = Loop(law, communication=Communication(model=model, delays=np.full(graph.n_edges, tau)))
+    T = 3.0
+    out = simulate(Problem(law, G.exp(x0[:, None]), np.zeros((n, 1)), method="dop853", rtol=1e-10, atol=1e-12,
+                           t_final=T, output_dt=0.5, loop=loop, backend="numpy"))
+    w = 2 * np.pi * 0.3
+
+    def reference(t):  # x_r, v_r; before 0: held at the start, with the velocity at 0 (constant history)
+        t = max(t, 0.0)
+        return 0.4 + 0.5 * (1 - np.cos(w * t)) / w, 0.5 * np.sin(w * t)
+
+    chunks = []
+
+    def past(t):
+        if t <= 0:
+            return np.concatenate([x0, np.zeros(n)])
+        for sol in chunks:
+            if sol.t_min <= t <= sol.t_max * (1 + 1e-14):
+                return sol(t)
+        raise AssertionError(t)
+
+    def f(t, y):
+        then = past(t - tau)
+        acc = np.zeros(n)
+        for r, s in zip(graph.receiver, graph.sender):
+            own = (then[r], then[n + r]) if model == "relative" else (y[r], y[n + r])
+            other = reference(t - tau) if s == n else (then[s], then[n + s])
+            acc[r] += -Kp * (own[0] - other[0]) - KD * (own[1] - other[1])
+            if s == n:
+                acc[r] += 0.5 * w * np.cos(w * t)  # the feedforward: the reference's acceleration now
+        return np.concatenate([y[n:], acc])
+
+    y, t = np.concatenate([x0, np.zeros(n)]), 0.0
+    while t < T - 1e-12:
+        sol = scipy.integrate.solve_ivp(f, (t, min(t + tau, T)), y, method="DOP853", rtol=1e-12, atol=1e-14,
+                                        dense_output=True)
+        chunks.append(sol.sol)
+        t, y = sol.t[-1], sol.y[:, -1]
+    for k, t in enumerate(out["time"]):
+        assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - past(t)[:n])) < 1e-8, (model, t)
