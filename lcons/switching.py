@@ -14,13 +14,11 @@ from functools import cached_property
 
 import numpy as np
 
-from .integrators.rkmk import State, StepGrid
+from .integrators.rkmk import State, StepGrid, cut_steps
 from .objectives.base import ConsensusLaw
 from .objectives.pairs import EdgeKernel
 from .schedule import GraphSchedule
 
-#: a switch closer than this fraction of a step to a grid time is taken at the grid time
-_SNAP = 1e-9
 #: laws (and their steppers) kept built: a periodic schedule revisits a few topologies, which stay;
 #: random failures make thousands, each used once, which must not all stay in memory
 KEPT_LAWS = 8
@@ -148,23 +146,12 @@ def switched_fixed(switched: SwitchedLaw, factory: StepperFactory, state: State,
     if hybrid:
         current = switched.law_at(grid.t0)
         current.start(grid.t0, state)
-    q = 0
     last = len(grid) - 1
     yield 0, grid.t0, state
-    for n in range(last):
-        a, b = grid[n], grid[n + 1]
-        tol = _SNAP * (b - a)
-        while q < switches.size and switches[q] <= a + tol:
-            q += 1
-        t = a
-        while q < switches.size and switches[q] < b - tol:
-            s = float(switches[q])
-            state = step(t, s - t, state)
-            t = s
-            q += 1
-        state = step(t, b - t, state)
-        if (n + 1) % every == 0 or n + 1 == last:
-            yield n + 1, b, state
+    for n, t, h, ends in cut_steps(grid, switches):
+        state = step(t, h, state)
+        if ends and ((n + 1) % every == 0 or n + 1 == last):
+            yield n + 1, grid[n + 1], state
 
 
 def switched_adaptive(switched: SwitchedLaw, factory: StepperFactory, integ, state: State, t0: float, t_final: float,

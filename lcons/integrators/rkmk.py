@@ -222,6 +222,29 @@ class StepGrid(Sequence):
         return self.t_final if k == self.steps else float(np.float64(self.t0) + np.float64(self.dt) * np.float64(k))
 
 
+#: a cut within this fraction of a step of a grid point is that grid point (no sliver of a step)
+SNAP = 1e-9
+
+
+def cut_steps(grid: StepGrid, cuts: np.ndarray) -> Iterator[tuple[int, float, float, bool]]:
+    """The steps of ``grid`` cut at ``cuts`` (increasing times where the field changes: switches,
+    samples, a delay's breaking points): ``(n, t, h, last)`` per piece, ``n`` the grid step it
+    belongs to, ``last`` whether it ends on that step's grid point."""
+    q = 0
+    for n in range(len(grid) - 1):
+        a, b = grid[n], grid[n + 1]
+        tol = SNAP * (b - a)
+        while q < cuts.size and cuts[q] <= a + tol:
+            q += 1
+        t = a
+        while q < cuts.size and cuts[q] < b - tol:
+            s = float(cuts[q])
+            yield n, t, s - t, False
+            t = s
+            q += 1
+        yield n, t, b - t, True
+
+
 def record_stride(output_dt: float, dt: float) -> int:
     """How many fixed steps of ``dt`` there are between records ``output_dt`` apart; ValueError
     unless ``output_dt`` is a whole multiple of ``dt`` (to 1e-9 relative)."""

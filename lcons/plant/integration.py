@@ -13,11 +13,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ..integrators.rkmk import RKMK, State, StepGrid
+from ..integrators.rkmk import RKMK, State, StepGrid, cut_steps
 from .loop import Loop
-
-#: a break within this fraction of a step of a grid point is that grid point (as lcons.switching)
-_SNAP = 1e-9
 
 
 def fixed_steps(loop: Loop, stepper: RKMK, state: State, grid: StepGrid, every: int,
@@ -40,21 +37,11 @@ def fixed_steps(loop: Loop, stepper: RKMK, state: State, grid: StepGrid, every: 
             loop.hermite(t, h, state, end, h * st.k.combination(b), first, after, driven_u, driven_velocity)
         return end, after
 
-    q, last = 0, len(grid) - 1
-    for n in range(last):
-        a, e = grid[n], grid[n + 1]
-        tol = _SNAP * (e - a)
-        while q < breaks.size and breaks[q] <= a + tol:
-            q += 1
-        t = a
-        while q < breaks.size and breaks[q] < e - tol:
-            s = float(breaks[q])
-            state, first = piece(t, s - t, state, first)
-            t = s
-            q += 1
-        state, first = piece(t, e - t, state, first)
-        if (n + 1) % every == 0 or n + 1 == last:
-            yield n + 1, e, state
+    last = len(grid) - 1
+    for n, t, h, ends in cut_steps(grid, breaks):
+        state, first = piece(t, h, state, first)
+        if ends and ((n + 1) % every == 0 or n + 1 == last):
+            yield n + 1, grid[n + 1], state
 
 
 def adaptive_steps(loop: Loop, integ, state: State, t0: float, t_final: float, outs: np.ndarray | None,
