@@ -63,7 +63,9 @@ def _problem_of(law, x0, t_final, loop=None, **integ):
 
 
 def _run(law, loop, x0, t_final, **integ):
-    return simulate(_problem_of(law, x0, t_final, loop, **integ))
+    out = simulate(_problem_of(law, x0, t_final, loop, **integ))
+    assert out.status == "completed" and abs(out["time"][-1] - t_final) < 1e-9, out.message  # whole runs only
+    return out
 
 
 @pytest.mark.slow
@@ -187,9 +189,35 @@ def test_adaptive_steps_never_outrun_a_short_delay():
     ref = _reference_dde(graph, Kp, KD, tau, "relative", X0[:3], 10.0)
     out = _run(law, Loop(law, communication=Communication(delays=tau)), X0[:3], 10.0, method="dopri5", rtol=1e-6,
                output_dt=2.0)
-    assert out.attrs["dt"] <= 0.05  # the mean accepted step
+    assert out.attrs["steps_accepted"] >= 10.0 / 0.05  # no step longer than the delay
     for k, t in enumerate(out["time"]):
         assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - ref(t)[:3])) < 1e-5, t
+
+
+@pytest.mark.parametrize("comm, disturbance", [
+    (dict(sample_period=0.1, delays=0.2), False),  # a delivery at a sample instant, reached as 3 x 0.1 and 0.1 + 0.2
+    (dict(delays=(0.1, 0.3)), False),  # per link: 3 x 0.1 and 0.3
+    (dict(delays=0.3), True),  # a delay's multiples and a random disturbance's jumps every 0.1 s
+], ids=["sample-delay", "two-delays", "delay-disturbance"])
+def test_an_instant_reached_two_ways_is_one_break(comm, disturbance):
+    """Breaks from different sources that are one instant in exact arithmetic (round-off apart) are
+    merged: adaptive runs complete (they had stopped with a step below round-off)."""
+    graph = graphs.path(3)
+    law = _law(graph)
+    tau = np.resize(np.asarray(comm.pop("delays"), dtype=float), graph.n_edges)
+    act = Actuation(None, ((np.ones(1, dtype=bool), RandomDisturbance(np.array([0.1]), 1.0, 0.1, 3, 3, 0.0, 2.0)),)) \
+        if disturbance else None
+    loop = Loop(law, communication=Communication(delays=tau, **comm), actuation=act)
+    for method in ("dopri5", "dop853"):
+        _run(law, loop, X0, 2.0, method=method, rtol=1e-8, output_dt=0.5)
+    _run(law, loop, X0, 2.0, method="rk4", dt=0.01)
+
+
+def test_fixed_steps_longer_than_a_delay_are_refused():
+    law = _law(graphs.path(3))
+    loop = Loop(law, communication=Communication(delays=np.full(4, 0.03)))
+    with pytest.raises(ValueError, match="exceeds the shortest delay"):
+        simulate(_problem_of(law, X0, 1.0, loop, method="rk4", dt=0.04))
 
 
 def test_fixed_steps_keep_their_order_across_the_delays_breaking_points():
@@ -385,8 +413,32 @@ def test_model_mismatch_is_the_plants_linear_system_on_r1():
     for k, t in enumerate(out["time"]):
         y = scipy.linalg.expm(A * t) @ np.concatenate([x0, np.zeros(4)])
         assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - y[:4])) < 1e-10
-    # and the law's believed inertia matters where the law uses it: the objective I law's torque is the same
-    assert np.allclose(out["agents/u"], out["agents/u_commanded"], rtol=0, atol=0)
+    # the law's believed inertia enters where it uses it: a law that cancels the gyroscopic term with its own
+    # inertia (the paper's objective I on SO(3)) commands through it; the scenario wires the two apart
+    assert np.array_equal(out["agents/u"], out["agents/u_commanded"])  # no actuators: applied = commanded
+
+
+def test_a_scenario_with_controller_inertia_builds_the_law_on_it_and_the_bodies_on_agents_inertia(tmp_path):
+    """controller.inertia is the law's, agents.inertia the plant's; on SO(3) the paper's objective I law then
+    commands u = I_law v'_law - ad*_v(I_law v): the bodies' acceleration is I^-1 (ad*_v(I v) + u), checked at t = 0
+    with a rate, where the gyroscopic terms differ."""
+    path = _scenario(tmp_path, "controller: {Kp: 1.0, KD: 2.0, inertia: [2.0, 2.0, 2.0]}\n"
+                               "agents:\n  inertia: [1.0, 2.0, 3.0]\n  initial:\n"
+                               "    - {euler_deg: [30, 0, 0], omega_deg_s: [20, -10, 30]}\n"
+                               "    - {euler_deg: [0, 40, 0]}\n    - {euler_deg: [0, 0, 50]}\n")
+    problem = load_scenario(path).problem
+    law, loop = problem.law, problem.loop
+    assert np.array_equal(law.agents.inertia[0], np.diag([2.0, 2.0, 2.0]))
+    assert np.array_equal(loop.plant.inertia[0], np.diag([1.0, 2.0, 3.0]))
+    from lcons.integrators.rkmk import State
+
+    state = State(problem.g0, problem.v0)
+    run = loop.for_run()
+    run.prepare(state, 0.0, 1.0)
+    _, acc = run.rhs(0.0, state)
+    u = law.agents.torque(state.v, law.acceleration(0.0, state))
+    assert np.allclose(acc, loop.plant.acceleration(state.v, u), rtol=0, atol=1e-14)
+    assert not np.allclose(acc, law.acceleration(0.0, state), atol=1e-3)  # the mismatch shows
 
 
 def test_a_constant_and_a_sinusoidal_disturbance_add_to_the_linear_system():
@@ -456,7 +508,12 @@ def _scenario(tmp_path, extra: str = "", name="s.yaml") -> Path:
     """BASE with ``extra``'s sections added (a section BASE has is replaced)."""
     extra = textwrap.dedent(extra)
     heads = {line.split(":")[0] for line in extra.splitlines() if line and not line[0].isspace()}
-    kept = [line for line in BASE.splitlines() if line.split(":")[0] not in heads or line.startswith(" ")]
+    kept, dropping = [], False
+    for line in BASE.splitlines():
+        if line and not line[0].isspace():
+            dropping = line.split(":")[0] in heads
+        if not dropping:
+            kept.append(line)
     path = tmp_path / name
     path.write_text("\n".join(kept) + "\n" + extra)
     return path
@@ -467,9 +524,15 @@ def _scenario(tmp_path, extra: str = "", name="s.yaml") -> Path:
     "actuation: {saturation: {torque: 1.0e+9}}\n",
     "controller: {Kp: 1.0, KD: 2.0, inertia: [1.0, 2.0, 3.0]}\n",
 ])
-def test_zero_delay_unbounded_saturation_and_equal_inertia_are_todays_run_bit_for_bit(tmp_path, extra):
-    base = load_scenario(_scenario(tmp_path))
-    other = load_scenario(_scenario(tmp_path, extra, "t.yaml"))
+@pytest.mark.parametrize("adaptive", [False, True], ids=["rk4", "dopri5"])
+def test_zero_delay_unbounded_saturation_and_equal_inertia_are_todays_run_bit_for_bit(tmp_path, extra, adaptive):
+    """Zero delay and equal inertia build no loop; an unbounded saturation builds one that clips nothing:
+    each is today's run, bit for bit, on fixed steps and through the adaptive loop's breaks and watch."""
+    sets = ["integrator.method=dopri5", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
+            "output.dt=0.1"] if adaptive else []
+    base = load_scenario(_scenario(tmp_path), sets)
+    other = load_scenario(_scenario(tmp_path, extra, "t.yaml"), sets)
+    assert (other.problem.loop is not None) == ("saturation" in extra)
     a, b = simulate(base.problem), simulate(dataclasses.replace(other.problem, backend=base.problem.backend))
     for key in ("agents/g", "agents/v", "agents/u", "metrics/lyapunov", "metrics/disagreement"):
         assert np.array_equal(a[key], b[key]), key
@@ -509,8 +572,14 @@ def test_a_scenario_with_every_model_runs_and_records_them(tmp_path):
 
 
 @pytest.mark.parametrize("extra, key, words", [
-    ("communication: {delay: {seconds: -0.1}}\n", "communication.delay.seconds", "greater than or equal to 0"),
-    ("communication: {delay: {seconds: .nan}}\n", "communication.delay.seconds", ""),
+    ("communication: {delay: {seconds: -0.1}}\n", "communication.delay.seconds", "finite number of seconds >= 0"),
+    ("communication: {delay: {seconds: .nan}}\n", "communication.delay.seconds", "finite number of seconds >= 0"),
+    ("communication: {delay: {seconds: {links: [[1, 2, true]]}}}\n", "communication.delay.seconds.links[0][2]",
+     "finite number"),
+    ("communication: {delay: {seconds: {links: [[1, 2, 0.1], [2, 1, 0.3]]}}}\n", "communication.delay.seconds.links[1]",
+     "given twice"),
+    ("communication: {delay: {seconds: {uniform: [0.1, 0.2]}}}\n", "communication.delay.seconds", "need a seed"),
+    ("disturbance: {torque: {constant: [true, false, 1]}}\n", "disturbance.torque.constant", "must be numbers"),
     ("communication: {delay: {seconds: 0.005}}\n", "communication.delay.seconds", "below integrator.dt"),
     ("communication: {sample_period_s: 0.001}\n", "communication.sample_period_s", "below integrator.dt"),
     ("communication: {sample_period_s: -1.0}\n", "communication.sample_period_s", "greater than 0"),

@@ -366,7 +366,9 @@ class AdaptiveRKMK:
             rejected_last = False
             state, t = step.end, t_new
             at_break = cut < cuts.size and t_new == stop
-            cut += at_break
+            # and past any break within round-off of it (one instant computed two ways)
+            while cut < cuts.size and cuts[cut] - t_new <= 1e-12 * max(1.0, abs(t_new)):
+                cut += 1
             first = step.stages.last if self.tableau.fsal and not jumped and not at_break else None
             if first is None:
                 if watch is not None:

@@ -16,9 +16,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..groups.base import Array, MatrixLieGroup
-from ..integrators.rkmk import State
 
 MODELS = ("relative", "received")
+#: times closer than this (relative to max(1, |t|)) are one instant: breaks, samples and their deliveries
+BREAK_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -145,7 +146,7 @@ class Links:
 
     def _held(self, step_start: float, tau: Array) -> Array:
         """Per edge, the index (into the kept samples) of the one delivered by ``step_start``."""
-        tol = 1e-9 * max(1.0, abs(step_start))
+        tol = BREAK_TOLERANCE * max(1.0, abs(step_start))
         return np.maximum(np.searchsorted(self._stacked[0], step_start - tau + tol, side="right") - 1, 0)
 
     # -- the ends --------------------------------------------------------------------------------
@@ -180,8 +181,3 @@ class Links:
             g_recv = self.group.compose(g_recv, noise[0])  # g_send^-1 g_recv exp(xi): the relative element, noisy
             v_send = v_send + noise[1]
         return LinkEnds(g_recv, g_send, v_recv, v_send)
-
-
-def history_start(state: State) -> State:
-    """The state a history starts from (copied: the integrators may reuse their arrays)."""
-    return State(np.array(state.g), np.array(state.v), None if state.g_driven is None else np.array(state.g_driven))

@@ -17,6 +17,11 @@ from ..groups.base import Array, MatrixLieGroup
 from ..integrators.rkmk import State
 
 
+def history_start(state: State) -> State:
+    """The state a history starts from (copied: the integrators may reuse their arrays)."""
+    return State(np.array(state.g), np.array(state.v), None if state.g_driven is None else np.array(state.g_driven))
+
+
 def hermite_weights(s) -> Array:
     """``(H10, H01, H11)(s)`` of the cubic Hermite ``u(s) = H10 u'(0) + H01 u(1) + H11 u'(1)`` with ``u(0) = 0``,
     shape ``s.shape + (3,)`` (``(3,)`` for a number)."""
@@ -26,8 +31,9 @@ def hermite_weights(s) -> Array:
 
 
 class History:
-    """Steps kept while a lookup can still reach them (``span`` s behind the latest), as one ring of
-    arrays so that a lookup of ``q`` (node, time) pairs is one gather, O(q) whatever the times.
+    """Steps kept while a lookup can still reach them (``span`` s behind the latest), in arrays
+    (compacted when full, doubled when still full) so that a lookup of ``q`` (node, time) pairs is
+    one gather, O(q) whatever the times.
 
     Nodes ``0..n-1`` are the agents; node ``n`` is the driven element (objective III's reference),
     whose velocity is the known ``driven_velocity(t)``.

@@ -21,6 +21,9 @@ def fixed_steps(loop: Loop, stepper: RKMK, state: State, grid: StepGrid, every: 
                 driven_velocity=None) -> Iterator[tuple[int, float, State]]:
     """Fixed steps on ``grid``, cut at the loop's breaks; records at every ``every``-th grid step and the last."""
     t0, b = grid.t0, stepper.tableau.b
+    if grid.dt > loop.shortest_delay * (1 + 1e-9):  # a stage would need the state inside its own step
+        raise ValueError(f"dt ({grid.dt:g} s) exceeds the shortest delay ({loop.shortest_delay:g} s): the method "
+                         "of steps takes no step longer than a delay")
     loop.prepare(state, t0, grid.t_final)
     breaks = loop.breaks(t0, grid.t_final, stepper.order)
     loop.start(t0, state)

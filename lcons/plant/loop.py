@@ -15,8 +15,8 @@ from ..integrators.rkmk import State
 from ..mechanics import Agents
 from ..objectives.base import ConsensusLaw, Evaluation
 from .actuation import Actuation
-from .communication import Communication, Links, history_start
-from .history import History, hermite_weights
+from .communication import BREAK_TOLERANCE, Communication, Links
+from .history import History, hermite_weights, history_start
 
 
 class Loop:
@@ -38,7 +38,6 @@ class Loop:
         self._step_start = 0.0
         self._next_sample = 0
         self._samples = np.empty(0)
-        self._fixed = False
         self.switched = None  #: the law on every topology of a switching graph (set by for_run)
         self._links_only = self.plant is law.agents and self.actuation.saturation is None and not self.actuation.disturbances
 
@@ -95,7 +94,7 @@ class Loop:
         for _, d in act.disturbances:
             rows.append(("disturbance", type(d).__name__.replace("Disturbance", "").lower()))
         if self.plant is not self.law.agents:
-            rows.append(("model", "the law believes controller.inertia; the bodies have agents.inertia"))
+            rows.append(("model mismatch", "the law believes controller.inertia; the bodies have agents.inertia"))
         return rows
 
     def assumption_broken(self) -> str:
@@ -132,12 +131,21 @@ class Loop:
         if self.switched is not None:
             parts.append(self.switched.switches(t0, t_final))
         times = np.unique(np.concatenate(parts))
-        return times[(times > t0) & (times < t_final)]
+        times = times[(times > t0) & (times < t_final)]
+        # one instant reached two ways (3 x 0.1 and 0.1 + 0.2, a sample and a delay's multiple) is one break
+        keep = np.ones(times.size, dtype=bool)
+        last = -np.inf
+        for k, t in enumerate(times):
+            if t - last <= BREAK_TOLERANCE * max(1.0, abs(t)):
+                keep[k] = False
+            else:
+                last = t
+        return times[keep]
 
     def prepare(self, state: State, t0: float, t_final: float, weights=None) -> None:
         """Set up the history (``weights``: the interpolant's, or None for fixed steps' Hermite) and samples."""
         comm = self.communication
-        self._fixed = weights is None
+        self._next_sample = 0
         if comm is None:
             return
         edges = self.law.graph if self.switched is None else self.switched.schedule.union()
@@ -155,7 +163,7 @@ class Loop:
     # -- memory: samples and a hybrid law's links ----------------------------------------------
     def _take_samples(self, t: float, state: State) -> bool:
         taken = False
-        tol = 1e-9 * max(1.0, abs(t))
+        tol = BREAK_TOLERANCE * max(1.0, abs(t))
         while self._next_sample < self._samples.size and self._samples[self._next_sample] <= t + tol:
             g, v = self.law.nodes(t, state)
             self.links.sample(t, g, v)

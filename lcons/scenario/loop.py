@@ -14,7 +14,7 @@ from ..graphs import CommunicationGraph
 from ..groups.base import MatrixLieGroup
 from ..mechanics import Agents
 from ..plant import Actuation, Communication, ConstantDisturbance, Loop, Noise, RandomDisturbance, Saturation, SinusoidDisturbance
-from .schema import LinkDelays, Scenario, UniformDelay
+from .schema import Scenario
 from .source import Source
 
 
@@ -22,41 +22,79 @@ def _seed(seed) -> list[int]:
     return [int(x) for x in np.atleast_1d(seed)]
 
 
+def _number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _seconds(source: Source, loc: tuple, value) -> float:
+    if not _number(value) or not math.isfinite(value) or value < 0:
+        raise source.error(loc, f"a delay is a finite number of seconds >= 0, got {value!r}")
+    return float(value)
+
+
+def _seed_of(source: Source, loc: tuple, value) -> list[int]:
+    seeds = value if isinstance(value, list) else [value]
+    if not seeds or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in seeds):
+        raise source.error(loc, f"a seed is an integer >= 0 or a list of them, got {value!r}")
+    return [int(x) for x in seeds]
+
+
 def _delays(s: Scenario, source: Source, graph: CommunicationGraph, n: int) -> np.ndarray:
-    """Per edge of ``graph`` (s); an undirected link has one delay both ways."""
+    """Per edge of ``graph`` (s): one number, ``{uniform: [lo, hi], seed}`` or ``{links: [...], others}``;
+    an undirected link has one delay both ways."""
     spec = s.communication.delay.seconds
     loc = ("communication", "delay", "seconds")
     E = graph.n_edges
-    if isinstance(spec, float | int):
-        return np.full(E, float(spec))
+    if not isinstance(spec, dict):
+        return np.full(E, _seconds(source, loc, spec))
+    forms = [k for k in ("uniform", "links") if k in spec]
+    allowed = {"uniform": {"uniform", "seed"}, "links": {"links", "others"}}
+    if len(forms) != 1:
+        raise source.error(loc, "give a number, {uniform: [lo, hi], seed} or {links: [[a, b, seconds], ...], others}")
+    unknown = sorted(set(spec) - allowed[forms[0]])
+    if unknown:
+        raise source.error(loc + (unknown[0],), f"{unknown[0]} is not a key of {forms[0]} delays "
+                                                f"(keys: {', '.join(sorted(allowed[forms[0]]))})")
     r, snd = graph.receiver, graph.sender
     # a link's key: the arc (sender, receiver) when directed, the unordered pair otherwise
     keys = list(zip(snd.tolist(), r.tolist())) if graph.directed else [tuple(sorted(p)) for p in zip(snd.tolist(), r.tolist())]
-    if isinstance(spec, UniformDelay):
-        lo, hi = spec.uniform
+    if forms[0] == "uniform":
+        bounds = spec["uniform"]
+        if not (isinstance(bounds, list) and len(bounds) == 2):
+            raise source.error(loc + ("uniform",), f"uniform is [lo, hi] in seconds, got {bounds!r}")
+        lo, hi = (_seconds(source, loc + ("uniform", k), x) for k, x in enumerate(bounds))
         if hi < lo:
             raise source.error(loc + ("uniform",), f"[lo, hi] with lo <= hi, got [{lo:g}, {hi:g}]")
+        if "seed" not in spec:
+            raise source.error(loc, "uniform delays need a seed")
         links = sorted(set(keys))
-        drawn = np.random.default_rng(_seed(spec.seed)).uniform(lo, hi, len(links))
+        drawn = np.random.default_rng(_seed_of(source, loc + ("seed",), spec["seed"])).uniform(lo, hi, len(links))
         table = dict(zip(links, drawn))
         return np.array([table[k] for k in keys])
-    assert isinstance(spec, LinkDelays)
     from .build import _node  # noqa: PLC0415 - the one reader of agent numbers
 
-    out = np.full(E, float(spec.others))
-    for i, entry in enumerate(spec.links):
+    entries = spec["links"]
+    if not isinstance(entries, list) or not entries:
+        raise source.error(loc + ("links",), "links is a non-empty list of [a, b, seconds]")
+    out = np.full(E, _seconds(source, loc + ("others",), spec.get("others", 0.0)))
+    given: dict[tuple, float] = {}
+    for i, entry in enumerate(entries):
         where = loc + ("links", i)
-        if len(entry) != 3 or not isinstance(entry[2], float | int) or isinstance(entry[2], bool) or entry[2] < 0:
-            raise source.error(where, "each link is [a, b, seconds] with seconds >= 0")
-        if any(isinstance(x, float) for x in entry[:2]):
+        if not (isinstance(entry, list) and len(entry) == 3):
+            raise source.error(where, f"each link is [a, b, seconds], got {entry!r}")
+        if any(isinstance(x, bool | float) for x in entry[:2]):
             raise source.error(where, "a link's ends are agent numbers (or r)")
         a = _node(source, where + (0,), entry[0], n, s.objective == 3)
         b = _node(source, where + (1,), entry[1], n, s.objective == 3)
+        tau = _seconds(source, where + (2,), entry[2])
         key = (a, b) if graph.directed else tuple(sorted((a, b)))
-        hit = [k == key for k in keys]
-        if not any(hit):
+        if key in given and given[key] != tau:
+            raise source.error(where, f"[{entry[0]}, {entry[1]}] is given twice, with {given[key]:g} s and {tau:g} s")
+        hit = np.array([k == key for k in keys])
+        if not np.any(hit):
             raise source.error(where, f"[{entry[0]}, {entry[1]}] is not a link of the graph")
-        out[np.array(hit)] = float(entry[2])
+        given[key] = tau
+        out[hit] = tau
     return out
 
 
@@ -116,6 +154,10 @@ def _noise(s: Scenario, source: Source, G: MatrixLieGroup) -> Noise:
 
 def _block(source: Source, loc: tuple, value, n: int, k: int, what: str) -> np.ndarray:
     """``(n, k)`` from one number, ``k`` numbers (every agent) or ``n`` lists of ``k``."""
+    flat = value if isinstance(value, list) else [value]
+    flat = [y for x in flat for y in (x if isinstance(x, list) else [x])]
+    if any(isinstance(x, bool) or not _number(x) for x in flat):
+        raise source.error(loc, f"{what} must be numbers")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

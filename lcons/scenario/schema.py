@@ -136,25 +136,13 @@ class ReshapeSpec(_Strict):
 
 #: a seed: a number, or a list of them (a Monte Carlo member's: the scenario's, then the member's)
 Seed = Annotated[int, Field(ge=0)] | list[Annotated[int, Field(ge=0)]]
-Seconds = Annotated[float, Field(ge=0)]
-
-
-class UniformDelay(_Strict):
-    """A delay per link, uniform in ``[lo, hi]`` s, drawn once from ``seed`` (an undirected link: one for both ways)."""
-
-    uniform: list[Seconds] = Field(min_length=2, max_length=2)
-    seed: Seed
-
-
-class LinkDelays(_Strict):
-    """Delays of named links ``[a, b, seconds]`` (agents 1..n, ``r``: the reference), ``others`` for the rest."""
-
-    links: list[list[Union[int, str, float]]] = Field(min_length=1)
-    others: Seconds = 0.0
 
 
 class DelaySpec(_Strict):
-    seconds: Seconds | UniformDelay | LinkDelays  #: s: one for every link, per link, or random per link
+    #: s: one number for every link; ``{uniform: [lo, hi], seed}`` (one draw per link); or
+    #: ``{links: [[a, b, seconds], ...], others: seconds}`` (agents 1..n, ``r``: the reference). Checked
+    #: while building (lcons.scenario.loop), where each form's error names its own key.
+    seconds: Any
     #: relative: the relative state an agent uses is tau old (both ends); received: the neighbour's state is
     model: Literal["relative", "received"] = "relative"
 

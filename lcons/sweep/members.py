@@ -80,13 +80,13 @@ def batching(plan: Plan) -> bool:
 
 
 #: swept keys under which a grid point may gain a switching graph or a loop of its own
-_SOLO_KEYS = ("graph", "communication", "actuation", "disturbance", "controller.inertia")
+_SOLO_KEYS = ("graph", "communication", "actuation", "disturbance", "controller.inertia", "agents.inertia")
 
 
 def _solo(plan: Plan) -> bool:
     """Whether some grid point's graph changes in time or its loop is not the ideal one (every point is
     looked at only when a swept key could make it so; otherwise the first point tells)."""
-    cache = plan.__dict__.setdefault("_switching", [])
+    cache = plan.__dict__.setdefault("_solo", [])
     if not cache:
         swept = [k for k, _ in plan.grid_axes] + list(plan.zip_keys)
         points = range(len(plan.points)) if any(k.startswith(_SOLO_KEYS) for k in swept) else range(1)
@@ -241,8 +241,8 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
                 writer.abort()
         row.update(summarise(result, problem, criterion(plan, angular), angular))
         cert = certificate(law, problem.g0, problem.v0)
-        # no theorem covers a switching graph: the certificate of the graph at t = 0 certifies nothing
-        row.update(certified=cert is not None and bool(cert.inside) and problem.schedule is None,
+        # no theorem covers a switching graph or a real loop: the paper's certificate certifies nothing there
+        row.update(certified=cert is not None and bool(cert.inside) and problem.schedule is None and problem.loop is None,
                    certificate_value=math.nan if cert is None else float(cert.value),
                    tau_L=float(law.psi.tau_L))
     except Exception as exc:  # noqa: BLE001 - a member's failure is a row, never the end of the sweep

@@ -175,7 +175,7 @@ class Plan:
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         # what stays in its process; workers build their own
-        for cached in ("_built", "_dumped", "_batched", "_uid_text", "_switching", "_groups"):
+        for cached in ("_built", "_dumped", "_batched", "_uid_text", "_solo", "_groups"):
             state.pop(cached, None)
         return state
 
@@ -223,11 +223,11 @@ class Plan:
             data["agents"]["initial"]["random"]["seed"] = member.seed
             failures = data["graph"].get("failures")
             if failures is not None:  # so that lcons run of it draws the member's own failures
-                failures["seed"] = member_failure_seed(failures["seed"], member.seed)
+                failures["seed"] = member_seed(failures["seed"], member.seed)
             for path in MEMBER_SEEDS:  # and its own noise, jitter and random disturbances
                 parent = _dig(data, path[:-1])
                 if parent is not None and path[-1] in parent:
-                    parent[path[-1]] = member_failure_seed(parent[path[-1]], member.seed)
+                    parent[path[-1]] = member_seed(parent[path[-1]], member.seed)
         return data
 
     def member_yaml(self, member: Member, built: BuiltScenario) -> str:
@@ -266,7 +266,7 @@ class Plan:
         failures = built.scenario.graph.failures
         if failures is not None:
             schedule = GraphSchedule.link_failures(problem.law.graph, failures.rate_hz, failures.mean_outage_s,
-                                                   member_failure_seed(failures.seed, member.seed), problem.t0, problem.t_final)
+                                                   member_seed(failures.seed, member.seed), problem.t0, problem.t_final)
             return dataclasses.replace(problem, g0=g0, v0=v0, schedule=schedule)
         return dataclasses.replace(problem, g0=g0, v0=v0)
 
@@ -292,9 +292,10 @@ def _dig(data, path: tuple):
     return data
 
 
-def member_failure_seed(scenario_seed, member_seed) -> list[int]:
-    """The link-failure seed of a Monte Carlo member: the scenario's seed(s), then the member's."""
-    return [int(x) for x in np.atleast_1d(scenario_seed)] + [member_seed]
+def member_seed(scenario_seed, own: int) -> list[int]:
+    """A Monte Carlo member's seed of its own random parts (link failures, noise, jitter, random
+    disturbances): the scenario's seed(s), then the member's."""
+    return [int(x) for x in np.atleast_1d(scenario_seed)] + [own]
 
 
 def describe(plan: Plan) -> list[tuple[str, str]]:
