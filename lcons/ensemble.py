@@ -1,8 +1,9 @@
 """Members of one problem that differ only in their initial states, integrated together as one problem.
 
 On numpy the members are a leading axis of the state (every law is batched over leading axes);
-on the compiled kernels they are ``B`` disjoint copies of the graph, one problem of ``B n``
-agents sharing the reference (:meth:`ConsensusLaw.copies`). Adaptive steps take the largest of
+on the compiled kernels, and through a real loop (lcons.plant: its history and links index
+agents), they are ``B`` disjoint copies of the graph, one problem of ``B n`` agents sharing the
+reference (:meth:`ConsensusLaw.copies`, :meth:`lcons.plant.Loop.copies`). Adaptive steps take the largest of
 the members' own error norms, so the batch steps as its hardest member needs. Records are
 evaluated by the one-member law on the ``(B, n, ...)`` view of the state: a member's metrics are
 what its solo run would record at the same state.
@@ -65,14 +66,19 @@ def _views(law: ConsensusLaw, s: State, members: int, flattened: bool) -> State:
 
 
 def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend: str,
-                      batched_law: ConsensusLaw | None = None) -> EnsembleResult:
+                      batched_law: ConsensusLaw | None = None, seeds: list[int] | None = None) -> EnsembleResult:
     """Integrate ``problem`` from each of the initial states ``g0 (B, n, d, d)``, ``v0 (B, n, m)``.
 
     ``backend`` is resolved (``"numpy"`` or ``"compiled"``); ``batched_law`` is
-    ``problem.law.copies(B)`` when the caller keeps one (it costs a graph check to build).
+    ``problem.law.copies(B)`` when the caller keeps one (it costs a graph check to build). With a
+    real loop (``problem.loop``, on numpy) the members are copies too, member ``b`` drawing its noise
+    and random disturbances from ``seeds[b]`` (its Monte Carlo seed) as its solo run does.
     """
-    if problem.loop is not None or problem.schedule is not None:  # each member has its own history and links
-        raise ValueError("members with real links or actuators, or a switching graph, run one at a time (simulate)")
+    if problem.schedule is not None:  # each member may have its own schedule
+        raise ValueError("members of a switching graph run one at a time (simulate)")
+    loop = problem.loop
+    if loop is not None and (seeds is None or len(seeds) != len(g0)):
+        raise ValueError("members with a real loop need their seeds, one per member")
     law = problem.law
     G, n = law.group, law.agents.n
     g0, v0 = np.asarray(g0, dtype=float), np.asarray(v0, dtype=float)
@@ -85,12 +91,17 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
                            & (np.max(G.constraint_error(g0), axis=-1) <= CONSTRAINT_LIMIT)))
     if bad.size:
         raise ValueError(f"initial state of member {bad[0]} is non-finite or not in {G.name}")
-    flattened = backend == "compiled"
-    if flattened:  # one problem of B n agents on the kernels, which take no leading axes
-        run_law = batched_law if batched_law is not None else law.copies(B)
+    # one problem of B n agents: on the kernels, which take no leading axes, and through a real loop,
+    # whose history and links index agents (lcons.plant)
+    flattened = backend == "compiled" or loop is not None
+    run_loop = None
+    if flattened:
+        copies = None if loop is None else loop.copies(B, list(seeds))
+        run_law = copies.law if copies is not None else batched_law if batched_law is not None else law.copies(B)
         state = State(g=g0.reshape(B * n, *g0.shape[2:]), v=v0.reshape(B * n, G.dim),
                       g_driven=None if ref is None else np.asarray(ref.g0, dtype=float))
-        run_problem = dataclasses.replace(problem, law=run_law, g0=state.g, v0=state.v, backend=backend)
+        run_problem = dataclasses.replace(problem, law=run_law, g0=state.g, v0=state.v, backend=backend, loop=copies)
+        run_loop = None if copies is None else copies.for_run()
     else:
         state = State(g=g0, v=v0, g_driven=None if ref is None else np.broadcast_to(ref.g0, (B,) + ref.g0.shape).copy())
         run_problem = problem
@@ -103,7 +114,7 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
     start = _time.perf_counter()
     try:
         with np.errstate(over="ignore", invalid="ignore"):
-            for last, t, s in trajectory(run_problem, state, stats, stepper, rhs, members=B):  # noqa: B007 - last is read after the loop
+            for last, t, s in trajectory(run_problem, state, stats, stepper, rhs, members=B, loop=run_loop):  # noqa: B007 - last is read after the loop
                 view = _views(law, s, B, flattened)
                 finite = np.isfinite(view.g).all(axis=(-3, -2, -1)) & np.isfinite(view.v).all(axis=(-2, -1))
                 if not finite.all():
@@ -117,8 +128,12 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
                                                    f"(members {_few(at_fault)})")
                     break
                 lyapunov, disagreement = law.lyapunov_and_disagreement(t, view)
-                _, acc = rhs(t, s)  # the inputs that realise the accelerations, as simulate records them
-                effort.add(t, law.agents.torque(view.v, acc.reshape(view.v.shape)), view.v)
+                if run_loop is not None:  # the applied inputs, as simulate records a loop's
+                    u = run_loop.applied(t, s).reshape(view.v.shape)
+                else:  # the inputs that realise the accelerations, as simulate records them
+                    _, acc = rhs(t, s)
+                    u = law.agents.torque(view.v, acc.reshape(view.v.shape))
+                effort.add(t, u, view.v)
                 times.append(round(t, 12))  # as simulate records it
                 records["lyapunov"].append(np.asarray(lyapunov, dtype=float))
                 records["disagreement"].append(np.asarray(disagreement, dtype=float))

@@ -800,3 +800,41 @@ def test_a_delayed_reference_matches_the_method_of_steps(model):
         t, y = sol.t[-1], sol.y[:, -1]
     for k, t in enumerate(out["time"]):
         assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - past(t)[:n])) < 1e-8, (model, t)
+
+
+@pytest.mark.parametrize("adaptive", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["rk4", "dop853"])
+def test_batched_members_of_a_real_loop_equal_their_solo_runs(tmp_path, adaptive):
+    """Monte Carlo members of a point with delays, samples, noise, saturation, a random disturbance and a
+    model mismatch run as one batch of copies, each drawing its noise and disturbance from its own seed:
+    their rows are their solo runs' (fixed steps: final disagreement and settle time bit for bit;
+    adaptive: the batch steps as its hardest member, within 1e-6 deg of the solo run at rtol 1e-9)."""
+    from lcons.sweep import load_plan
+    from lcons.sweep.members import batching, run_member, run_members
+
+    integ = ("integrator: {method: rkmk-dop853, rtol: 1.0e-9, t_final: 2.0}\noutput: {dt: 0.1}\n" if adaptive
+             else "integrator: {dt: 0.01, t_final: 2.0}\n")
+    _scenario(tmp_path, integ + "communication: {delay: {seconds: 0.1}, sample_period_s: 0.05, "
+                        "noise: {attitude_deg: 1.0, rate_deg_s: 1.0, seed: 7}}\n"
+                        "actuation: {saturation: {torque: 0.05}}\n"
+                        "disturbance: {torque: {random: {std: 0.01, correlation_s: 0.5, seed: 3}}}\n"
+                        "controller: {Kp: 1.0, KD: 2.0, inertia: [1.5, 2.0, 2.5]}\n", "base.yaml")
+    (tmp_path / "sweep.yaml").write_text(textwrap.dedent("""
+        name: batched
+        base: base.yaml
+        monte_carlo: {count: 4, seed: 0, initial: {max_angle_deg: 60}}
+        converged: {disagreement_deg: 5.0}
+        """))
+    plan = load_plan(tmp_path / "sweep.yaml")
+    assert batching(plan)
+    batched = run_members(plan, list(range(4)))
+    assert {row["batch"] for row in batched} == {4}
+    for row in batched:
+        solo = run_member(plan, plan.member(row["member"]))
+        assert solo["batch"] == 1 and solo["status"] == row["status"] == "completed"
+        if adaptive:
+            assert abs(solo["final_disagreement_deg"] - row["final_disagreement_deg"]) < 1e-6
+        else:
+            assert solo["final_disagreement"] == row["final_disagreement"]
+            assert solo["settle_time_s"] == row["settle_time_s"] or np.isnan(solo["settle_time_s"])
+            assert solo["peak_torque"] == row["peak_torque"]
+    assert len({row["final_disagreement"] for row in batched}) == 4  # each its own draws

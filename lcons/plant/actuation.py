@@ -95,7 +95,7 @@ class RandomDisturbance(Disturbance):
 
     def __init__(self, std: Array, correlation_s: float, hold_s: float, seed: int, n: int, t0: float, t_final: float):
         self.std, self.correlation_s, self.hold_s, self.seed = np.asarray(std, dtype=float), correlation_s, hold_s, seed
-        self.t0 = float(t0)
+        self.n, self.t0, self.t_final = n, float(t0), float(t_final)
         count = int(math.ceil((t_final - t0) / hold_s)) + 1
         rng = np.random.default_rng(seed)
         decay = math.exp(-hold_s / correlation_s)
@@ -113,6 +113,23 @@ class RandomDisturbance(Disturbance):
 
     def jumps(self, t0, t_final):
         return t0 + self.hold_s * np.arange(1, self._values.shape[0])
+
+    def reseeded(self, seed) -> "RandomDisturbance":
+        """The same process drawn from ``seed``."""
+        return RandomDisturbance(self.std, self.correlation_s, self.hold_s, seed, self.n, self.t0, self.t_final)
+
+
+@dataclass(frozen=True)
+class StackedDisturbance(Disturbance):
+    """Members' disturbances side by side along the agent axis (a batch: lcons.plant.Loop.copies)."""
+
+    parts: tuple[Disturbance, ...]
+
+    def value(self, t, step_start):
+        return np.concatenate([d.value(t, step_start) for d in self.parts], axis=-2)
+
+    def jumps(self, t0, t_final):
+        return np.unique(np.concatenate([d.jumps(t0, t_final) for d in self.parts]))
 
 
 @dataclass(frozen=True)

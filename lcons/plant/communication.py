@@ -39,11 +39,21 @@ class Noise:
 
     element_std: Array  #: (m,)
     velocity_std: Array  #: (m,)
-    seed: int
+    seed: int | list
+    #: a batch of members (lcons.plant.Loop.copies): one seed per member, each drawing for its own block
+    #: of edges what it would draw alone; None: one stream, ``seed``
+    blocks: tuple | None = None
 
-    def draw(self, rng: np.random.Generator, edges: int) -> tuple[Array, Array]:
-        m = self.element_std.size
-        return rng.standard_normal((edges, m)) * self.element_std, rng.standard_normal((edges, m)) * self.velocity_std
+    def streams(self) -> list[np.random.Generator]:
+        return [np.random.default_rng(s) for s in (self.blocks if self.blocks is not None else [self.seed])]
+
+    def draw(self, rngs: list[np.random.Generator], edges: int) -> tuple[Array, Array]:
+        """``(xi, eta)``, ``(edges, m)`` each: every stream draws for its block of edges, as alone."""
+        m, per = self.element_std.size, edges // len(rngs)
+        draws = [(rng.standard_normal((per, m)), rng.standard_normal((per, m))) for rng in rngs]
+        xi = np.concatenate([d[0] for d in draws]) if len(draws) > 1 else draws[0][0]
+        eta = np.concatenate([d[1] for d in draws]) if len(draws) > 1 else draws[0][1]
+        return xi * self.element_std, eta * self.velocity_std
 
 
 @dataclass(frozen=True)
@@ -112,7 +122,7 @@ class Links:
         self._relative = comm.model == "relative"
         self._index = {edge: k for k, edge in enumerate(zip(self.receiver.tolist(), self.sender.tolist()))}
         self._edges: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # kernel -> its edges here
-        self._rng = np.random.default_rng(comm.noise.seed) if comm.noise is not None else None
+        self._rng = comm.noise.streams() if comm.noise is not None else None
         self._samples: list[tuple[float, Array, Array, Array | None]] = []  # (t_k, g nodes, v nodes, noise)
         self._stacked: tuple | None = None  # the kept samples as arrays, rebuilt when a sample is taken
 

@@ -14,7 +14,8 @@ from ..groups.base import Array
 from ..integrators.rkmk import State
 from ..mechanics import Agents
 from ..objectives.base import ConsensusLaw, Evaluation
-from .actuation import Actuation
+from ..sampling import member_seed
+from .actuation import Actuation, RandomDisturbance, StackedDisturbance
 from .communication import BREAK_TOLERANCE, Communication, Links
 from .history import History, hermite_weights, history_start
 
@@ -55,6 +56,38 @@ class Loop:
 
             loop.switched = SwitchedLaw(law, schedule)
         return loop
+
+    @property
+    def batchable(self) -> bool:
+        """Whether Monte Carlo members can run as one problem (:meth:`copies`): they share a sample grid
+        (no jitter) and the law keeps no memory per link."""
+        comm = self.communication
+        return not self.law.hybrid and (comm is None or comm.jitter == 0)
+
+    def copies(self, count: int, member_seeds: list[int]) -> "Loop":
+        """The loop of ``count`` members as one problem of ``count`` disjoint copies of the agents
+        (lcons.ensemble): delays repeated per copy; member ``b``'s noise and random disturbances drawn
+        from the scenario's seed followed by ``member_seeds[b]``, as its solo run draws them."""
+        if not self.batchable:
+            raise ValueError("members with sample jitter or a hybrid law run one at a time")
+        from dataclasses import replace  # noqa: PLC0415
+
+        law = self.law.copies(count)
+        plant = law.agents if self.plant is self.law.agents else self.plant.copies(count)
+        comm = self.communication
+        if comm is not None:
+            noise = comm.noise
+            if noise is not None:
+                noise = replace(noise, blocks=tuple(member_seed(noise.seed, s) for s in member_seeds))
+            comm = replace(comm, delays=np.tile(comm.delays, count), noise=noise)
+        disturbances = []
+        for mask, d in self.actuation.disturbances:
+            if isinstance(d, RandomDisturbance):
+                parts = tuple(d.reseeded(member_seed(d.seed, s)) for s in member_seeds)
+            else:
+                parts = (d,) * count
+            disturbances.append((mask, StackedDisturbance(parts)))
+        return Loop(law, plant, comm, Actuation(self.actuation.saturation, tuple(disturbances)))
 
     def law_at(self, t: float) -> ConsensusLaw:
         """The law holding at ``t`` (a switching graph: its topology's, right-continuous)."""
@@ -244,6 +277,11 @@ class Loop:
                 return state.v, law.acceleration(t, state)
         acc, _, u, saturated, d = self._input(law, t, state)
         return state.v, self._acceleration(state, acc, u, saturated, d)
+
+    def applied(self, t: float, state: State) -> Array:
+        """The input the bodies get at ``t`` (after the actuators, disturbance excluded)."""
+        self._step_start = t
+        return self._input(self.law_at(t), t, state)[2]
 
     def record(self, t: float, state: State) -> tuple[Evaluation, dict[str, Array]]:
         """The law's evaluation at the true state (energies, disagreement) and what the loop adds:

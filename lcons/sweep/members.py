@@ -9,6 +9,7 @@ diverges or raises is a row with its own run's status and message.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import traceback
@@ -72,27 +73,29 @@ def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -
 def batching(plan: Plan) -> bool:
     """Whether members run in batches: Monte Carlo members do, unless every trace is kept (a kept
     trace is the member's own run), the graph switches (each member may have its own schedule,
-    and a batch shares one graph) or the loop has real links or actuators (lcons.plant runs one
-    member at a time)."""
+    and a batch shares one graph), or a real loop's members do not share a sample grid (jitter) or
+    its law keeps a memory per link (lcons.plant.Loop.batchable)."""
     if plan.spec.monte_carlo is None or plan.spec.keep_traces is True:
         return False
     return not _solo(plan)
 
 
-#: swept keys under which a grid point may gain a switching graph or a loop of its own
-_SOLO_KEYS = ("graph", "communication", "actuation", "disturbance", "controller.inertia", "agents.inertia")
+#: swept keys under which a grid point may gain a switching graph or a loop that cannot batch
+_SOLO_KEYS = ("graph", "communication", "controller")
 
 
 def _solo(plan: Plan) -> bool:
-    """Whether some grid point's graph changes in time or its loop is not the ideal one (every point is
-    looked at only when a swept key could make it so; otherwise the first point tells)."""
+    """Whether some grid point's graph changes in time or its loop's members cannot batch (every point
+    is looked at only when a swept key could make it so; otherwise the first point tells)."""
     cache = plan.__dict__.setdefault("_solo", [])
     if not cache:
         swept = [k for k, _ in plan.grid_axes] + list(plan.zip_keys)
         points = range(len(plan.points)) if any(k.startswith(_SOLO_KEYS) for k in swept) else range(1)
         try:
-            cache.append(any(plan.build_point(p).problem.schedule is not None or plan.build_point(p).problem.loop is not None
-                             for p in points))
+            def alone(problem) -> bool:
+                return problem.schedule is not None or (problem.loop is not None and not problem.loop.batchable)
+
+            cache.append(any(alone(plan.build_point(p).problem) for p in points))
         except Exception:  # noqa: BLE001 - a bad point: its members' rows say so, one by one
             cache.append(True)
     return cache[0]
@@ -169,11 +172,12 @@ def _batch_rows(plan: Plan, members: list[Member]) -> dict[int, dict] | set[int]
     start = time.perf_counter()
     try:
         built = plan.build_point(members[0].point)
-        problem = plan.member_problem(members[0], built)
+        # the point's problem (a real loop's seeds the scenario's: each member's are added in the batch)
+        problem = dataclasses.replace(built.problem, backend=plan.backend(built))
         g0, v0 = plan.member_states(members, built)
         with np.errstate(all="ignore"):
             batched = plan.batched_law(members[0].point, len(members), problem.backend)
-            result = simulate_ensemble(problem, g0, v0, problem.backend, batched)
+            result = simulate_ensemble(problem, g0, v0, problem.backend, batched, seeds=[m.seed for m in members])
     except Exception:  # noqa: BLE001 - alone, each member's row says what went wrong
         return set()
     if result.status != "completed":
@@ -198,7 +202,8 @@ def _batch_rows(plan: Plan, members: list[Member]) -> dict[int, dict] | set[int]
                                 settle=settle[b]))
             row.update({column: float(result.effort[key][b]) for key, column in _EFFORT_COLUMNS.items()}, law=law.law_name)
             row.update(rhs_evaluations=result.attrs["rhs_evaluations"], wall_time_s=share, backend=result.attrs["backend"],
-                       batch=len(members), certified=bool(cert[b] <= bound), certificate_value=float(cert[b]),
+                       batch=len(members), certified=bool(cert[b] <= bound) and problem.loop is None,
+                       certificate_value=float(cert[b]),
                        tau_L=float(law.psi.tau_L))
             rows[member.index] = {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}
     except Exception:  # noqa: BLE001 - members alone then, where a failure is one member's row

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..sampling import random_states, random_states_batch
+from ..sampling import member_seed, random_states, random_states_batch
 from ..scenario.build import BuiltScenario, build, group_of, random_settings, scenario_yaml
 from ..scenario.schema import schema_has_path
 from ..scenario.source import ScenarioError, Source, load_source, set_value
@@ -290,12 +290,6 @@ def _dig(data, path: tuple):
             return None
         data = data[key]
     return data
-
-
-def member_seed(scenario_seed, own: int) -> list[int]:
-    """A Monte Carlo member's seed of its own random parts (link failures, noise, jitter, random
-    disturbances): the scenario's seed(s), then the member's."""
-    return [int(x) for x in np.atleast_1d(scenario_seed)] + [own]
 
 
 def describe(plan: Plan) -> list[tuple[str, str]]:
