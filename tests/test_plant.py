@@ -621,8 +621,8 @@ def test_a_delay_longer_than_the_run_is_a_warning(tmp_path):
 
 def test_sweep_members_draw_their_own_noise_and_lcons_run_of_a_member_reproduces_it(tmp_path):
     """Monte Carlo members of a noisy, delayed point: each member's noise seed is (the scenario's, its own),
-    written into its resolved scenario; building that scenario again gives the member's run bit for bit;
-    such members run one at a time (a loop is not batched)."""
+    written into its resolved scenario; building that scenario again gives the member's run bit for bit.
+    They batch (one sample grid); with sample jitter, each member its own instants, they run alone."""
     from lcons.scenario.build import build
     from lcons.scenario.source import Source
     from lcons.sweep import load_plan
@@ -640,7 +640,8 @@ def test_sweep_members_draw_their_own_noise_and_lcons_run_of_a_member_reproduces
         converged: {disagreement_deg: 0.5}
         """))
     plan = load_plan(tmp_path / "sweep.yaml")
-    assert not batching(plan)
+    assert batching(plan)
+    assert not batching(load_plan(tmp_path / "sweep.yaml", ["set.communication.jitter_s=0.01"]))
     members = list(plan.members())
     built = plan.build_point(0)
     seeds = [plan.member_scenario(m, built)["communication"]["noise"]["seed"] for m in members[:2]]
