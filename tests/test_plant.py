@@ -654,6 +654,7 @@ def test_sweep_members_draw_their_own_noise_and_lcons_run_of_a_member_reproduces
     assert plan.uid(members[0], built) != plan.uid(members[1], built)
 
 
+@pytest.mark.slow
 def test_lcons_run_and_plot_a_saturated_run(tmp_path):
     """Through the command line: exit 0, the trace opens in xarray with the loop's datasets and units,
     and the input figure draws the commanded input (dashed) under each applied one."""
