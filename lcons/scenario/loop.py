@@ -18,10 +18,6 @@ from .schema import Scenario
 from .source import Source
 
 
-def _seed(seed) -> list[int]:
-    return [int(x) for x in np.atleast_1d(seed)]
-
-
 def _number(value) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
@@ -134,7 +130,7 @@ def _communication(s: Scenario, source: Source, G: MatrixLieGroup, graph: Commun
         if not (np.any(noise.element_std) or np.any(noise.velocity_std)):
             noise = None  # zero noise: the sampled run without it, bit for bit
     return Communication(model=model, delays=delays, sample_period=T, jitter=c.jitter_s,
-                         jitter_seed=_seed(c.jitter_seed), noise=noise)
+                         jitter_seed=_seed_of(source, ("communication", "jitter_seed"), c.jitter_seed), noise=noise)
 
 
 def _noise(s: Scenario, source: Source, G: MatrixLieGroup) -> Noise:
@@ -149,7 +145,7 @@ def _noise(s: Scenario, source: Source, G: MatrixLieGroup) -> Noise:
             kind = "rotation" if key in ("attitude_deg", "rate_deg_s") else "translation"
             raise source.error(("communication", "noise", key), f"{G.name} has no {kind} components")
         target[mask] = value * scale
-    return Noise(element_std=element, velocity_std=velocity, seed=_seed(spec.seed))
+    return Noise(element_std=element, velocity_std=velocity, seed=_seed_of(source, ("communication", "noise", "seed"), spec.seed))
 
 
 def _block(source: Source, loc: tuple, value, n: int, k: int, what: str) -> np.ndarray:
@@ -202,7 +198,7 @@ def _disturbances(s: Scenario, source: Source, G: MatrixLieGroup, n: int, t0: fl
             hold = rn.hold_s if rn.hold_s is not None else rn.correlation_s / 10
             if (t_final - t0) / hold > 1e6:
                 raise source.error(loc + ("random", "hold_s"), f"{(t_final - t0) / hold:.3g} jumps over the run; at most 1e6")
-            process = RandomDisturbance(std, rn.correlation_s, hold, _seed(rn.seed), n, t0, t_final)
+            process = RandomDisturbance(std, rn.correlation_s, hold, _seed_of(source, loc + ("random", "seed"), rn.seed), n, t0, t_final)
         out.append((mask, process))
     return tuple(out)
 
