@@ -198,7 +198,8 @@ def _disturbances(s: Scenario, source: Source, G: MatrixLieGroup, n: int, t0: fl
             hold = rn.hold_s if rn.hold_s is not None else rn.correlation_s / 10
             if (t_final - t0) / hold > 1e6:
                 raise source.error(loc + ("random", "hold_s"), f"{(t_final - t0) / hold:.3g} jumps over the run; at most 1e6")
-            process = RandomDisturbance(std, rn.correlation_s, hold, _seed_of(source, loc + ("random", "seed"), rn.seed), n, t0, t_final)
+            seed = _seed_of(source, loc + ("random", "seed"), rn.seed)
+            process = RandomDisturbance(std, rn.correlation_s, hold, seed, n, t0, t_final)
         out.append((mask, process))
     return tuple(out)
 
