@@ -212,6 +212,7 @@ def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry
     import signal
 
     from .sweep.engine import run_sweep
+    from .sweep.plan import default_directory, member_rows
     from .sweep.results import SweepDirectory, SweepDirectoryError
 
     if resume and overwrite:
@@ -219,12 +220,10 @@ def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry
     plan = _load_plan(config, overrides)
     if dry_run:
         typer.echo("\t".join(["member", "uid", *plan.axes, "seed"]))
-        for m in plan.members():
-            uid = plan.uid(m, plan.build_point(m.point))
-            seed = m.seed if m.seed is not None else ""
-            typer.echo("\t".join(str(x) for x in [m.index, uid, *(m.values[k] for k in plan.axes), seed]))
+        for row in member_rows(plan):
+            typer.echo("\t".join(str(x) for x in row))
         return
-    out_dir = output if output is not None else Path("results") / "sweeps" / plan.spec.name
+    out_dir = output if output is not None else default_directory(plan)
     try:
         directory = SweepDirectory(out_dir, plan, resume=resume, overwrite=overwrite)
     except SweepDirectoryError as exc:

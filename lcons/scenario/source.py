@@ -68,7 +68,7 @@ class Source:
             if loc in self.lines:
                 return self.lines[loc]
             loc = loc[:-1]
-        return self.lines.get((), 1)
+        return self.lines.get((), 1) if self.lines else None  # data given as a mapping (the Python API) has no lines
 
     def error(self, loc: Loc, message: str) -> ScenarioError:
         """The error for ``loc``, attributed to an override when one set or contains it."""
@@ -178,14 +178,19 @@ def apply_override(source: Source, assignment: str, is_known: "callable") -> Non
     key, _, raw = assignment.partition("=")
     key = key.strip()
     try:
-        loc = _parse_key_path(key)
-    except ValueError as exc:
-        raise ScenarioError(source.file, None, key, str(exc), from_override=True) from None
-    try:
         value = yaml.load(raw, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as exc:
         raise ScenarioError(source.file, None, key, f"value is not valid YAML ({getattr(exc, 'problem', exc)})",
                             from_override=True) from None
+    apply_value(source, key, value, is_known)
+
+
+def apply_value(source: Source, key: str, value, is_known: "callable") -> None:
+    """Set ``key.path`` of ``source`` to the value itself (the Python API's ``set={key: value}``)."""
+    try:
+        loc = _parse_key_path(key.strip())
+    except ValueError as exc:
+        raise ScenarioError(source.file, None, key, str(exc), from_override=True) from None
     set_value(source, loc, value, is_known)
 
 

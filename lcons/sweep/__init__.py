@@ -3,7 +3,13 @@
 ``spec`` reads sweep files, ``plan`` expands them into members, ``members`` runs members and
 summarises each as a row (the science: a plain function), ``results`` keeps a sweep's directory
 (Parquet parts, resume), ``engine`` maps members over a local or remote Dask cluster.
+
+Called, the package runs a sweep: ``lcons.sweep("configs/sweeps/basin-obj1.yaml", workers=2)`` is
+:func:`lcons.api.sweep` (the notebook API's name for the command, on the package that does it).
 """
+
+import sys
+import types
 
 from .plan import Member, Plan, describe
 from .spec import SweepSpec, is_sweep_file, read_sweep
@@ -17,3 +23,17 @@ def load_plan(path, overrides=()) -> Plan:
     plan = Plan(spec, source)
     plan.validate()
     return plan
+
+
+class _Callable(types.ModuleType):
+    """This package's module type: calling it is :func:`lcons.api.sweep`."""
+
+    def __call__(self, config, output=None, set=None, workers=None, scheduler=None, resume=False, overwrite=False,
+                 dry_run=False):
+        """Run a sweep file as ``lcons sweep`` does (lcons.api.sweep); returns its rows as a DataFrame."""
+        from ..api import sweep
+
+        return sweep(config, output, set, workers, scheduler, resume, overwrite, dry_run)
+
+
+sys.modules[__name__].__class__ = _Callable

@@ -311,3 +311,15 @@ def describe(plan: Plan) -> list[tuple[str, str]]:
 def _short(values: list) -> str:
     shown = ", ".join(f"{v:g}" if isinstance(v, float) else repr(v) for v in values[:6])
     return f"[{shown}{', ...' if len(values) > 6 else ''}]"
+
+
+def default_directory(plan: Plan, root: Path = Path("results")) -> Path:
+    """Where a sweep writes when no directory is given: ``results/sweeps/<name>``."""
+    return root / "sweeps" / plan.spec.name
+
+
+def member_rows(plan: Plan):
+    """``(member, uid, *axis values, seed)`` of every member, in order (what ``--dry-run`` lists)."""
+    for m in plan.members():
+        yield (m.index, plan.uid(m, plan.build_point(m.point)), *(m.values[k] for k in plan.axes),
+               m.seed if m.seed is not None else "")
