@@ -45,6 +45,8 @@ class MatrixLieGroup(abc.ABC):
     dim: int
     #: short name used in scenario files and traces
     name: str
+    #: how figures and reports write it (``SO(3)``); a group that sets none is written by its name
+    title: str = ""
     #: radius of the ball in algebra coordinates on which ``exp`` is injective (``log`` inverts it)
     injectivity_radius: float = np.inf
 

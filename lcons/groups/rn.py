@@ -31,6 +31,7 @@ class RnGroup(MatrixLieGroup):
         self.dim = int(n)
         self.matrix_dim = int(n) + 1
         self.name = f"R{self.dim}"
+        self.title = f"R^{self.dim}"
 
     def __repr__(self) -> str:
         return f"RnGroup({self.dim})"

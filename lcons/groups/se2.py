@@ -61,6 +61,7 @@ class SE2Group(MatrixLieGroup):
     matrix_dim = 3
     dim = 3
     name = "SE2"
+    title = "SE(2)"
     #: exp is injective on |omega| < pi whatever v, so on the ball of twists of norm < pi
     injectivity_radius = np.pi
     parts = GroupParts("heading_deg", 2, 1)

@@ -86,6 +86,7 @@ class SE3Group(MatrixLieGroup):
     matrix_dim = 4
     dim = 6
     name = "SE3"
+    title = "SE(3)"
     #: exp is injective for |omega| < pi whatever v, so on the ball of twists of norm < pi
     injectivity_radius = np.pi
     parts = GroupParts("euler_deg", 3, 3)

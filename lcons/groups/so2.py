@@ -22,6 +22,7 @@ class SO2Group(MatrixLieGroup):
     matrix_dim = 2
     dim = 1
     name = "SO2"
+    title = "SO(2)"
     injectivity_radius = np.pi
     parts = GroupParts("heading_deg", 0, 1)
     vocabulary = Vocabulary.rotational(1)

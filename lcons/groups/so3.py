@@ -28,6 +28,7 @@ class SO3Group(MatrixLieGroup):
     matrix_dim = 3
     dim = 3
     name = "SO3"
+    title = "SO(3)"
     #: body axes of the angular velocity
     component_names = ("x", "y", "z")
     injectivity_radius = np.pi

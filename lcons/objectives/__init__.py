@@ -24,6 +24,14 @@ FAMILIES: dict[str, dict[int, type[ConsensusLaw]]] = {
 }
 
 
+def law_title(name: str) -> str:
+    """How legends name the law ``controller.law: name`` (a user's law: its class's name)."""
+    family = FAMILIES.get(name)
+    if family is None:
+        return name.rsplit(":", 1)[-1]
+    return next(iter(family.values())).title or name
+
+
 def law_class(name: str, objective: int) -> type[ConsensusLaw]:
     """The law ``name`` for ``objective``; ValueError (a message for the user) where it has none."""
     family = FAMILIES.get(name)
@@ -39,4 +47,4 @@ __all__ = ["ConsensusLaw", "TorqueLaw", "Evaluation", "Gains", "PositionConsensu
            "GradientLaw", "AtRest", "RelativeDamping", "Tracking", "ChordalError", "ChordalPosition", "ChordalVelocity",
            "ChordalTracking", "GeodesicError", "GeodesicPosition", "GeodesicVelocity", "GeodesicTracking", "QuaternionError",
            "QuaternionPosition", "QuaternionVelocity", "QuaternionTracking", "LAWS",
-           "FAMILIES", "law_class"]
+           "FAMILIES", "law_class", "law_title"]

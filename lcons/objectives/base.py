@@ -71,6 +71,8 @@ class ConsensusLaw(abc.ABC):
     objective: int
     #: the name scenarios select it by (``controller.law``)
     law_name = "paper"
+    #: how legends name it: the law and its source, short (empty: its law_name)
+    title = "paper (CDC 2025)"
     #: what each agent must know to apply it, in words (lcons validate prints them)
     information: tuple[str, ...] = ()
     #: the optional diagnostics its evaluations record (names of Evaluation fields, trace metrics)

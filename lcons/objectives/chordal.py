@@ -111,6 +111,7 @@ class _Chordal(GradientLaw):
 
     law_name = "chordal"
     source = "Sarlette, Sepulchre, Leonard 2009"
+    title = "chordal (Sarlette et al. 2009)"
 
     @classmethod
     def potential(cls, group: MatrixLieGroup, P: ArrayLike | None = None, position_weight: float | None = None):

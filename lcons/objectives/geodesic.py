@@ -121,6 +121,7 @@ class _Geodesic(GradientLaw):
 
     law_name = "geodesic"
     source = "Tron, Afsari, Vidal 2013"
+    title = "geodesic (Tron et al. 2013)"
     option_keys = ("reshape",)
 
     @classmethod

@@ -26,6 +26,7 @@ class GradientLaw(TorqueLaw):
 
     #: who published it, for :meth:`result` ("Sarlette, Sepulchre, Leonard 2009")
     source = ""
+    title = ""
     left_invariant = True
 
     @classmethod

@@ -63,6 +63,7 @@ class _Quaternion(GradientLaw):
 
     law_name = "quaternion"
     source = "Ren 2007, 2010 (quaternion consensus)"
+    title = "quaternion (Ren 2007)"
     option_keys = ("lifting", "delta")
 
     @classmethod

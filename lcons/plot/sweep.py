@@ -63,7 +63,17 @@ LABELS = {
     "monte_carlo.initial.max_omega_deg_s": "maximum initial rate [deg/s]",
     "controller.Kp": "$K_p$",
     "controller.KD": "$K_D$",
+    "controller.R_diss": "dissipation $R$",
+    "controller.P": "$P$",
+    "controller.position_weight": "position weight",
     "controller.law": "law",
+    "agents.alpha": "$\\alpha$",
+    "agents.inertia": "inertia [kg m$^2$]",
+    "group": "group",
+    "objective": "objective",
+    "integrator.method": "integrator",
+    "integrator.t_final": "horizon [s]",
+    "integrator.atol": "absolute tolerance",
     "graph.kind": "graph",
     "graph.failures.rate_hz": "link failure rate [Hz]",
     "graph.failures.mean_outage_s": "mean outage [s]",
@@ -84,9 +94,52 @@ LABELS = {
 NOISE_PREFIX = "communication.noise"
 
 
+#: a key's last part ends in its unit (lcons's naming rule for scenario keys): the unit as written
+_UNIT_SUFFIXES = (("_deg_s", "deg/s"), ("_rad_s", "rad/s"), ("_m_s", "m/s"), ("_n_m", "N m"), ("_deg", "deg"),
+                  ("_rad", "rad"), ("_hz", "Hz"), ("_ms", "ms"), ("_s", "s"), ("_m", "m"), ("_n", "N"))
+
+
 def label(key: str) -> str:
-    """The words an axis of ``key`` is labelled with."""
-    return LABELS.get(key, key)
+    """The words an axis of ``key`` is labelled with: the table's, else the key's last part in
+    words with the unit its name ends in (``...failures.mean_outage_s`` -> ``mean outage [s]``)."""
+    if key in LABELS:
+        return LABELS[key]
+    last = key.rsplit(".", 1)[-1]
+    for suffix, unit in _UNIT_SUFFIXES:
+        if last.lower().endswith(suffix) and len(last) > len(suffix):
+            return f"{last[: -len(suffix)].replace('_', ' ')} [{unit}]"
+    return last.replace("_", " ")
+
+
+def value_words(key: str, value) -> str:
+    """How a legend names one value of ``key``: a law by its name and source, a group as written
+    (``SO(3)``), a number in ``%g``."""
+    if key == "controller.law" and isinstance(value, str):
+        from ..objectives import law_title
+
+        return law_title(value)
+    if key == "group" and isinstance(value, str):
+        from ..groups.registry import REGISTRY
+
+        if value not in REGISTRY.names() or REGISTRY.entry(value).dimensioned:  # R^n's n is another key
+            return value
+        return REGISTRY.entry(value).group().title or value
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _geometric(values) -> bool:
+    """Three or more distinct positive values in a geometric progression (a ``logspace`` grid)."""
+    v = np.unique(np.asarray(values, dtype=float))
+    v = v[np.isfinite(v)]
+    if v.size < 3 or v[0] <= 0:
+        return False
+    ratios = v[1:] / v[:-1]
+    return bool(np.allclose(ratios, ratios[0], rtol=1e-6))
+
+
+def _log_axis(values) -> bool:
+    """Whether an axis over ``values`` is drawn on a log scale: a logspace grid, or a wide span."""
+    return _geometric(values) or _wide(values)
 
 
 def _fraction_panel(ax, x, frame: pd.DataFrame, xlabel: str):
@@ -121,12 +174,14 @@ def axis_figure(table: pd.DataFrame, axis: str, monte_carlo: bool):
         ax_t.set_ylabel("settle time [s]")
         ax_t.set_title("members that settled")
         ax_t.legend(loc="best")
-        if _wide(x):
+        if _log_axis(x):
             ax_t.set_xscale("log")
         return fig
     fig, ax = plt.subplots(figsize=(3.5, 2.6), layout="constrained")
     frame = table.sort_values(axis)
     ax.plot(frame[axis], frame["settle_time_s"], "o-", ms=3)
+    if _log_axis(frame[axis]):
+        ax.set_xscale("log")
     ax.set_xlabel(label(axis))
     ax.set_ylabel("settle time [s]")
     ax.set_title("settle time (missing: never settled)")
@@ -172,10 +227,8 @@ def comparison_figure(table: pd.DataFrame, lines: list[str], axis: str | None, m
     median settle time and the median peak torque, against the numeric ``axis`` (or at each value);
     ``steady``: also the median final disagreement (a noisy loop's steady state), on a log scale."""
     text = "_line"
-    def words(v) -> str:
-        return f"{v:g}" if isinstance(v, float) else str(v)
-
-    table = table.assign(_line=[", ".join(words(v) for v in row) for row in table[lines].itertuples(index=False)])
+    table = table.assign(_line=[", ".join(value_words(k, v) for k, v in zip(lines, row))
+                                for row in table[lines].itertuples(index=False)])
     values = list(dict.fromkeys(table[text]))  # in the sweep's order
     panels = (["converged"] if monte_carlo else []) + ["settle_time_s", "peak_torque"] + \
         (["final_disagreement_deg"] if steady else [])
@@ -210,7 +263,7 @@ def comparison_figure(table: pd.DataFrame, lines: list[str], axis: str | None, m
             ax.set_yscale("log")
     if axis is not None:
         axs[-1, 0].set_xlabel(label(axis))
-        if _wide(table[axis]):
+        if _log_axis(table[axis]):
             axs[-1, 0].set_xscale("log")
     else:
         axs[-1, 0].set_xticks(range(len(values)), [str(v) for v in values])
