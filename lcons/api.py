@@ -145,7 +145,7 @@ def run(scenario: str | Path | Mapping, set: Mapping[str, Any] | None = None, ou
             raise LconsError(str(exc)) from None
         trace = open_trace(summary.trace, load=output is None) if summary.trace is not None else None
         if output is None:
-            summary = replace(summary, trace=None)  # the file is gone with its directory
+            summary = replace(summary, trace=None, in_memory=trace is not None)  # the file is gone with its directory
     return Run(trace, summary)
 
 

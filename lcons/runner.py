@@ -81,6 +81,7 @@ class RunSummary:
     interrupt_signal: str | None = None  #: "SIGINT", "SIGTERM", ... when status is interrupted
     kernel_load_s: float = 0.0  #: loading (or compiling) the compiled kernels, outside wall_time_s
     stopped_by: str | None = None  #: a stop signal that came while the finished trace was saved
+    in_memory: bool = False  #: the trace was read into memory and its file removed (lcons.run without output)
 
     def lines(self) -> list[str]:
         if self.angular:
@@ -96,7 +97,8 @@ class RunSummary:
             f"final disagreement {final}; {settle}",
             f"integration {self.wall_time_s:.2f} s wall ({self.backend} backend"
             + (f", kernels loaded in {self.kernel_load_s:.2f} s" if self.backend == "compiled" else "") + "); "
-            + (f"trace {self.trace}" if self.trace is not None else "no trace written: nothing was recorded"),
+            + (f"trace {self.trace}" if self.trace is not None else "trace in memory, no file kept" if self.in_memory
+               else "no trace written: nothing was recorded"),
         ]
 
 
