@@ -102,7 +102,8 @@ def _plain(value):
 
 
 def _built(scenario: str | Path | Mapping, overrides: Mapping[str, Any] | None):
-    from .scenario import ScenarioError, build, load_source
+    from .scenario import ScenarioError, load_source
+    from .scenario.build import build
     from .scenario.schema import schema_has_path
     from .scenario.source import Source, apply_value
 
@@ -162,18 +163,18 @@ def _override_strings(overrides: Mapping[str, Any] | None) -> list[str]:
 
 def sweep(config: str | Path, output: str | Path | None = None, set: Mapping[str, Any] | None = None,
           workers: int | None = None, scheduler: str | None = None, resume: bool = False, overwrite: bool = False,
-          dry_run: bool = False):
+          dry_run: bool = False, max_members: int | None = None):
     """Run a sweep file as ``lcons sweep`` does; returns :func:`load_sweep` of its directory.
 
     The options are the command's: ``output`` (default ``results/sweeps/<name>``), ``set``
     (sweep or scenario keys), ``workers``, ``scheduler`` (a Dask address), ``resume``,
-    ``overwrite``; ``dry_run`` returns the members (index, uid, axis values, seed) and runs
-    nothing. A sweep stopped by Ctrl-C keeps its finished rows and returns them.
+    ``overwrite``, ``max_members`` (default 10^7); ``dry_run`` returns the members (index, uid,
+    axis values, seed) and runs nothing. A sweep stopped by Ctrl-C keeps its finished rows and returns them.
     """
     import pandas as pd
 
     from .scenario import ScenarioError
-    from .sweep import load_plan
+    from .sweep import MAX_MEMBERS, load_plan
     from .sweep.engine import run_sweep
     from .sweep.plan import default_directory, member_rows
     from .sweep.results import SweepDirectory, SweepDirectoryError
@@ -181,7 +182,7 @@ def sweep(config: str | Path, output: str | Path | None = None, set: Mapping[str
     if resume and overwrite:
         raise LconsError("resume and overwrite: choose one")
     try:
-        plan = load_plan(config, _override_strings(set))
+        plan = load_plan(config, _override_strings(set), max_members or MAX_MEMBERS)
     except ScenarioError as exc:
         raise LconsError(str(exc)) from None
     if dry_run:

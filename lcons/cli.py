@@ -50,10 +50,13 @@ def _fail(message: str, code: int = EXIT_INPUT) -> None:
 
 
 def _load(config: Path, overrides: list[str]):
-    from .scenario import ScenarioError, load_scenario
+    from .scenario.source import ScenarioError, load_source
 
     try:
-        return load_scenario(config, overrides)
+        source = load_source(config)  # a hostile file is refused before the numerics are imported (~0.7 s)
+        from .scenario.build import build_overridden
+
+        return build_overridden(source, overrides)
     except ScenarioError as exc:
         _fail(str(exc))
 
@@ -76,11 +79,12 @@ def _run(config: Path, output: Optional[Path], overrides: list[str], overwrite: 
     import signal
 
     from .interrupts import signal_of
+
+    built = _load(config, overrides)
     from .runner import default_output_dir
     from .runner import run as run_scenario
     from .trace import OutputConflict, TraceWriteError
 
-    built = _load(config, overrides)
     out_dir = output if output is not None else default_output_dir(built)
     target = out_dir / "trace.h5"
     for warning in built.warnings:
@@ -140,21 +144,27 @@ class _progress_bar:
 
 
 def _is_sweep(config: Path) -> bool:
-    from .scenario import ScenarioError, load_source
-    from .sweep import is_sweep_file
+    from .scenario.source import ScenarioError, load_source
 
     try:
-        return is_sweep_file(load_source(config))
-    except ScenarioError:
-        return False  # the scenario reader reports it
+        source = load_source(config)
+    except ScenarioError as exc:
+        _fail(str(exc))  # unreadable either way: said at once, before the numerics are imported
+    from .sweep.spec import is_sweep_file
+
+    return is_sweep_file(source)
 
 
-def _load_plan(config: Path, overrides: list[str]):
+_MAX_MEMBERS_HELP = "Refuse a sweep of more members [default: 10^7, lcons.sweep.spec.MAX_MEMBERS]."
+
+
+def _load_plan(config: Path, overrides: list[str], max_members: int | None = None):
+    _is_sweep(config)  # a hostile file is refused before the numerics are imported
     from .scenario import ScenarioError
-    from .sweep import load_plan
+    from .sweep import MAX_MEMBERS, load_plan
 
     try:
-        return load_plan(config, overrides)
+        return load_plan(config, overrides, max_members or MAX_MEMBERS)
     except ScenarioError as exc:
         _fail(str(exc))
 
@@ -163,22 +173,23 @@ def _load_plan(config: Path, overrides: list[str]):
 def validate(
     config: Path = typer.Argument(..., help="Scenario or sweep file (YAML)."),
     overrides: List[str] = typer.Option([], "--set", help="Override a key, as for run."),
+    max_members: Optional[int] = typer.Option(None, "--max-members", min=1, help=_MAX_MEMBERS_HELP),
 ) -> None:
     """Check a scenario, then show which theorem covers it and whether it starts in the certified set.
 
     For a sweep file: check every member, then show the member count and the axes."""
-    from .runner import validation_rows
-
     if _is_sweep(config):
         from .sweep import describe
 
-        rows = describe(_load_plan(config, overrides))
+        rows = describe(_load_plan(config, overrides, max_members))
         width = max(len(k) for k, _ in rows)
         typer.echo(f"{config}: valid")
         for key, value in rows:
             typer.echo(f"  {key:<{width}}  {value}")
         return
     built = _load(config, overrides)
+    from .runner import validation_rows
+
     rows = validation_rows(built)
     width = max(len(k) for k, _ in rows)
     typer.echo(f"{config}: valid")
@@ -200,24 +211,25 @@ def sweep(
     overrides: List[str] = typer.Option(
         [], "--set", help="Override a key: a sweep key (monte_carlo.count=10) or a scenario key (integrator.t_final=5)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="List the members and exit."),
+    max_members: Optional[int] = typer.Option(None, "--max-members", min=1, help=_MAX_MEMBERS_HELP),
 ) -> None:
     """Run every member of a sweep on Dask; one Parquet row per member in DIR/results/."""
     from .interrupts import stop_handlers
 
     with stop_handlers():
-        _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run)
+        _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run, max_members)
 
 
-def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run) -> None:
+def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run, max_members) -> None:
     import signal
 
+    if resume and overwrite:
+        _fail("--resume and --overwrite: choose one")
+    plan = _load_plan(config, overrides, max_members)
     from .sweep.engine import run_sweep
     from .sweep.plan import default_directory, member_rows
     from .sweep.results import SweepDirectory, SweepDirectoryError
 
-    if resume and overwrite:
-        _fail("--resume and --overwrite: choose one")
-    plan = _load_plan(config, overrides)
     if dry_run:
         typer.echo("\t".join(["member", "uid", *plan.axes, "seed"]))
         for row in member_rows(plan):

@@ -48,7 +48,8 @@ from lcons.kernels.law import CompiledLaw  # noqa: E402
 from lcons.mechanics import Agents  # noqa: E402
 from lcons.objectives import Gains, PositionConsensus  # noqa: E402
 from lcons.sampling import random_states  # noqa: E402
-from lcons.scenario import build, load_scenario, parse_source  # noqa: E402
+from lcons.scenario import load_scenario, parse_source  # noqa: E402
+from lcons.scenario.build import build  # noqa: E402
 from lcons.simulate import Problem, stepper_for  # noqa: E402
 
 MATCHED_ERROR = 1e-8

@@ -26,7 +26,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from lcons.scenario import build, parse_source  # noqa: E402
+from lcons.scenario import parse_source  # noqa: E402
+from lcons.scenario.build import build  # noqa: E402
 from lcons.schedule import GraphSchedule  # noqa: E402
 from lcons.simulate import simulate  # noqa: E402
 

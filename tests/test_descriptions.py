@@ -22,8 +22,8 @@ from lcons.groups import SO2, SO3, MatrixLieGroup, SO3Group
 from lcons.groups.parts import GroupParts, RandomSettings
 from lcons.groups.registry import REGISTRY
 from lcons.runner import run
-from lcons.scenario import build, load_scenario, load_source
-from lcons.scenario.build import validate
+from lcons.scenario import load_scenario, load_source
+from lcons.scenario.build import build, validate
 from lcons.scenario.schema import Scenario
 from lcons.sweep import load_plan
 from lcons.sweep.members import run_members

@@ -135,7 +135,11 @@ def validate_model(source: Source, model):
 
 def load_scenario(path: str | Path, overrides: list[str] = ()) -> BuiltScenario:
     """Read, override, validate and build ``path``; raises :class:`ScenarioError`."""
-    source = load_source(path)
+    return build_overridden(load_source(path), overrides)
+
+
+def build_overridden(source: Source, overrides: list[str] = ()) -> BuiltScenario:
+    """Apply ``--set`` overrides to ``source``, then validate and build it."""
     for assignment in overrides:
         apply_override(source, assignment, schema_has_path)
     return build(source)

@@ -127,10 +127,67 @@ def _yaml_error(file: str, exc: yaml.YAMLError) -> ScenarioError:
     return ScenarioError(file, mark.line + 1 if mark else None, "yaml", f"syntax error: {problem}")
 
 
+#: what a scenario or sweep file may ask of the reader, so that a few hundred hostile bytes cannot
+#: take minutes or gigabytes (aliases that expand exponentially, nesting that recurses without end).
+#: A scenario of 10^4 agents' initial states is ~1 MB and ~10^5 nodes.
+MAX_FILE_BYTES = 16 * 2**20
+MAX_DEPTH = 64  #: mappings and sequences inside one another (scenarios use 5)
+MAX_NODES = 10**6  #: scalars and collections once every alias is expanded
+
+
+class _Unbounded(yaml.YAMLError):
+    """YAML that asks more of the reader than the bounds allow."""
+
+    def __init__(self, line: int, problem: str):
+        super().__init__(problem)
+        self.line, self.problem = line, problem
+
+
+def check_bounds(text: str, file: str) -> None:
+    """Refuse ``text`` whose nesting or alias expansion exceeds the bounds (ScenarioError)."""
+    try:
+        _check_events(text)
+    except _Unbounded as exc:
+        raise ScenarioError(file, exc.line, "yaml", exc.problem) from None
+    except yaml.YAMLError as exc:
+        raise _yaml_error(file, exc) from None
+
+
+def _check_events(text: str) -> None:
+    """Count nesting and alias expansion from the parser's events (one pass, no recursion, one
+    number per anchor), before anything builds the data; raises :class:`_Unbounded`."""
+    expanded = 0
+    open_at: list[tuple[str | None, int]] = []  #: per open collection: its anchor, the count when it opened
+    anchors: dict[str, int] = {}  #: anchor -> nodes its value expands to
+    for event in yaml.parse(text, Loader=_UniqueKeyLoader):
+        if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+            open_at.append((event.anchor, expanded))
+            expanded += 1
+            if len(open_at) > MAX_DEPTH:
+                raise _Unbounded(event.start_mark.line + 1, f"nested deeper than {MAX_DEPTH} levels")
+        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+            anchor, start = open_at.pop()
+            if anchor is not None:
+                anchors[anchor] = expanded - start
+        elif isinstance(event, yaml.ScalarEvent):
+            expanded += 1
+            if event.anchor is not None:
+                anchors[event.anchor] = 1
+        elif isinstance(event, yaml.AliasEvent):
+            expanded += anchors.get(event.anchor, 1)
+        if expanded > MAX_NODES:
+            raise _Unbounded(event.start_mark.line + 1,
+                             f"expands to more than {MAX_NODES:,} values (aliases: *name repeats &name's value)")
+
+
 def load_source(path: str | Path) -> Source:
     """Parse ``path`` into data and a line map; errors are :class:`ScenarioError`."""
     file = str(path)
     try:
+        size = Path(path).stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(file, None, None, f"{size:,} bytes: larger than a scenario or sweep file may be "
+                                                  f"({MAX_FILE_BYTES // 2**20} MiB)")
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ScenarioError(file, None, None, "no such file") from None
@@ -141,6 +198,7 @@ def load_source(path: str | Path) -> Source:
 
 def parse_source(text: str, file: str = "<string>") -> Source:
     """Like :func:`load_source`, from text."""
+    check_bounds(text, file)
     try:
         node = yaml.compose(text, Loader=_UniqueKeyLoader)
         data = yaml.load(text, Loader=_UniqueKeyLoader)
@@ -163,7 +221,9 @@ def _parse_key_path(text: str) -> Loc:
 
 
 def parse_value(raw: str):
-    """A value written as YAML (``--set`` values), read as scenario files are; raises yaml.YAMLError."""
+    """A value written as YAML (``--set`` values), read as scenario files are, within the same
+    bounds; raises yaml.YAMLError."""
+    _check_events(raw)
     return yaml.load(raw, Loader=_UniqueKeyLoader)
 
 
@@ -178,7 +238,7 @@ def apply_override(source: Source, assignment: str, is_known: "callable") -> Non
     key, _, raw = assignment.partition("=")
     key = key.strip()
     try:
-        value = yaml.load(raw, Loader=_UniqueKeyLoader)
+        value = parse_value(raw)
     except yaml.YAMLError as exc:
         raise ScenarioError(source.file, None, key, f"value is not valid YAML ({getattr(exc, 'problem', exc)})",
                             from_override=True) from None

@@ -12,14 +12,14 @@ import sys
 import types
 
 from .plan import Member, Plan, describe
-from .spec import SweepSpec, is_sweep_file, read_sweep
+from .spec import MAX_MEMBERS, SweepSpec, is_sweep_file, read_sweep
 
-__all__ = ["Member", "Plan", "SweepSpec", "describe", "is_sweep_file", "read_sweep", "load_plan"]
+__all__ = ["MAX_MEMBERS", "Member", "Plan", "SweepSpec", "describe", "is_sweep_file", "read_sweep", "load_plan"]
 
 
-def load_plan(path, overrides=()) -> Plan:
+def load_plan(path, overrides=(), max_members: int = MAX_MEMBERS) -> Plan:
     """Read, validate and expand a sweep file; every member's scenario is checked (ScenarioError)."""
-    spec, source = read_sweep(path, overrides)
+    spec, source = read_sweep(path, overrides, max_members)
     plan = Plan(spec, source)
     plan.validate()
     return plan
@@ -29,11 +29,11 @@ class _Callable(types.ModuleType):
     """This package's module type: calling it is :func:`lcons.api.sweep`."""
 
     def __call__(self, config, output=None, set=None, workers=None, scheduler=None, resume=False, overwrite=False,
-                 dry_run=False):
+                 dry_run=False, max_members=None):
         """Run a sweep file as ``lcons sweep`` does (lcons.api.sweep); returns its rows as a DataFrame."""
         from ..api import sweep
 
-        return sweep(config, output, set, workers, scheduler, resume, overwrite, dry_run)
+        return sweep(config, output, set, workers, scheduler, resume, overwrite, dry_run, max_members)
 
 
 sys.modules[__name__].__class__ = _Callable

@@ -121,8 +121,33 @@ def _set_entry(source: Source, section: str, key: str, text: str) -> None:
     source.overridden.append((section, key))
 
 
-def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, Source]:
-    """Read and validate a sweep file; ``--set`` overrides edit the sweep or, for scenario keys, its ``set``."""
+#: the most members a sweep may have unless asked for more (``--max-members``): a typo in a grid
+#: (10^10 members) is refused at once with its count, not found out by running out of memory
+MAX_MEMBERS = 10**7
+
+
+def member_factors(spec: SweepSpec) -> list[tuple[str, int]]:
+    """The factors of the member count, each with what it counts, without expanding any axis."""
+    factors = []
+    for key, axis in spec.grid.items():
+        if isinstance(axis, list):
+            n = len(axis)
+        elif isinstance(axis, Range):
+            start, stop, step = axis.range
+            n = max(0, int(np.ceil((stop - start) / step)))
+        else:
+            n = int(axis_values_count(axis))
+        factors.append((key, n))
+    if spec.zip:
+        factors.append(("zip", len(next(iter(spec.zip.values())))))
+    if spec.monte_carlo is not None:
+        factors.append(("Monte Carlo", spec.monte_carlo.count))
+    return factors
+
+
+def read_sweep(path: str | Path, overrides: list[str] = (), max_members: int = MAX_MEMBERS) -> tuple[SweepSpec, Source]:
+    """Read and validate a sweep file; ``--set`` overrides edit the sweep or, for scenario keys, its ``set``;
+    more than ``max_members`` members is an error."""
     source = load_source(path)
     for assignment in overrides:
         key = assignment.partition("=")[0].strip()
@@ -144,9 +169,15 @@ def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, 
                 raise source.error(("grid", key), f"[start, stop, count] needs a whole count from 1 to 10^6, got {count:g}")
         if isinstance(axis, Logspace) and min(axis.logspace[:2]) <= 0:
             raise source.error(("grid", key), "logspace endpoints must be positive")
-        if isinstance(axis, Range) and (axis.range[2] == 0 or abs((axis.range[1] - axis.range[0]) / axis.range[2]) > 1e6
-                                        or not axis_values(axis)):
-            raise source.error(("grid", key), "range [start, stop, step] gives no values")
+        if isinstance(axis, Range):
+            start, stop, step = axis.range
+            if step == 0 or not np.isfinite((stop - start) / step):
+                raise source.error(("grid", key), "range [start, stop, step] needs a finite, non-zero step")
+            if abs((stop - start) / step) > 1e6:
+                raise source.error(("grid", key), f"range [start, stop, step] gives {abs((stop - start) / step):.3g} values, "
+                                                  "more than an axis may have (10^6)")
+            if not axis_values(axis):
+                raise source.error(("grid", key), "range [start, stop, step] gives no values")
         if isinstance(axis, list) and not axis:
             raise source.error(("grid", key), "an axis needs at least one value")
     lengths = {key: len(values) for key, values in spec.zip.items()}
@@ -181,6 +212,12 @@ def read_sweep(path: str | Path, overrides: list[str] = ()) -> tuple[SweepSpec, 
         raise source.error(("zip", key), f"{key} is both a grid axis and a zip key")
     if spec.converged.disagreement_deg is not None and spec.converged.disagreement is not None:
         raise source.error(("converged",), "give disagreement_deg (SO3) or disagreement (Rn), not both")
+    factors = member_factors(spec)
+    total = int(np.prod([n for _, n in factors], dtype=object)) if factors else 1
+    if total > max_members:
+        where = ("grid",) if spec.grid else ("zip",) if spec.zip else ("monte_carlo", "count")
+        raise source.error(where, f"{total:,} members ({' x '.join(f'{n:,} {what}' for what, n in factors)}): more than "
+                                  f"{max_members:,}; if you mean it, pass --max-members {total}")
     return spec, source
 
 
