@@ -210,29 +210,35 @@ def sweep(
     overwrite: bool = typer.Option(False, "--overwrite", help="Discard the directory's results and start again."),
     overrides: List[str] = typer.Option(
         [], "--set", help="Override a key: a sweep key (monte_carlo.count=10) or a scenario key (integrator.t_final=5)."),
-    dry_run: bool = typer.Option(False, "--dry-run", help="List the members and exit."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="List the members (a sample past a screenful) and exit."),
+    every: bool = typer.Option(False, "--all", help="With --dry-run: list every member."),
     max_members: Optional[int] = typer.Option(None, "--max-members", min=1, help=_MAX_MEMBERS_HELP),
 ) -> None:
     """Run every member of a sweep on Dask; one Parquet row per member in DIR/results/."""
     from .interrupts import stop_handlers
 
+    if every and not dry_run:
+        _fail("--all lists members: it goes with --dry-run")
     with stop_handlers():
-        _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run, max_members)
+        _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run, max_members, every)
 
 
-def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run, max_members) -> None:
+def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry_run, max_members, every=False) -> None:
     import signal
 
     if resume and overwrite:
         _fail("--resume and --overwrite: choose one")
     plan = _load_plan(config, overrides, max_members)
     from .sweep.engine import run_sweep
-    from .sweep.plan import default_directory, member_rows
+    from .sweep.plan import default_directory, dry_run_indices, member_rows
     from .sweep.results import SweepDirectory, SweepDirectoryError
 
     if dry_run:
+        indices, note = dry_run_indices(plan, every)
+        if note is not None:
+            typer.echo(note)
         typer.echo("\t".join(["member", "uid", *plan.axes, "seed"]))
-        for row in member_rows(plan):
+        for row in member_rows(plan, indices):
             typer.echo("\t".join(str(x) for x in row))
         return
     out_dir = output if output is not None else default_directory(plan)

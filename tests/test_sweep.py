@@ -111,6 +111,18 @@ def test_validate_and_dry_run_show_members_and_axes(tmp_path):
     assert len({line.split("\t")[1] for line in lines[1:]}) == 12  # every member is its own scenario
 
 
+def test_dry_run_past_a_screenful_lists_a_sample_and_all_lists_every_member(tmp_path):
+    path = write(tmp_path, SWEEP.replace("count: 2", "count: 10"))  # 60 members
+    sample = invoke("sweep", path, "--dry-run").stdout.splitlines()
+    assert sample[0] == "# 60 members; the first 20 and the last 5 are listed (--all lists every member)"
+    every = invoke("sweep", path, "--dry-run", "--all").stdout.splitlines()
+    assert len(every) == 61 and every[0].startswith("member\t")
+    assert sample[1:] == every[:21] + every[-5:]  # the same rows, uids included
+    assert [int(line.split("\t")[0]) for line in sample[2:]] == [*range(20), *range(55, 60)]
+    wrong = invoke("sweep", path, "--all")
+    assert wrong.exit_code == 2 and wrong.stderr.strip() == "--all lists members: it goes with --dry-run"
+
+
 # -- running --------------------------------------------------------------------------------------
 
 

@@ -318,8 +318,22 @@ def default_directory(plan: Plan, root: Path = Path("results")) -> Path:
     return root / "sweeps" / plan.spec.name
 
 
-def member_rows(plan: Plan):
-    """``(member, uid, *axis values, seed)`` of every member, in order (what ``--dry-run`` lists)."""
-    for m in plan.members():
+def member_rows(plan: Plan, indices=None):
+    """``(member, uid, *axis values, seed)`` of the members ``indices`` (default: all), in order
+    (what ``--dry-run`` lists)."""
+    for m in (plan.member(i) for i in indices) if indices is not None else plan.members():
         yield (m.index, plan.uid(m, plan.build_point(m.point)), *(m.values[k] for k in plan.axes),
                m.seed if m.seed is not None else "")
+
+
+#: ``--dry-run`` lists every member up to this many; past it, the first DRY_HEAD and the last DRY_TAIL
+DRY_SCREEN, DRY_HEAD, DRY_TAIL = 40, 20, 5
+
+
+def dry_run_indices(plan: Plan, every: bool = False) -> tuple[range | list[int], str | None]:
+    """The members ``--dry-run`` lists, and the line that says which when not all."""
+    n = len(plan)
+    if every or n <= DRY_SCREEN:
+        return range(n), None
+    return [*range(DRY_HEAD), *range(n - DRY_TAIL, n)], (
+        f"# {n:,} members; the first {DRY_HEAD} and the last {DRY_TAIL} are listed (--all lists every member)")
