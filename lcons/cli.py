@@ -378,6 +378,81 @@ def plot(
             typer.echo(str(written))
 
 
+def _member_trace(directory: Path, member: Optional[int]) -> Path:
+    """The kept trace of ``member`` of the sweep in ``directory`` (default: the first kept one)."""
+    kept = sorted((directory / "traces").glob("member-*/trace.h5"))
+    if not kept:
+        _fail(f"{directory}: the sweep kept no traces (keep_traces: true, or failed, in its sweep file keeps them)")
+    if member is None:
+        return kept[0]
+    path = directory / "traces" / f"member-{member:07d}" / "trace.h5"
+    if not path.is_file():
+        numbers = [int(p.parent.name.removeprefix("member-")) for p in kept]
+        shown = ", ".join(str(k) for k in numbers[:8]) + (", ..." if len(numbers) > 8 else "")
+        _fail(f"{directory}: member {member} has no kept trace; {len(numbers)} members have one: {shown}")
+    return path
+
+
+@app.command()
+def animate(
+    path: Path = typer.Argument(..., help="A trace, its run directory, or a sweep directory (see --member)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output",
+                                          help="FILE.mp4 or FILE.gif [default: animation.mp4 beside the trace]."),
+    fps: float = typer.Option(30.0, "--fps", help="Frames per second of video."),
+    speed: Optional[float] = typer.Option(None, "--speed", help="Seconds of run per second of video "
+                                          "[default: the whole run in about 10 s of video, or in --frames frames]."),
+    frames: Optional[int] = typer.Option(None, "--frames",
+                                         help="Frames [default: as fps and speed give; with --speed: at most]."),
+    member: Optional[int] = typer.Option(None, "--member", min=0,
+                                         help="Of a sweep directory: the member whose kept trace to animate "
+                                              "[default: the first]."),
+) -> None:
+    """Animate a trace: the bodies shaped by their inertia, the links up at each instant, a clock."""
+    from .interrupts import stop_handlers
+
+    if path.is_dir() and (path / "sweep.yaml").is_file():
+        path = _member_trace(path, member)
+    elif member is not None:
+        _fail(f"{path}: --member is for a sweep directory")
+    elif path.is_dir():
+        path = path / "trace.h5"
+    with stop_handlers():
+        _animate(path, output, fps, speed, frames)
+
+
+def _animate(path: Path, output: Optional[Path], fps: float, speed: Optional[float], frames: Optional[int]) -> None:
+    import signal
+
+    from .interrupts import signal_of
+    from .plot.animate import AnimationError, animate_trace
+
+    trace = _read(path)
+    output = output if output is not None else path.parent / "animation.mp4"
+    bar = None
+    try:
+        if sys.stderr.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+            bar = Progress(BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=Console(stderr=True))
+            bar.start()
+            task = bar.add_task("frames", total=None)
+        done = animate_trace(trace, output, fps, speed, frames,
+                             on_frame=(lambda k, n: bar.update(task, completed=k, total=n)) if bar is not None else None,
+                             notify=lambda message: typer.echo(f"lcons: {message}", err=True))
+    except AnimationError as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(f"{output}: cannot write the animation: {exc.strerror or exc}", EXIT_FAILED)
+    except KeyboardInterrupt as exc:
+        signum = signal_of(exc)
+        _fail(f"{output}: interrupted ({signal.Signals(signum).name}); nothing written", 128 + signum)
+    finally:
+        if bar is not None:
+            bar.stop()
+    typer.echo(f"{done.path}: {done.frames} frames, {done.width} x {done.height}, {done.fps:g} fps ({done.format})")
+
+
 def entry() -> None:
     """Console-script entry point; ``LCONS_DEBUG=1`` shows tracebacks of unexpected errors."""
     try:
