@@ -111,6 +111,25 @@ def test_validate_and_dry_run_show_members_and_axes(tmp_path):
     assert len({line.split("\t")[1] for line in lines[1:]}) == 12  # every member is its own scenario
 
 
+def test_grid_points_made_from_their_index_are_the_expanded_product_in_order(tmp_path):
+    import itertools
+
+    from lcons.sweep.plan import GridPoints
+
+    axes = [("a", [1, 2, 3]), ("b", ["x", "y"]), ("c", [0.5, 0.25, 0.125, 1.0])]
+    for zip_keys, rows in [([], [()]), (["z", "w"], [(10, "p"), (20, "q")])]:
+        eager = [{**dict(zip("abc", combo)), **dict(zip(zip_keys, row))}
+                 for combo in itertools.product(*(v for _, v in axes)) for row in rows]
+        points = GridPoints(axes, zip_keys, rows)
+        assert len(points) == len(eager) and list(points) == eager and points[-1] == eager[-1]
+        assert points[3:7] == eager[3:7] and [list(p) for p in points[:2]] == [list(p) for p in eager[:2]]  # key order
+        with pytest.raises(IndexError):
+            points[len(eager)]
+    plan = load_plan(write(tmp_path, SWEEP))  # the members and uids of a plan are those it had before
+    assert [m.values for m in plan.members()] == [
+        {"controller.Kp": kp, "controller.KD": kd} for kp in (1, 4) for kd in (1.0, 2.0, 3.0) for _ in range(2)]
+
+
 def test_dry_run_past_a_screenful_lists_a_sample_and_all_lists_every_member(tmp_path):
     path = write(tmp_path, SWEEP.replace("count: 2", "count: 10"))  # 60 members
     sample = invoke("sweep", path, "--dry-run").stdout.splitlines()

@@ -14,8 +14,11 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import itertools
 import json
+import math
+import operator
+from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,6 +57,61 @@ def _key_loc(key: str) -> tuple:
     return tuple(int(p) if p.isdigit() else p for p in key.split("."))
 
 
+#: grid points whose built scenario (and its text) a process keeps: a task's members are consecutive,
+#: so a few points serve it, and a plan of 10^6 points does not keep 10^6 built scenarios (~40 KB each)
+KEPT_POINTS = 64
+
+
+class _Recent(OrderedDict):
+    """A dictionary that keeps its KEPT_POINTS most recently used entries."""
+
+    def get_or_make(self, key, make):
+        if key in self:
+            self.move_to_end(key)
+            return self[key]
+        value = self[key] = make()
+        if len(self) > KEPT_POINTS:
+            self.popitem(last=False)
+        return value
+
+
+class GridPoints(Sequence):
+    """The grid points in order (the product of the grid axes, the last fastest, times the zip rows),
+    each made from its index when asked for: a 1000 x 1000 grid is two lists of 1000 values, not
+    10^6 dictionaries."""
+
+    def __init__(self, grid_axes: list[tuple[str, list]], zip_keys: list[str], zip_rows: list[tuple]):
+        self.grid_axes, self.zip_keys, self.zip_rows = grid_axes, zip_keys, zip_rows
+        self._length = math.prod(len(values) for _, values in grid_axes) * len(zip_rows)
+
+    def __len__(self) -> int:
+        return self._length
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        index = operator.index(index)
+        if index < 0:
+            index += len(self)
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        combo, row = divmod(index, len(self.zip_rows))
+        chosen = []
+        for _, values in reversed(self.grid_axes):  # mixed radix, the last axis the fastest digit
+            combo, k = divmod(combo, len(values))
+            chosen.append(values[k])
+        point = dict(zip([key for key, _ in self.grid_axes], reversed(chosen)))
+        point.update(zip(self.zip_keys, self.zip_rows[row]))
+        return point
+
+    def values(self, key: str) -> list:
+        """The values ``key`` takes over the points (each once per axis entry; what kinds of value it takes)."""
+        for name, values in self.grid_axes:
+            if name == key:
+                return list(values)
+        return [row[self.zip_keys.index(key)] for row in self.zip_rows]
+
+
 class Plan:
     """The expanded sweep: members, their scenarios, and the problems they run."""
 
@@ -76,13 +134,7 @@ class Plan:
                 raise source.error(("converged", wrong), f"the base scenario is on {group.name}: give converged.{right}")
         self.grid_axes = [(key, axis_values(axis)) for key, axis in spec.grid.items()]
         self.zip_keys = list(spec.zip)
-        rows = list(zip(*spec.zip.values())) if spec.zip else [()]
-        self.points: list[dict[str, Any]] = []
-        for combo in itertools.product(*(values for _, values in self.grid_axes)):
-            for row in rows:
-                point = dict(zip([k for k, _ in self.grid_axes], combo))
-                point.update(zip(self.zip_keys, row))
-                self.points.append(point)
+        self.points = GridPoints(self.grid_axes, self.zip_keys, list(zip(*spec.zip.values())) if spec.zip else [()])
         self.count = spec.monte_carlo.count if spec.monte_carlo is not None else 1
         self.axes = [k for k, _ in self.grid_axes] + self.zip_keys
 
@@ -91,7 +143,7 @@ class Plan:
 
     def axis_kind(self, key: str) -> str:
         """How a swept key's values go into the table: "bool", "number", "text" or "json" (anything else)."""
-        values = [p[key] for p in self.points]
+        values = self.points.values(key)
         if all(isinstance(v, bool) for v in values):
             return "bool"
         if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
@@ -152,13 +204,13 @@ class Plan:
     def build_point(self, point_index: int) -> BuiltScenario:
         """Build grid point ``point_index`` (once per process); a :class:`ScenarioError` names the
         sweep key and the values."""
-        cache = self.__dict__.setdefault("_built", {})
-        if point_index not in cache:
+        def make() -> BuiltScenario:
             try:
-                cache[point_index] = build(self.point_source(point_index))
+                return build(self.point_source(point_index))
             except ScenarioError as exc:
                 raise self._member_error(point_index, exc) from None
-        return cache[point_index]
+
+        return self.__dict__.setdefault("_built", _Recent()).get_or_make(point_index, make)
 
     def batched_law(self, point_index: int, members: int, backend: str):
         """The point's law on ``members`` copies of its graph (what a batch runs on the compiled
@@ -212,11 +264,10 @@ class Plan:
 
     def member_scenario(self, member: Member, built: BuiltScenario) -> dict:
         """The member's resolved scenario (what ``lcons run`` of it reproduces), as data."""
-        cache = self.__dict__.setdefault("_dumped", {})
-        key = member.point
-        if key not in cache:  # the point's scenario as data, once: members differ in name and seed only
-            cache[key] = built.scenario.model_dump(mode="json", exclude_none=True)
-        data = copy.deepcopy(cache[key])
+        # the point's scenario as data, once: members differ in name and seed only
+        dumped = self.__dict__.setdefault("_dumped", _Recent()).get_or_make(
+            member.point, lambda: built.scenario.model_dump(mode="json", exclude_none=True))
+        data = copy.deepcopy(dumped)
         data["integrator"]["backend"] = self.backend(built)
         data["name"] = f"{self.spec.name}-{member.index}"
         if member.seed is not None:
@@ -235,15 +286,15 @@ class Plan:
 
     def uid(self, member: Member, built: BuiltScenario) -> str:
         """A hash of the member's resolved scenario, less its name: what decides its numbers."""
-        cache = self.__dict__.setdefault("_uid_text", {})
-        if member.point not in cache:  # the point's text, with a stand-in for the seed that members differ in
+        def text() -> list[str]:  # the point's text, with a stand-in for the seed that members differ in
             data = self.member_scenario(dataclasses.replace(member, seed=None if member.seed is None else _SEED_MARK), built)
             data.pop("name")
             # the backend asked for, not the one this process resolved (a worker without numba would differ)
             data["integrator"]["backend"] = built.scenario.integrator.backend
-            text = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)  # 30x faster than YAML
-            cache[member.point] = text.split(str(_SEED_MARK))
-        parts = cache[member.point]
+            dumped = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)  # 30x faster than YAML
+            return dumped.split(str(_SEED_MARK))
+
+        parts = self.__dict__.setdefault("_uid_text", _Recent()).get_or_make(member.point, text)
         text = parts[0] if len(parts) == 1 else str(member.seed).join(parts)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
