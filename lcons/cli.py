@@ -378,6 +378,25 @@ def plot(
             typer.echo(str(written))
 
 
+@app.command()
+def report(
+    path: Path = typer.Argument(..., help="A run directory (holding trace.h5), a trace, or a sweep directory "
+                                          "(holding sweep.yaml)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output",
+                                          help="The page (default: report.html in the run's or the sweep's directory)."),
+) -> None:
+    """Write one self-contained HTML page of a run or a sweep: its record, interactive figures, tables; it opens offline."""
+    from .report import ReportError, ReportWriteError, write_report
+
+    try:
+        written = write_report(path, output)
+    except ReportWriteError as exc:
+        _fail(str(exc), EXIT_FAILED)
+    except ReportError as exc:
+        _fail(str(exc))
+    typer.echo(str(written))
+
+
 def _member_trace(directory: Path, member: Optional[int]) -> Path:
     """The kept trace of ``member`` of the sweep in ``directory`` (default: the first kept one)."""
     kept = sorted((directory / "traces").glob("member-*/trace.h5"))

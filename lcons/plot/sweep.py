@@ -137,8 +137,9 @@ def _geometric(values) -> bool:
     return bool(np.allclose(ratios, ratios[0], rtol=1e-6))
 
 
-def _log_axis(values) -> bool:
-    """Whether an axis over ``values`` is drawn on a log scale: a logspace grid, or a wide span."""
+def log_scale(values) -> bool:
+    """Whether an axis over ``values`` is drawn on a log scale: a logspace grid, or a wide span (the
+    static figures' rule and the report's)."""
     return _geometric(values) or _wide(values)
 
 
@@ -174,13 +175,13 @@ def axis_figure(table: pd.DataFrame, axis: str, monte_carlo: bool):
         ax_t.set_ylabel("settle time [s]")
         ax_t.set_title("members that settled")
         ax_t.legend(loc="best")
-        if _log_axis(x):
+        if log_scale(x):
             ax_t.set_xscale("log")
         return fig
     fig, ax = plt.subplots(figsize=(3.5, 2.6), layout="constrained")
     frame = table.sort_values(axis)
     ax.plot(frame[axis], frame["settle_time_s"], "o-", ms=3)
-    if _log_axis(frame[axis]):
+    if log_scale(frame[axis]):
         ax.set_xscale("log")
     ax.set_xlabel(label(axis))
     ax.set_ylabel("settle time [s]")
@@ -263,7 +264,7 @@ def comparison_figure(table: pd.DataFrame, lines: list[str], axis: str | None, m
             ax.set_yscale("log")
     if axis is not None:
         axs[-1, 0].set_xlabel(label(axis))
-        if _log_axis(table[axis]):
+        if log_scale(table[axis]):
             axs[-1, 0].set_xscale("log")
     else:
         axs[-1, 0].set_xticks(range(len(values)), [str(v) for v in values])

@@ -170,7 +170,9 @@ _SWEEP_FILES = ("sweep.yaml", "results", "traces")
 
 
 def _made_by_sweep(p: Path) -> bool:
-    return p.name in _SWEEP_FILES or (p.name.startswith("sweep-") and p.suffix in (".png", ".pdf", ".svg"))
+    """What lcons writes into a sweep directory: the sweep's own files, its figures, its report."""
+    return p.name in _SWEEP_FILES or p.name == "report.html" or (
+        p.name.startswith("sweep-") and p.suffix in (".png", ".pdf", ".svg"))
 
 
 def _comparable(value):
