@@ -58,7 +58,8 @@ def private_tmp(tmp_path, monkeypatch):
 def test_run_returns_the_numbers_lcons_run_writes_and_writes_nothing(tmp_path, private_tmp, monkeypatch):
     monkeypatch.chdir(tmp_path)
     trace, summary = lcons.run(OBJ2, set=SHORT)
-    assert summary.status == "completed" and summary.trace is None and summary.lines()[-1].endswith("trace in memory, no file kept")
+    assert summary.status == "completed" and summary.trace is None
+    assert summary.lines()[-1].endswith("trace in memory, no file kept")
     assert list(private_tmp.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["scratch"]
     _assert_same_numbers(trace, _cli_trace(tmp_path, OBJ2, *SHORT_SET))
     assert trace["agents/euler_deg"].dims == ("time", "agent", "euler_angle")
