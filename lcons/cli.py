@@ -179,9 +179,10 @@ def validate(
 
     For a sweep file: check every member, then show the member count and the axes."""
     if _is_sweep(config):
+        plan = _load_plan(config, overrides, max_members)
         from .sweep import describe
 
-        rows = describe(_load_plan(config, overrides, max_members))
+        rows = describe(plan)
         width = max(len(k) for k, _ in rows)
         typer.echo(f"{config}: valid")
         for key, value in rows:

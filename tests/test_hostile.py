@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lcons.scenario.source import MAX_DEPTH, MAX_FILE_BYTES, ScenarioError, check_bounds, parse_source
+from lcons.scenario.bounds import MAX_DEPTH, MAX_FILE_BYTES
+from lcons.scenario.source import ScenarioError, check_bounds, parse_source
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -124,13 +125,13 @@ def test_nesting_up_to_the_bound_is_read_and_one_more_level_is_refused():
 
 
 def test_alias_expansion_is_counted_exactly(monkeypatch):
-    import lcons.scenario.source as source
+    import lcons.scenario.bounds as bounds
 
     text = "a: &x [1, 2, 3]\nb: [*x, *x]\n"  # mapping 1, a 1, [1 2 3] 4, b 1, [..] 1, two aliases 4 each: 16
-    monkeypatch.setattr(source, "MAX_NODES", 16)
+    monkeypatch.setattr(bounds, "MAX_NODES", 16)
     check_bounds(text, "f.yaml")
     assert yaml.safe_load(text) == {"a": [1, 2, 3], "b": [[1, 2, 3], [1, 2, 3]]}
-    monkeypatch.setattr(source, "MAX_NODES", 15)
+    monkeypatch.setattr(bounds, "MAX_NODES", 15)
     with pytest.raises(ScenarioError, match=r"^f\.yaml:2: yaml: expands to more than 15 values"):
         check_bounds(text, "f.yaml")
 

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from pydantic import ValidationError
 
 from .. import graphs as gb
 from ..graphs import CommunicationGraph
@@ -31,7 +30,7 @@ from ..simulate import Problem, resolve_backend
 from ..testing import GroupCheckError, check_law
 from .loop import build_loop
 from .schema import MassInertia, PythonGroup, Scenario, UserLawSpec, schema_has_path
-from .source import Source, apply_override, load_source
+from .source import Source, apply_override, load_source, validate_model
 from .user_code import UserCodeError
 from .user_groups import UserGroupError, load_user_group
 from .user_laws import load_user_law
@@ -74,63 +73,9 @@ def scenario_yaml(data: dict) -> str:
     return yaml.dump(data, Dumper=_CompactDumper, sort_keys=False, width=100, allow_unicode=True)
 
 
-def _clean_loc(data, loc: tuple) -> tuple:
-    """The real key path of a pydantic error location (without the union and tag names it adds)."""
-    out, node = [], data
-    for i, part in enumerate(loc):
-        if isinstance(node, dict) and isinstance(part, str):
-            if part in node:
-                out.append(part)
-                node = node[part]
-            elif i == len(loc) - 1:  # a missing or an unknown key
-                out.append(part)
-        elif isinstance(node, list) and isinstance(part, int) and part < len(node):
-            out.append(part)
-            node = node[part]
-    return tuple(out)
-
-
-#: what the mapping branch of a union says of a name
-_OTHER_BRANCH = ("model_type", "dict_type", "model_attributes_type")
-
-
-def _message(err: dict) -> str:
-    kind, msg = err["type"], err["msg"]
-    if kind == "extra_forbidden":
-        return "unknown key"
-    if kind == "missing":
-        return "required key is missing"
-    if "input" in err and kind not in ("missing",):
-        shown = repr(err["input"])
-        if len(shown) > 40:
-            shown = shown[:37] + "..."
-        return f"{msg[0].lower()}{msg[1:]} (got {shown})"
-    return msg
-
-
 def validate(source: Source) -> Scenario:
     """Schema validation, errors mapped to file lines."""
     return validate_model(source, Scenario)
-
-
-def validate_model(source: Source, model):
-    """``model.model_validate(source.data)``; the most specific error as one :class:`ScenarioError`."""
-    try:
-        return model.model_validate(source.data)
-    except ValidationError as exc:
-        errors = exc.errors()
-        # Report the most specific error: the one with the deepest real location.
-        cleaned = [(_clean_loc(source.data, tuple(e["loc"])), e) for e in errors]
-        # a union of names and a mapping ({python: ...}): a name that is not one is one problem, not
-        # also "not a mapping" (that branch's complaint at the same key)
-        named = {loc for loc, e in cleaned if e["type"] == "literal_error"}
-        cleaned = [(loc, e) for loc, e in cleaned if not (loc in named and e["type"] in _OTHER_BRANCH)]
-        errors = [e for _, e in cleaned]
-        loc, err = max(cleaned, key=lambda c: len(c[0]))
-        error = source.error(loc, _message(err))
-        if len(errors) > 1:
-            error.message += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
-        raise error from None
 
 
 def load_scenario(path: str | Path, overrides: list[str] = ()) -> BuiltScenario:

@@ -15,10 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..groups.parts import DISTRIBUTIONS
 from ..groups.registry import REGISTRY
 from ..objectives import FAMILIES
-
-#: agents and R^n dimensions beyond which the arrays alone would not fit a workstation's memory
-#: (one (n, 3, 3) state of 10^7 agents is 720 MB; R^n elements are (n + 1)^2 numbers each)
-MAX_AGENTS, MAX_DIMENSION = 10_000_000, 1000
+from .bounds import MAX_AGENTS, MAX_DIMENSION
 
 
 class _Strict(BaseModel):

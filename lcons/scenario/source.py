@@ -13,6 +13,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from pydantic import ValidationError
+
+from . import bounds
 
 Loc = tuple[Any, ...]
 
@@ -127,14 +130,6 @@ def _yaml_error(file: str, exc: yaml.YAMLError) -> ScenarioError:
     return ScenarioError(file, mark.line + 1 if mark else None, "yaml", f"syntax error: {problem}")
 
 
-#: what a scenario or sweep file may ask of the reader, so that a few hundred hostile bytes cannot
-#: take minutes or gigabytes (aliases that expand exponentially, nesting that recurses without end).
-#: A scenario of 10^4 agents' initial states is ~1 MB and ~10^5 nodes.
-MAX_FILE_BYTES = 16 * 2**20
-MAX_DEPTH = 64  #: mappings and sequences inside one another (scenarios use 5)
-MAX_NODES = 10**6  #: scalars and collections once every alias is expanded
-
-
 class _Unbounded(yaml.YAMLError):
     """YAML that asks more of the reader than the bounds allow."""
 
@@ -163,8 +158,8 @@ def _check_events(text: str) -> None:
         if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
             open_at.append((event.anchor, expanded))
             expanded += 1
-            if len(open_at) > MAX_DEPTH:
-                raise _Unbounded(event.start_mark.line + 1, f"nested deeper than {MAX_DEPTH} levels")
+            if len(open_at) > bounds.MAX_DEPTH:
+                raise _Unbounded(event.start_mark.line + 1, f"nested deeper than {bounds.MAX_DEPTH} levels")
         elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
             anchor, start = open_at.pop()
             if anchor is not None:
@@ -175,9 +170,9 @@ def _check_events(text: str) -> None:
                 anchors[event.anchor] = 1
         elif isinstance(event, yaml.AliasEvent):
             expanded += anchors.get(event.anchor, 1)
-        if expanded > MAX_NODES:
+        if expanded > bounds.MAX_NODES:
             raise _Unbounded(event.start_mark.line + 1,
-                             f"expands to more than {MAX_NODES:,} values (aliases: *name repeats &name's value)")
+                             f"expands to more than {bounds.MAX_NODES:,} values (aliases: *name repeats &name's value)")
 
 
 def load_source(path: str | Path) -> Source:
@@ -185,9 +180,9 @@ def load_source(path: str | Path) -> Source:
     file = str(path)
     try:
         size = Path(path).stat().st_size
-        if size > MAX_FILE_BYTES:
+        if size > bounds.MAX_FILE_BYTES:
             raise ScenarioError(file, None, None, f"{size:,} bytes: larger than a scenario or sweep file may be "
-                                                  f"({MAX_FILE_BYTES // 2**20} MiB)")
+                                                  f"({bounds.MAX_FILE_BYTES // 2**20} MiB)")
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ScenarioError(file, None, None, "no such file") from None
@@ -209,6 +204,63 @@ def parse_source(text: str, file: str = "<string>") -> Source:
     lines: dict[Loc, int] = {}
     _line_map(node, (), lines)
     return Source(file=file, data=data, lines=lines)
+
+
+# -- schema errors as file lines ----------------------------------------------------------------
+
+
+def _clean_loc(data, loc: tuple) -> tuple:
+    """The real key path of a pydantic error location (without the union and tag names it adds)."""
+    out, node = [], data
+    for i, part in enumerate(loc):
+        if isinstance(node, dict) and isinstance(part, str):
+            if part in node:
+                out.append(part)
+                node = node[part]
+            elif i == len(loc) - 1:  # a missing or an unknown key
+                out.append(part)
+        elif isinstance(node, list) and isinstance(part, int) and part < len(node):
+            out.append(part)
+            node = node[part]
+    return tuple(out)
+
+
+#: what the mapping branch of a union says of a name
+_OTHER_BRANCH = ("model_type", "dict_type", "model_attributes_type")
+
+
+def _message(err: dict) -> str:
+    kind, msg = err["type"], err["msg"]
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "missing":
+        return "required key is missing"
+    if "input" in err and kind not in ("missing",):
+        shown = repr(err["input"])
+        if len(shown) > 40:
+            shown = shown[:37] + "..."
+        return f"{msg[0].lower()}{msg[1:]} (got {shown})"
+    return msg
+
+
+def validate_model(source: Source, model):
+    """``model.model_validate(source.data)``; the most specific error as one :class:`ScenarioError`."""
+    try:
+        return model.model_validate(source.data)
+    except ValidationError as exc:
+        errors = exc.errors()
+        # Report the most specific error: the one with the deepest real location.
+        cleaned = [(_clean_loc(source.data, tuple(e["loc"])), e) for e in errors]
+        # a union of names and a mapping ({python: ...}): a name that is not one is one problem, not
+        # also "not a mapping" (that branch's complaint at the same key)
+        named = {loc for loc, e in cleaned if e["type"] == "literal_error"}
+        cleaned = [(loc, e) for loc, e in cleaned if not (loc in named and e["type"] in _OTHER_BRANCH)]
+        errors = [e for _, e in cleaned]
+        loc, err = max(cleaned, key=lambda c: len(c[0]))
+        error = source.error(loc, _message(err))
+        if len(errors) > 1:
+            error.message += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
+        raise error from None
 
 
 def _parse_key_path(text: str) -> Loc:

@@ -11,18 +11,29 @@ Called, the package runs a sweep: ``lcons.sweep("configs/sweeps/basin-obj1.yaml"
 import sys
 import types
 
-from .plan import Member, Plan, describe
 from .spec import MAX_MEMBERS, SweepSpec, is_sweep_file, read_sweep
 
 __all__ = ["MAX_MEMBERS", "Member", "Plan", "SweepSpec", "describe", "is_sweep_file", "read_sweep", "load_plan"]
 
 
-def load_plan(path, overrides=(), max_members: int = MAX_MEMBERS) -> Plan:
-    """Read, validate and expand a sweep file; every member's scenario is checked (ScenarioError)."""
+def load_plan(path, overrides=(), max_members: int = MAX_MEMBERS):
+    """Read, validate and expand a sweep file (a :class:`~lcons.sweep.plan.Plan`); every member's
+    scenario is checked (ScenarioError). The file is read and its member count checked before the
+    numerics that building imports (~0.7 s)."""
     spec, source = read_sweep(path, overrides, max_members)
+    from .plan import Plan
+
     plan = Plan(spec, source)
     plan.validate()
     return plan
+
+
+def __getattr__(name: str):
+    if name in ("Member", "Plan", "describe"):  # the plan needs the scenario builder: loaded on first use
+        from . import plan
+
+        return getattr(plan, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class _Callable(types.ModuleType):

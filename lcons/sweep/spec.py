@@ -15,9 +15,8 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ..scenario.build import validate_model
-from ..scenario.schema import MAX_AGENTS
-from ..scenario.source import ScenarioError, Source, apply_override, load_source, parse_value
+from ..scenario.bounds import MAX_AGENTS, MAX_MEMBERS
+from ..scenario.source import ScenarioError, Source, apply_override, load_source, parse_value, validate_model
 
 #: the top-level keys of a sweep file (``--set`` on one of these edits the sweep, else the scenario)
 SWEEP_KEYS = ("name", "description", "base", "set", "grid", "zip", "monte_carlo", "converged", "keep_traces")
@@ -119,11 +118,6 @@ def _set_entry(source: Source, section: str, key: str, text: str) -> None:
         return
     source.data[section][key] = value
     source.overridden.append((section, key))
-
-
-#: the most members a sweep may have unless asked for more (``--max-members``): a typo in a grid
-#: (10^10 members) is refused at once with its count, not found out by running out of memory
-MAX_MEMBERS = 10**7
 
 
 def member_factors(spec: SweepSpec) -> list[tuple[str, int]]:
