@@ -475,6 +475,8 @@ def _animate(path: Path, output: Optional[Path], fps: float, speed: Optional[flo
 
 def entry() -> None:
     """Console-script entry point; ``LCONS_DEBUG=1`` shows tracebacks of unexpected errors."""
+    # headless figures: set here, not where lcons.plot is imported, so that a notebook keeps its inline backend
+    os.environ.setdefault("MPLBACKEND", "Agg")
     try:
         app(prog_name="lcons")
     except Exception as exc:  # pragma: no cover - last resort, keep one line for users

@@ -219,6 +219,10 @@ def test_a_switching_graphs_link_comes_and_goes_in_the_frames(trace_of):
     assert [n for n, _ in drawn.values()] == [3, 2, 3]  # of the path 1-2-3-4
     assert drawn["up"][1] < 200 and drawn["up again"][1] < 200  # a grey line through the middle of the gap
     assert drawn["down"][1] == 255  # nothing there: white
+    # every record, the last included, draws as many links as the trace says were up there
+    for t, active in zip(trace["time"][::10].tolist() + [trace["time"][-1]],
+                         trace["metrics/active_edges"][::10].tolist() + [trace["metrics/active_edges"][-1]]):
+        assert len(scene.up_links(t)) == active, t
 
 
 @pytest.mark.slow

@@ -24,8 +24,13 @@ def test_the_tour_notebook_runs(tmp_path, monkeypatch, dask_scheduler):
     NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(TOUR.parent)}}).execute()
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
     assert not errors
-    images = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if "image/png" in o.get("data", {})]
-    assert len(images) >= 4  # the run's figure, the basin's two, the comparison
+    def images(cell) -> int:
+        return sum("image/png" in o.get("data", {}) for o in cell.outputs)
+
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    drawn = next(c for c in code if "plt.subplots" in c.source)
+    assert images(drawn) == 1  # inline: importing lcons.plot must not take the notebook's backend away
+    assert sum(images(c) for c in code) == 5  # and the basin's two figures, the comparison's two
     assert [p.name for p in tmp_path.iterdir()][0].startswith("lcons-tour-")
 
 

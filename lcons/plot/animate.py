@@ -32,20 +32,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PolyCollection
+from matplotlib.colors import to_rgba
+from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+from scipy.spatial.transform import Rotation
 
-matplotlib.use("Agg")
-
-import numpy as np  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
-from matplotlib.colors import to_rgba  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
-
-from ..groups.parts import GENERIC, GroupParts  # noqa: E402
-from ..groups.registry import REGISTRY  # noqa: E402
-from ..trace import Trace  # noqa: E402
+from ..groups.parts import GENERIC, GroupParts
+from ..groups.registry import REGISTRY
+from ..trace import Trace
+from .figures import links_up_at
 
 #: seconds of video the whole run takes by default
 DEFAULT_SECONDS = 10.0
@@ -478,9 +476,7 @@ class Scene:
         (its up-intervals ``[up_from, up_to)``)."""
         if not self._switching:
             return self._edges
-        link, start, end = (np.asarray(self.trace[f"graph/schedule/{k}"]) for k in ("up_link", "up_from", "up_to"))
-        up = np.unique(link[(start <= t) & (t < end)].astype(int))
-        return self._edges[up]
+        return self._edges[links_up_at(self.trace, t)]
 
     # -- an instant -----------------------------------------------------------------------------
     def rotations(self, t: float) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -1,25 +1,22 @@
 """Figures of a trace, like the paper's: per-component panels, one line per agent, reference dashed.
 
 Each function takes a :class:`lcons.trace.Trace` and returns a matplotlib figure; ``plot_trace``
-writes them all. Rendering is headless (Agg) and sized for a two-column paper (3.5 in wide).
+writes them all, sized for a two-column paper (3.5 in wide). The command line renders with Agg
+(``lcons.cli.entry``); a notebook keeps its own backend, so the figures show inline.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import networkx as nx
+import numpy as np
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import networkx as nx  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..groups.registry import REGISTRY  # noqa: E402
-from ..groups.vocabulary import Vocabulary  # noqa: E402
-from ..trace import Trace  # noqa: E402
-from ..trace.variables import BY_PATH  # noqa: E402
+from ..groups.registry import REGISTRY
+from ..groups.vocabulary import Vocabulary
+from ..trace import Trace
+from ..trace.variables import BY_PATH
 
 #: more agents than this are not drawn one line each: the first MAX_LINES are, and the title says so
 MAX_LINES = 12
@@ -324,6 +321,16 @@ def graph_figure(trace: Trace):
     ax.set_title(title)
     ax.axis("off")
     return fig
+
+
+def links_up_at(trace: Trace, t: float) -> np.ndarray:
+    """The links (indices into ``graph/schedule/links``) of a switching graph up at record time ``t``,
+    from the trace's up-intervals ``[up_from, up_to)``; at the run's last record, an interval that
+    ends there counts as up (it ends because the run does, as ``metrics/active_edges`` says)."""
+    link, start, end = (np.asarray(trace[f"graph/schedule/{k}"]) for k in ("up_link", "up_from", "up_to"))
+    last = float(trace["time"][-1])
+    up = (start <= t) & ((t < end) | ((end >= last) & (t >= last)))
+    return np.unique(link[up].astype(int))
 
 
 def _up_fraction(trace: Trace) -> dict[tuple[int, int], float]:

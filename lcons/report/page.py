@@ -19,16 +19,13 @@ from pathlib import Path
 
 import matplotlib
 import matplotlib.colors
+import matplotlib.pyplot as plt
+import numpy as np
+import plotly.graph_objects as go
+import plotly.offline
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import plotly.graph_objects as go  # noqa: E402
-import plotly.offline  # noqa: E402
-
-from .. import __version__  # noqa: E402
-from ..plot.figures import STYLE  # noqa: E402
+from .. import __version__
+from ..plot.figures import STYLE
 
 #: resolution of the embedded PNG figures (the files `lcons plot` writes are 300 dpi: too heavy for a page)
 PNG_DPI = 150
