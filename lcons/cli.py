@@ -470,7 +470,7 @@ def _animate(path: Path, output: Optional[Path], fps: float, speed: Optional[flo
     finally:
         if bar is not None:
             bar.stop()
-    typer.echo(f"{done.path}: {done.frames} frames, {done.width} x {done.height}, {done.fps:g} fps ({done.format})")
+    typer.echo(f"{done.path}: {done.frames} frames, {done.width} x {done.height}, {done.fps:.4g} fps ({done.format})")
 
 
 def entry() -> None:

@@ -303,8 +303,8 @@ def test_boxes_follow_the_angular_inertia(trace_of):
 def test_sparse_records_are_said_once(trace_of, tmp_path):
     trace = trace_of("obj2")  # records every 0.05 s
     said = []
-    animate_trace(trace, tmp_path / "a.gif", fps=30, speed=1.0, frames=2, notify=said.append)
-    assert said == ["records every 0.05 s are sparser than the 30 fps frames (0.0333 s of run each): "
+    animate_trace(trace, tmp_path / "a.gif", fps=25, speed=1.0, frames=2, notify=said.append)  # 4 cs: exact in a GIF
+    assert said == ["records every 0.05 s are sparser than the 25 fps frames (0.04 s of run each): "
                     "frames between records are interpolated along geodesics"]
     said.clear()
     animate_trace(trace, tmp_path / "a.gif", fps=5, frames=2, notify=said.append)  # 2 s of run between frames
@@ -406,21 +406,49 @@ def test_lcons_animate_writes_beside_the_trace_and_says_what_it_wrote(trace_of, 
     assert iio.improps(gif, index=None).shape[0] == 3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (["--fps", "0"], "fps must be positive, got 0.0"),
     (["-o", "x.avi"], "x.avi: cannot write .avi: the suffix chooses the format, one of .mp4, .gif"),
-    (["--member", "3"], "--member is for a sweep directory"),
+    (["--member", "3"], "{run}: --member is for a sweep directory"),
+    (["--speed", "1e-12"], "60,000,000,000,061 frames (2 s of run at 1e-12 s per second of video, 30 fps): more than "
+                           "100,000; raise --speed, lower --fps or give --frames"),
+    (["--speed", "1e-300"], "over 10^15 frames (2 s of run at 1e-300 s per second of video, 30 fps): more than 100,000"),
+    (["--fps", "1e6"], "MP4 plays 0.1 to 240 frames per second, not 1e+06"),
+    (["--fps", "1e-9"], "MP4 plays 0.1 to 240 frames per second, not 1e-09"),
+    (["--fps", "60", "-o", "x.gif"], "GIF plays 0.1 to 50 frames per second, not 60"),
+    (["--speed", "0.03", "-o", "x.gif"], "2,223 frames: more than a GIF may hold (2,000, each kept in memory"),
 ])
-def test_lcons_animate_refuses_in_one_line(tmp_path, args, message):
+def test_lcons_animate_refuses_in_one_line_and_writes_nothing(trace_of, tmp_path, args, message):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    shutil.copy(trace_of("obj3").path, run_dir / "trace.h5")
+    result = _cli("animate", run_dir, *[a.replace("x.", str(tmp_path / "x.")) for a in args])
+    assert result.exit_code == 2, result.stderr
+    error = result.stderr.strip().splitlines()[-1]  # a GIF's rate notice may come first
+    assert error.replace(str(tmp_path / "x."), "x.").startswith(message.format(run=run_dir)), error
+    assert "internal error" not in result.stderr
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["run", "trace.h5"]
+
+
+def test_a_foreign_file_is_not_animated(tmp_path):
     foreign = tmp_path / "trace.h5"
     foreign.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 64)
-    result = _cli("animate", tmp_path, *args)
+    result = _cli("animate", tmp_path)
     assert result.exit_code == 2 and result.stderr.count("\n") == 1
-    if "member" in message:
-        assert result.stderr.strip() == f"{tmp_path}: {message}"
-    else:  # the trace is read first: a foreign file is what is refused
-        assert "not an lcons trace" in result.stderr or "not a readable HDF5 trace" in result.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["trace.h5"]
+    assert "not an lcons trace" in result.stderr or "not a readable HDF5 trace" in result.stderr
+
+
+@pytest.mark.slow
+def test_a_gif_is_written_at_the_rate_it_plays(trace_of, tmp_path):
+    notes = []
+    done = animate_trace(trace_of("obj2"), tmp_path / "a.gif", fps=30, frames=4, notify=notes.append)
+    assert done.fps == pytest.approx(100 / 3, rel=1e-15)  # 3 cs a frame
+    assert notes[0] == "GIF frames last whole hundredths of a second: 30 fps is written as 33.33 fps"
+    with Image.open(tmp_path / "a.gif") as im:
+        assert im.info["duration"] == 30
+    at_rate = animate_trace(trace_of("obj2"), tmp_path / "b.gif", fps=25, speed=0.5, frames=3)
+    assert at_rate.fps == 25  # 4 cs: exact
 
 
 @pytest.mark.slow

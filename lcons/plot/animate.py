@@ -55,6 +55,11 @@ SIZE_IN = (8.0, 6.0)
 DPI = 100
 #: output suffix -> format
 FORMATS = {".mp4": "mp4", ".gif": "gif"}
+#: frames per second a file may ask for: ffmpeg takes the rate to 0.01; GIF frames last whole
+#: hundredths of a second, and browsers play frames under 20 ms at 100 ms
+FPS_RANGE = {"mp4": (0.1, 240.0), "gif": (0.1, 50.0)}
+#: frames an animation may have (about an hour at 30 fps; a GIF holds each, ~0.5 MB, until it is written)
+MAX_FRAMES = {"mp4": 100_000, "gif": 2_000}
 
 AXIS_COLORS = ("tab:red", "tab:green", "tab:blue")
 GHOST = "0.5"
@@ -134,10 +139,27 @@ def frame_times(t0: float, t1: float, fps: float = DEFAULT_FPS, speed: float | N
         else:
             speed = span * fps / (frames - 1)
     step = speed / fps
-    count = int(math.floor(span / step * (1 + 1e-12))) + 1  # the last record counts when the grid hits it
+    planned = span / step * (1 + 1e-12) if step > 0 else math.inf  # counted before any array is made
+    count = int(math.floor(planned)) + 1 if planned < 1e15 else math.inf  # past 10^15: "over 10^15"
     if frames is not None:
         count = min(count, frames)
+    if count > MAX_FRAMES["mp4"]:
+        raise AnimationError(f"{_frames_words(count)} ({span:g} s of run at {speed:g} s per second of video, {fps:g} fps): "
+                             f"more than {MAX_FRAMES['mp4']:,}; raise --speed, lower --fps or give --frames")
     return np.minimum(float(t0) + step * np.arange(count), float(t1))
+
+
+def _frames_words(count) -> str:
+    return "over 10^15 frames" if not math.isfinite(count) else f"{int(count):,} frames"
+
+
+def file_rate(fmt: str, fps: float) -> float:
+    """The rate a file of ``fmt`` can play ``fps`` at: a GIF's frames last whole hundredths of a second
+    (30 fps is 3 cs a frame: 33.3 fps). AnimationError outside FPS_RANGE."""
+    lo, hi = FPS_RANGE[fmt]
+    if not lo <= fps <= hi:
+        raise AnimationError(f"{fmt.upper()} plays {lo:g} to {hi:g} frames per second, not {fps:g}")
+    return 100.0 / round(100.0 / fps) if fmt == "gif" else fps
 
 
 def _format_of(path: Path) -> str:
@@ -612,7 +634,7 @@ class _Writer:
             import imageio.v3 as iio
 
             self._writer = iio.imopen(path, "w", plugin="pillow", extension=".gif")
-            duration = max(10, int(round(1000.0 / fps)))  # ms; GIF stores hundredths of a second
+            duration = 10 * round(100.0 / fps)  # ms, whole hundredths of a second: what GIF stores (file_rate)
 
             def append(frame):
                 self._writer.write(frame, duration=duration, loop=0, bits=8)
@@ -651,13 +673,19 @@ def animate_trace(trace: Trace, output: str | Path, fps: float = DEFAULT_FPS, sp
     output = Path(output)
     fmt = _format_of(output)
     fps, speed, frames = _checked(fps, speed, frames)
+    asked, fps = fps, file_rate(fmt, fps)
+    if fps != asked and notify is not None:  # frames are then spaced for the rate the file plays
+        notify(f"GIF frames last whole hundredths of a second: {asked:g} fps is written as {fps:.4g} fps")
     if not output.parent.is_dir():
         raise AnimationError(f"{output}: no such directory {output.parent}")
     scene = Scene(trace, notify)
     times = frame_times(scene.t0, scene.t1, fps, speed, frames)
+    if len(times) > MAX_FRAMES[fmt]:
+        raise AnimationError(f"{len(times):,} frames: more than a {fmt.upper()} may hold ({MAX_FRAMES[fmt]:,}, "
+                             "each kept in memory until the file is written); write .mp4, or give --frames")
     frame_span = (times[1] - times[0]) if len(times) > 1 else 0.0
     if notify is not None and 0 < frame_span < scene.record_spacing * (1 - 1e-9):
-        notify(f"records every {scene.record_spacing:.3g} s are sparser than the {fps:g} fps frames "
+        notify(f"records every {scene.record_spacing:.3g} s are sparser than the {fps:.4g} fps frames "
                f"({frame_span:.3g} s of run each): frames between records are interpolated along geodesics")
     partial = None
     try:
