@@ -60,6 +60,8 @@ def _cases(base):
                       "  controller.KD: {linspace: [1, 2, 100000]}\nmonte_carlo: {count: 1000, seed: 0}\n",
                       ":3: grid: 10,000,000,000,000 members (100,000 controller.Kp x 100,000 controller.KD x 1,000 "
                       "Monte Carlo): more than 10,000,000; if you mean it, pass --max-members 10000000000000"),
+        "recursive.yaml": (SCENARIO_HEAD + "x: &a [1, [*a]]\n",
+                           ":4: yaml: *a refers to the value it is part of (a recursive alias)"),
         "long-range.yaml": (SWEEP_HEAD.format(base=base) + "grid:\n  controller.Kp: {range: [0, 1.0e10, 1]}\n",
                             ":4: grid.controller.Kp: range [start, stop, step] gives 1e+10 values, more than an axis may have"),
     }
@@ -68,7 +70,7 @@ def _cases(base):
 @pytest.mark.slow
 @pytest.mark.subprocess
 @pytest.mark.parametrize("name", ["laughs.yaml", "flow-deep.yaml", "block-deep.yaml", "sweep-laughs.yaml", "typo.yaml",
-                                  "long-range.yaml"])
+                                  "long-range.yaml", "recursive.yaml"])
 def test_hostile_files_are_one_line_exit_2_in_bounded_memory(tmp_path, name):
     base = tmp_path / "base.yaml"
     base.write_text((ROOT / "configs" / "obj1.yaml").read_text())
@@ -90,6 +92,13 @@ def test_a_file_past_the_size_bound_is_refused_before_it_is_read(tmp_path):
         f.truncate(MAX_FILE_BYTES + 1)
     line = _one_line(lcons("validate", big.name, cwd=tmp_path), "big.yaml: ")
     assert line == f"big.yaml: {MAX_FILE_BYTES + 1:,} bytes: larger than a scenario or sweep file may be (16 MiB)"
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+def test_a_file_without_an_end_is_read_no_further_than_the_bound(tmp_path):
+    line = _one_line(lcons("validate", "/dev/zero", cwd=tmp_path), "/dev/zero: ")
+    assert line == f"/dev/zero: over {MAX_FILE_BYTES:,} bytes: larger than a scenario or sweep file may be (16 MiB)"
 
 
 @pytest.mark.slow

@@ -169,6 +169,9 @@ def _check_events(text: str) -> None:
             if event.anchor is not None:
                 anchors[event.anchor] = 1
         elif isinstance(event, yaml.AliasEvent):
+            if any(anchor == event.anchor for anchor, _ in open_at):  # inside its own anchor: expands without end
+                raise _Unbounded(event.start_mark.line + 1, f"*{event.anchor} refers to the value it is part of "
+                                                            "(a recursive alias)")
             expanded += anchors.get(event.anchor, 1)
         if expanded > bounds.MAX_NODES:
             raise _Unbounded(event.start_mark.line + 1,
@@ -178,12 +181,20 @@ def _check_events(text: str) -> None:
 def load_source(path: str | Path) -> Source:
     """Parse ``path`` into data and a line map; errors are :class:`ScenarioError`."""
     file = str(path)
+
+    def too_large(size: str) -> ScenarioError:
+        return ScenarioError(file, None, None, f"{size} bytes: larger than a scenario or sweep file may be "
+                                               f"({bounds.MAX_FILE_BYTES // 2**20} MiB)")
+
     try:
         size = Path(path).stat().st_size
-        if size > bounds.MAX_FILE_BYTES:
-            raise ScenarioError(file, None, None, f"{size:,} bytes: larger than a scenario or sweep file may be "
-                                                  f"({bounds.MAX_FILE_BYTES // 2**20} MiB)")
-        text = Path(path).read_text(encoding="utf-8")
+        if size > bounds.MAX_FILE_BYTES:  # said from its size, unread
+            raise too_large(f"{size:,}")
+        with open(path, "rb") as f:  # and read no further than the bound: /dev/zero, a pipe, a growing file
+            raw = f.read(bounds.MAX_FILE_BYTES + 1)
+        if len(raw) > bounds.MAX_FILE_BYTES:
+            raise too_large(f"over {bounds.MAX_FILE_BYTES:,}")
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise ScenarioError(file, None, None, "no such file") from None
     except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
