@@ -72,14 +72,14 @@ def open_trace(path: str | Path, load: bool = False):
 def load_sweep(directory: str | Path):
     """A sweep's rows (``pandas.DataFrame``, one per member, by member) with its record in ``.attrs``:
     ``sweep`` (the sweep as run), ``axes``, ``members``, ``base_file``, ``sweep_file``, ``directory``."""
-    from .plot.sweep import NoResults, read_sweep_results
+    from .plot.sweep import SweepReadError, read_sweep_results
 
     directory = Path(directory)
     if not (directory / "sweep.yaml").is_file():
         raise LconsError(f"{directory}: not a sweep directory (no sweep.yaml)")
     try:
         table, record = read_sweep_results(directory)
-    except NoResults as exc:
+    except SweepReadError as exc:
         raise LconsError(str(exc)) from None
     spec = record.get("sweep", {})
     table.attrs.update(record)

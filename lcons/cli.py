@@ -363,12 +363,12 @@ def plot(
         traces = [found[-1]]
     for path in traces:
         if path.is_dir() and (path / "sweep.yaml").is_file():
-            from .plot.sweep import NoResults, plot_sweep
+            from .plot.sweep import SweepReadError, plot_sweep
 
             try:
                 for written in plot_sweep(path, output, fmt):
                     typer.echo(str(written))
-            except NoResults as exc:
+            except SweepReadError as exc:
                 _fail(str(exc))
             continue
         trace = _read(path)

@@ -183,3 +183,17 @@ def test_api_names_are_lazy_and_listed():
     assert {"run", "sweep", "open_trace", "load_sweep", "LconsError"} <= set(dir(lcons))
     with pytest.raises(AttributeError):
         lcons.no_such_name  # noqa: B018
+
+
+def test_load_sweep_and_lcons_plot_refuse_a_broken_sweep_directory_in_the_same_line(tmp_path):
+    (tmp_path / "results").mkdir()
+    pd.DataFrame({"member": [0]}).to_parquet(tmp_path / "results" / "part-000000000-00000000.parquet")
+    (tmp_path / "sweep.yaml").write_text("sweep: {name: s\n")  # a YAML error
+    with pytest.raises(lcons.LconsError, match=r"sweep\.yaml: not a sweep record \(") as caught:
+        lcons.load_sweep(tmp_path)
+    result = runner.invoke(app, ["plot", str(tmp_path)])
+    assert result.exit_code == 2 and result.stderr.strip() == str(caught.value)
+    (tmp_path / "sweep.yaml").write_text("sweep: {name: s}\nmembers: 1\n")
+    (tmp_path / "results" / "part-000000000-00000000.parquet").write_bytes(b"PAR1 not really")
+    with pytest.raises(lcons.LconsError, match=r"results: cannot read the result rows \("):
+        lcons.load_sweep(tmp_path)

@@ -291,7 +291,22 @@ def _not_a_sweep_record(path: Path) -> str:
     return f"{path / 'sweep.yaml'}: not a sweep record ("
 
 
+def _edited_record(sweep: dict, members=3, what=""):
+    """A sweep directory with one real-looking row whose record was edited by hand."""
+    def make(path: Path) -> str:
+        (path / "results").mkdir(parents=True)
+        pd.DataFrame({"member": [0], "status": ["completed"]}).to_parquet(path / "results" / "part-000000000-00000000.parquet")
+        (path / "sweep.yaml").write_text(yaml.safe_dump({"sweep": {"name": "s", **sweep}, "members": members}))
+        return f"{path / 'sweep.yaml'}: not a sweep record ({what})"
+    return make
+
+
 @pytest.mark.parametrize("make, name", [
+    (_edited_record({"converged": {"disagreement_deg": "x"}}, what="sweep.converged holds a value that is not a number"),
+     "criterion"),
+    (_edited_record({"monte_carlo": {"initial": [1]}}, what="sweep.monte_carlo.initial is not a mapping"), "initial"),
+    (_edited_record({"grid": [1, 2]}, what="sweep.grid is not a mapping"), "grid"),
+    (_edited_record({}, members="lots", what="members is not a count"), "members"),
     (lambda p: f"{p}: no such file or directory", "missing"),
     (lambda p: p.mkdir() or f"{p}: neither a run directory (no trace.h5) nor a sweep directory (no sweep.yaml)", "empty"),
     (_not_hdf5, "notes.yaml"),
@@ -310,6 +325,9 @@ def test_what_is_not_a_run_or_a_sweep_is_one_line_and_nothing_is_written(tmp_pat
     assert not isinstance(error.value, ReportWriteError)
     assert "\n" not in message and message.startswith(expected), message
     assert not list(tmp_path.rglob("*.html")) and not list(tmp_path.rglob(".*.tmp"))
+    with pytest.raises(ReportError):  # and a directory for the page is made only when there is a page
+        write_report(path, tmp_path / "new" / "sub" / "r.html")
+    assert not (tmp_path / "new").exists()
 
 
 # -- slow: pages of real runs and sweeps, read as text ------------------------------------------------------

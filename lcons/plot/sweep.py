@@ -28,17 +28,60 @@ def wilson_interval(successes, trials, z: float = Z95) -> tuple[np.ndarray, np.n
     return np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
 
 
-class NoResults(ValueError):
+class SweepReadError(ValueError):
+    """A sweep directory whose rows cannot be read (one line): a record or a part that is not a
+    sweep's, or no rows yet (:class:`NoResults`)."""
+
+
+class NoResults(SweepReadError):
     """A sweep directory without result rows (yet)."""
 
 
+def _one_line(exc: Exception) -> str:
+    return " ".join(str(exc).split())
+
+
+def _checked_record(record, path: Path) -> dict:
+    """``record`` if it has the shape lcons writes (lcons.sweep.results.sweep_record), else SweepReadError."""
+    def wrong(what: str) -> SweepReadError:
+        return SweepReadError(f"{path}: not a sweep record ({what})")
+
+    if not isinstance(record, dict) or not isinstance(record.get("sweep"), dict):
+        raise wrong("no 'sweep' mapping")
+    sweep = record["sweep"]
+    for key in ("grid", "zip", "set", "converged", "monte_carlo"):
+        if sweep.get(key) is not None and not isinstance(sweep[key], dict):
+            raise wrong(f"sweep.{key} is not a mapping")
+    if any(not isinstance(v, (int, float)) or isinstance(v, bool) for v in (sweep.get("converged") or {}).values()):
+        raise wrong("sweep.converged holds a value that is not a number")
+    if sweep.get("monte_carlo") and not isinstance(sweep["monte_carlo"].get("initial") or {}, dict):
+        raise wrong("sweep.monte_carlo.initial is not a mapping")
+    if not isinstance(record.get("members", 0), int) or isinstance(record.get("members"), bool):
+        raise wrong("members is not a count")
+    return record
+
+
 def read_sweep_results(directory: Path) -> tuple[pd.DataFrame, dict]:
-    """The result table (one row per member, by member) and the recorded sweep."""
-    record = yaml.safe_load((directory / "sweep.yaml").read_text())
+    """The result table (one row per member, by member) and the recorded sweep; SweepReadError (one
+    line) where either cannot be read (the one reader: lcons plot, lcons report, lcons.load_sweep)."""
+    import pyarrow as pa
+
+    path = directory / "sweep.yaml"
+    try:
+        record = _checked_record(yaml.safe_load(path.read_text(encoding="utf-8")), path)
+    except yaml.YAMLError as exc:
+        raise SweepReadError(f"{path}: not a sweep record ({_one_line(exc)})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepReadError(f"{path}: cannot read it ({_one_line(exc)})") from None
     if not list((directory / "results").glob("part-*.parquet")):
         raise NoResults(f"{directory}: no result rows yet; run or resume the sweep first")
-    table = pd.read_parquet(directory / "results").sort_values("member").reset_index(drop=True)
-    return table, record
+    try:
+        table = pd.read_parquet(directory / "results")
+    except (OSError, pa.ArrowException) as exc:
+        raise SweepReadError(f"{directory / 'results'}: cannot read the result rows ({_one_line(exc)})") from None
+    if table.empty or "member" not in table:
+        raise NoResults(f"{directory}: no result rows yet; run or resume the sweep first")
+    return table.sort_values("member").reset_index(drop=True), record
 
 
 def _axes(record: dict) -> list[str]:

@@ -6,6 +6,7 @@ and writes the page whole or not at all; ``page`` assembles it, ``trace`` and ``
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 __all__ = ["ReportError", "ReportWriteError", "write_report", "default_output"]
@@ -54,24 +55,12 @@ def _read_trace(path: Path):
 
 
 def _read_sweep(directory: Path):
-    import pyarrow as pa
-    import yaml
-
-    from ..plot.sweep import NoResults, read_sweep_results
+    from ..plot.sweep import SweepReadError, read_sweep_results
 
     try:
-        table, record = read_sweep_results(directory)
-    except NoResults as exc:
+        return read_sweep_results(directory)
+    except SweepReadError as exc:
         raise ReportError(str(exc)) from exc
-    except yaml.YAMLError as exc:
-        raise ReportError(f"{directory / 'sweep.yaml'}: not a sweep record ({' '.join(str(exc).split())})") from exc
-    except (OSError, pa.ArrowException) as exc:
-        raise ReportError(f"{directory / 'results'}: cannot read the result rows ({' '.join(str(exc).split())})") from exc
-    if not isinstance(record, dict) or not isinstance(record.get("sweep"), dict):
-        raise ReportError(f"{directory / 'sweep.yaml'}: not a sweep record (no 'sweep' mapping)")
-    if table.empty:
-        raise ReportError(f"{directory}: no result rows yet; run or resume the sweep first")
-    return table, record
 
 
 def _check_output(output: Path) -> None:
@@ -79,7 +68,9 @@ def _check_output(output: Path) -> None:
     try:
         if output.is_dir():
             raise IsADirectoryError(21, "is a directory")
-        output.parent.mkdir(parents=True, exist_ok=True)
+        parent = next((p for p in output.absolute().parents if p.exists()), None)  # made when the page is written
+        if parent is not None and not (parent.is_dir() and os.access(parent, os.W_OK)):
+            raise PermissionError(13, "the directory cannot be written" if parent.is_dir() else f"{parent} is not a directory")
     except OSError as exc:
         raise ReportWriteError(f"{output}: cannot write the report: {exc.strerror or exc}") from exc
 
