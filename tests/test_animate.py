@@ -312,24 +312,36 @@ def test_sparse_records_are_said_once(trace_of, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_scenario_that_cannot_be_rebuilt_is_drawn_with_equal_cubes(tmp_path, monkeypatch):
-    shutil.copy(ROOT / "docs" / "examples" / "mylaws.py", tmp_path / "animlaws.py")
+def test_the_bodies_come_from_the_scenario_without_running_its_code(tmp_path, monkeypatch):
+    marker = tmp_path / "imported"
+    law = (ROOT / "docs" / "examples" / "mylaws.py").read_text()
+    (tmp_path / "animlaws.py").write_text(f"open({str(marker)!r}, 'w').close()\n" + law)  # says when it is imported
     path = tmp_path / "s.yaml"
     path.write_text((CONFIGS / "obj1.yaml").read_text())
     built = load_scenario(path, ['controller.law={python: "animlaws:Damped"}', "integrator.t_final=0.5", *FIXED])
     run(built, tmp_path / "out", str(path))
     trace = read_trace(tmp_path / "out" / "trace.h5")
-    sides = np.ptp(Scene(trace).shapes[0], axis=0)
-    assert np.ptp(sides) > 0.1 * sides.max()  # rebuilt: a box of the scenario's inertia
-    (tmp_path / "animlaws.py").unlink()  # the user's code moved, in a new process (nothing imported)
-    monkeypatch.delitem(sys.modules, "animlaws", raising=False)
+    marker.unlink()
+    monkeypatch.delitem(sys.modules, "animlaws", raising=False)  # as in a new process
+    said = []
+    sides = np.ptp(Scene(trace, notify=said.append).shapes[0], axis=0)
+    assert said == [] and not marker.exists()  # the law's code was not run to draw its bodies
+    J = np.array([0.23, 0.28, 0.35])  # obj1.yaml's: a box of these principal moments, largest side one body size
+    half = np.sqrt(J.sum() - 2 * J)
+    np.testing.assert_allclose(sides / sides.max(), half / half.max(), rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_a_scenario_that_cannot_be_read_is_drawn_with_equal_cubes(trace_of):
+    trace = dataclasses.replace(trace_of("obj2"))
+    trace.attrs = {**trace.attrs, "config": "name: [unclosed\n"}  # a record from a newer or a broken writer
     said = []
     scene = Scene(trace, notify=said.append)
-    assert len(said) == 1 and said[0].startswith("cannot rebuild the scenario (") and "cannot import animlaws" in said[0]
+    assert len(said) == 1 and said[0].startswith("cannot rebuild the scenario (") and "syntax error" in said[0]
     assert said[0].endswith("): bodies drawn as equal cubes") and "\n" not in said[0]
     for shape in scene.shapes:
         assert np.allclose(np.ptp(shape, axis=0), scene.size)
-    assert scene.render(0.25).shape == (600, 800, 3)
+    assert scene.render(1.0).shape == (600, 800, 3)
 
 
 # -- refusals -------------------------------------------------------------------------------------------

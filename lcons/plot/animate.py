@@ -191,19 +191,18 @@ def inertia_box(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _rebuilt(trace: Trace) -> tuple[object | None, np.ndarray | None, str | None]:
-    """The group and the bodies' inertia ``(n, m, m)`` from the trace's resolved scenario, or a reason it failed."""
-    # the scenario layer is heavy and only animations need it here; ``lcons.scenario.build`` is also a module's name
-    from ..scenario.build import build
-    from ..scenario.source import parse_source
+    """The group and the bodies' inertia ``(n, m, m)`` from the trace's resolved scenario, or a reason it failed.
+    No code the scenario names (a user's law or group) is run: the trace may come from anyone."""
+    # the scenario layer is heavy and only animations need it here
+    from ..scenario.build import bodies
+    from ..scenario.source import ScenarioError, parse_source
 
     try:
-        built = build(parse_source(str(trace.attrs.get("config", "")), str(trace.attrs.get("scenario_file") or trace.path)))
-    except Exception as exc:  # noqa: BLE001 - a moved code file, a newer schema: the trace still has the motion
-        return None, None, " ".join(f"{type(exc).__name__}: {exc}".split())
-    problem = built.problem
-    # the plant's bodies, not the inertia the law believes (controller.inertia, lcons.plant)
-    bodies = problem.loop.plant if problem.loop is not None else problem.law.agents
-    return problem.law.group, np.asarray(bodies.inertia, dtype=float), None
+        group, inertia = bodies(parse_source(str(trace.attrs.get("config", "")),
+                                             str(trace.attrs.get("scenario_file") or trace.path)))
+    except ScenarioError as exc:  # a newer schema, a group of the user's own: the trace still has the motion
+        return None, None, str(exc)
+    return group, np.asarray(inertia, dtype=float), None
 
 
 def _parts_of(trace: Trace, group) -> GroupParts:

@@ -139,6 +139,17 @@ def group_of(data, scenario_file: str | Path):
     return None
 
 
+def bodies(source: Source) -> tuple[MatrixLieGroup, np.ndarray]:
+    """The group and the bodies' inertia ``(n, m, m)`` (``agents.inertia``: the plant's, not what a law
+    believes) that ``source`` describes, without loading any code it names: a trace's scenario may
+    come from elsewhere (lcons animate). ScenarioError for a group of the user's own."""
+    s = validate(source)
+    if isinstance(s.group, PythonGroup):
+        raise source.error(("group",), f"a group of your own ({s.group.python}): its code is not run to draw it")
+    G = _group(s, source)
+    return G, _inertia(s, source, G, _agent_count(s, source))
+
+
 def _agent_count(s: Scenario, source: Source) -> int:
     initial = s.agents.initial
     if isinstance(initial, list):
