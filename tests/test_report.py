@@ -426,6 +426,7 @@ def test_a_sweep_report_draws_what_lcons_plot_draws_for_its_axes(made, name, kin
         fractions = table.groupby(["controller.Kp", "controller.KD"])["converged"].mean().to_numpy()
         np.testing.assert_allclose(_array(data[0]["z"]), fractions)
         assert specs[0]["layout"]["xaxis"]["title"]["text"] == "K<sub>D</sub>"
+        assert "K<sub>D</sub> across, K<sub>p</sub> up" in page.read_text()  # the caption in words, escaped once
     elif name == "laws":  # one legend entry per law, a line in each panel, against the numeric axis in words
         assert [d["name"] for d in data if d["showlegend"]] == ["paper (CDC 2025)", "chordal (Sarlette et al. 2009)"]
         scales = {specs[0]["layout"][f"xaxis{k or ''}"].get("type") for k in ("", 2, 3)}

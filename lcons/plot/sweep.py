@@ -5,6 +5,7 @@ Monte Carlo sweeps, the fraction converged and the fraction certified against th
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -338,33 +339,61 @@ def _unit_of(record: dict) -> str | None:
     return None if group is None else input_unit(group)
 
 
+@dataclass(frozen=True)
+class Choice:
+    """Which figures a sweep's axes call for (lcons plot's and lcons report's one rule)."""
+
+    monte_carlo: bool
+    numeric: list[str]  #: swept numeric axes with more than one value (a text or list axis has no scale)
+    texts: list[str]  #: swept text axes with more than one value
+    x: str | None  #: a comparison's numeric axis (the one with most values)
+    lines: list[str]  #: a comparison's line axes
+    steady: bool  #: a noise axis: the steady disagreement is a panel too
+
+    @property
+    def kind(self) -> str:
+        """``comparison`` (a text axis such as the law: one line per value), ``axis``, ``heatmap`` or ``none``."""
+        if self.texts:
+            return "comparison"
+        return "axis" if len(self.numeric) == 1 else "heatmap" if len(self.numeric) >= 2 else "none"
+
+
+def choose(table: pd.DataFrame, record: dict) -> Choice:
+    """The figures for ``table``'s swept axes: laws (or another text axis) compared, one line per
+    combination, against the longest numeric axis; else one axis; else a heatmap over the first two."""
+    swept = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1]
+    numeric = [a for a in swept if pd.api.types.is_numeric_dtype(table[a]) and not pd.api.types.is_bool_dtype(table[a])]
+    texts = [a for a in swept if pd.api.types.is_string_dtype(table[a]) or table[a].dtype == object]
+    x = max(numeric, key=lambda a: table[a].nunique()) if texts and numeric else None
+    lines = [a for a in swept if a != x] if texts else []
+    return Choice(record["sweep"].get("monte_carlo") is not None, numeric, texts, x, lines,
+                  any(a.startswith(NOISE_PREFIX) for a in _axes(record)))
+
+
+def sweep_figures(table: pd.DataFrame, record: dict, choice: Choice | None = None) -> dict[str, plt.Figure]:
+    """The figures the sweep's axes call for, by file name (without suffix), drawn under STYLE's context."""
+    c = choice if choice is not None else choose(table, record)
+    figures = {}
+    if c.kind == "comparison":
+        name = "sweep-" + "-".join(c.texts) + (f"-{c.x}" if c.x else "")
+        figures[name] = comparison_figure(table, c.lines, c.x, c.monte_carlo, _unit_of(record), c.steady)
+    elif c.kind == "axis":
+        figures["sweep-" + c.numeric[0]] = axis_figure(table, c.numeric[0], c.monte_carlo)
+    elif c.kind == "heatmap":
+        figures[f"sweep-{c.numeric[0]}-{c.numeric[1]}"] = heatmap_figure(table, c.numeric[1], c.numeric[0], c.monte_carlo)
+    if c.monte_carlo:
+        figures["sweep-initial-spread"] = spread_figure(table)
+    return figures
+
+
 def plot_sweep(directory: Path, out_dir: Path | None = None, fmt: str = "png") -> list[Path]:
     """Every figure the sweep's axes call for, written beside its results (or into ``out_dir``)."""
     table, record = read_sweep_results(directory)
     out_dir = directory if out_dir is None else out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
-    monte_carlo = record["sweep"].get("monte_carlo") is not None
-    # numeric axes with more than one value (a text or list axis has no scale to plot against)
-    axes = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1
-            and pd.api.types.is_numeric_dtype(table[a]) and not pd.api.types.is_bool_dtype(table[a])]
-    texts = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1
-             and (pd.api.types.is_string_dtype(table[a]) or table[a].dtype == object)]
     written = []
     with plt.rc_context(STYLE):
-        figures = {}
-        if texts:  # laws (or another text axis) compared: one line per combination, against the longest numeric axis
-            x = max(axes, key=lambda a: table[a].nunique()) if axes else None
-            lines = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1 and a != x]
-            steady = any(a.startswith(NOISE_PREFIX) for a in _axes(record))
-            figures["sweep-" + "-".join(texts) + (f"-{x}" if x else "")] = comparison_figure(
-                table, lines, x, monte_carlo, _unit_of(record), steady)
-        elif len(axes) == 1:
-            figures["sweep-" + axes[0]] = axis_figure(table, axes[0], monte_carlo)
-        elif len(axes) >= 2:
-            figures[f"sweep-{axes[0]}-{axes[1]}"] = heatmap_figure(table, axes[1], axes[0], monte_carlo)
-        if monte_carlo:
-            figures["sweep-initial-spread"] = spread_figure(table)
-        for name, fig in figures.items():
+        for name, fig in sweep_figures(table, record).items():
             path = out_dir / f"{name}.{fmt}"
             fig.savefig(path, format=fmt)
             plt.close(fig)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import urllib.parse
-from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -21,50 +20,18 @@ from plotly.subplots import make_subplots
 
 from ..plot.figures import STYLE
 from ..plot.sweep import (
-    NOISE_PREFIX,
-    _axes,
+    Choice,
     _fractions,
     _unit_of,
     _wide,
-    axis_figure,
-    comparison_figure,
-    heatmap_figure,
+    choose,
     label,
     log_scale,
-    spread_figure,
+    sweep_figures,
     value_words,
     wilson_interval,
 )
 from .page import COLORS, Page, Table, escape, finite, key_value_table, plain, png_image, preformatted
-
-
-@dataclass(frozen=True)
-class Choice:
-    """Which figures a sweep's axes call for, by lcons.plot.sweep.plot_sweep's rule (kept in step with it)."""
-
-    monte_carlo: bool
-    numeric: list[str]  #: swept numeric axes with more than one value
-    texts: list[str]  #: swept text axes with more than one value
-    x: str | None  #: the comparison's numeric axis (the one with most values)
-    lines: list[str]  #: the comparison's line axes
-    steady: bool  #: a noise axis: the steady disagreement is a panel too
-
-    @property
-    def kind(self) -> str:
-        if self.texts:
-            return "comparison"
-        return "axis" if len(self.numeric) == 1 else "heatmap" if len(self.numeric) >= 2 else "none"
-
-
-def choose(table: pd.DataFrame, record: dict) -> Choice:
-    swept = [a for a in _axes(record) if a in table.columns and table[a].nunique() > 1]
-    numeric = [a for a in swept if pd.api.types.is_numeric_dtype(table[a]) and not pd.api.types.is_bool_dtype(table[a])]
-    texts = [a for a in swept if pd.api.types.is_string_dtype(table[a]) or table[a].dtype == object]
-    x = max(numeric, key=lambda a: table[a].nunique()) if texts and numeric else None
-    lines = [a for a in swept if a != x] if texts else []
-    return Choice(record["sweep"].get("monte_carlo") is not None, numeric, texts, x, lines,
-                  any(a.startswith(NOISE_PREFIX) for a in _axes(record)))
-
 
 # -- the record ---------------------------------------------------------------------------------------------
 
@@ -149,17 +116,9 @@ def plain_words(key: str) -> str:
 
 def static_figures(table: pd.DataFrame, record: dict, choice: Choice) -> str:
     """lcons.plot.sweep's figures for these axes, rendered in memory as PNG."""
-    figures = []
     with plt.rc_context(STYLE):
-        if choice.kind == "comparison":
-            figures.append(comparison_figure(table, choice.lines, choice.x, choice.monte_carlo, _unit_of(record), choice.steady))
-        elif choice.kind == "axis":
-            figures.append(axis_figure(table, choice.numeric[0], choice.monte_carlo))
-        elif choice.kind == "heatmap":
-            figures.append(heatmap_figure(table, choice.numeric[1], choice.numeric[0], choice.monte_carlo))
-        if choice.monte_carlo:
-            figures.append(spread_figure(table))
-        return "".join(png_image(fig, f"sweep figure {k + 1}") for k, fig in enumerate(figures))
+        figures = sweep_figures(table, record, choice)
+        return "".join(png_image(fig, f"sweep figure {k + 1}") for k, fig in enumerate(figures.values()))
 
 
 def _words(v) -> str:
@@ -287,16 +246,18 @@ def axis_plot(table: pd.DataFrame, axis: str, monte_carlo: bool) -> go.Figure:
 
 
 def interactive_figures(table: pd.DataFrame, record: dict, choice: Choice) -> list[tuple[go.Figure, str]]:
+    """The plotly figures for ``choice``, each with its caption as HTML (axes in words: plain(label(key)))."""
     if choice.kind == "comparison":
         note = f"one line per {', '.join(plain(label(k)) for k in choice.lines)}" + (
             f" against {plain(label(choice.x))}" if choice.x else "")
         return [(comparison_plot(table, choice.lines, choice.x, choice.monte_carlo, _unit_of(record), choice.steady), note)]
     if choice.kind == "axis":
-        return [(axis_plot(table, choice.numeric[0], choice.monte_carlo), f"against {choice.numeric[0]}")]
+        return [(axis_plot(table, choice.numeric[0], choice.monte_carlo), f"against {plain(label(choice.numeric[0]))}")]
     if choice.kind == "heatmap":
         x, y = choice.numeric[1], choice.numeric[0]
         pooled = [a for a in choice.numeric if a not in (x, y)]
-        note = f"{x} across, {y} up" + (f"; pooled over {', '.join(pooled)}" if pooled else "")
+        note = f"{plain(label(x))} across, {plain(label(y))} up" + (
+            f"; pooled over {', '.join(plain(label(a)) for a in pooled)}" if pooled else "")
         return [(heatmap_plot(table, x, y, choice.monte_carlo), note)]
     return []
 
@@ -309,7 +270,7 @@ def add_sweep(page: Page, directory: Path, table: pd.DataFrame, record: dict, ou
     page.section("Sweep", record_html(table, record))
     choice = choose(table, record)
     figures = interactive_figures(table, record, choice)
-    body = "".join(page.figure(f, escape(c)) for f, c in figures) or \
+    body = "".join(page.figure(f, c) for f, c in figures) or \
         '<p class="note">No swept axis has more than one value in the rows: nothing to draw against.</p>'
     page.section("Figures", '<p class="note">Hover for values; drag to zoom, double-click to reset; a legend click hides '
                  "a line in every panel.</p>" + body)
