@@ -285,23 +285,33 @@ def metrics_figure(trace: Trace):
     return fig
 
 
-def graph_figure(trace: Trace):
-    """The communication graph, agents numbered from 1, the reference as ``r``; None if too large."""
+def graph_layout(trace: Trace) -> tuple[nx.Graph, dict[int, tuple[float, float]], dict[int, str]]:
+    """The communication graph as figures draw it: arcs along the information flow, nodes in layers by
+    hops from agent 1 (objective III: from the reference, node ``n``, labelled ``r``), the root on top;
+    returns the graph, the positions and the labels (agents numbered from 1)."""
     edges = np.asarray(trace["graph/edges"])
     n = trace["agents/v"].shape[1]
     directed = "reference/g" in trace
-    if n + directed > MAX_GRAPH_NODES:
-        return None
     G = nx.DiGraph() if directed else nx.Graph()
     G.add_nodes_from(range(n + (1 if directed else 0)))
-    G.add_edges_from((int(j), int(i)) for i, j in edges)  # arcs point along the information flow
+    G.add_edges_from((int(j), int(i)) for i, j in edges)  # row (i, j): i receives from j
     root = n if directed else 0
     depth = nx.single_source_shortest_path_length(G.to_undirected() if directed else G, root)
     for v in G.nodes:
         G.nodes[v]["layer"] = depth.get(v, max(depth.values()) + 1)
     pos = nx.multipartite_layout(G, subset_key="layer", align="horizontal")
-    pos = {v: (x, -y) for v, (x, y) in pos.items()}  # root on top
+    pos = {v: (float(x), -float(y)) for v, (x, y) in pos.items()}
     labels = {v: ("r" if directed and v == n else str(v + 1)) for v in G.nodes}
+    return G, pos, labels
+
+
+def graph_figure(trace: Trace):
+    """The communication graph, agents numbered from 1, the reference as ``r``; None if too large."""
+    n = trace["agents/v"].shape[1]
+    directed = "reference/g" in trace
+    if n + directed > MAX_GRAPH_NODES:
+        return None
+    G, pos, labels = graph_layout(trace)
     fig, ax = plt.subplots(figsize=(3.0, 2.4))
     colors = ["0.85" if labels[v] == "r" else "white" for v in G.nodes]
     title = "Communication graph" + (" (r: reference)" if directed else "")

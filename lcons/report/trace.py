@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass
 
 import matplotlib.pyplot as plt
-import networkx as nx
 import numpy as np
 import plotly.graph_objects as go
 import yaml
@@ -27,6 +26,7 @@ from ..plot.figures import (
     _group,
     _twist_panels,
     _up_fraction,
+    graph_layout,
 )
 from ..trace import Trace
 from ..trace.variables import BY_PATH
@@ -270,25 +270,6 @@ def metrics_figure(trace: Trace, dec: Decimation) -> tuple[go.Figure, str]:
 
 
 # -- the graph ------------------------------------------------------------------------------------------
-
-
-def graph_layout(trace: Trace) -> tuple[nx.Graph, dict[int, tuple[float, float]], dict[int, str]]:
-    """The communication graph as the static figure draws it: arcs along the information flow, nodes in
-    layers by hops from agent 1 (objective III: from the reference, node ``n``, labelled ``r``), root on top."""
-    edges = np.asarray(trace["graph/edges"])
-    n = trace["agents/v"].shape[1]
-    directed = "reference/g" in trace
-    G = nx.DiGraph() if directed else nx.Graph()
-    G.add_nodes_from(range(n + (1 if directed else 0)))
-    G.add_edges_from((int(j), int(i)) for i, j in edges)  # row (i, j): i receives from j
-    root = n if directed else 0
-    depth = nx.single_source_shortest_path_length(G.to_undirected() if directed else G, root)
-    for v in G.nodes:
-        G.nodes[v]["layer"] = depth.get(v, max(depth.values()) + 1)
-    pos = nx.multipartite_layout(G, subset_key="layer", align="horizontal")
-    pos = {v: (float(x), -float(y)) for v, (x, y) in pos.items()}
-    labels = {v: ("r" if directed and v == n else str(v + 1)) for v in G.nodes}
-    return G, pos, labels
 
 
 def graph_figure(trace: Trace) -> tuple[go.Figure | None, str]:
