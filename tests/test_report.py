@@ -686,3 +686,15 @@ def test_a_big_sweep_table_pages_sorts_and_filters_in_a_browser(made, browser):
     box.send_keys("runtimeerror ALERT(1)")  # any case; the message with markup is text in its cell
     message = _column(browser, "table-1", table_rows(page)[0]["columns"].index("message"))
     assert status.text == f"rows 1\u20131 of 1 (filtered from {BIG})" and message == [f"RuntimeError: </script>{SCRIPT}"]
+
+
+def test_values_past_float32_are_gaps_not_infinities():
+    import warnings
+
+    from lcons.report.page import finite32
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's overflow warning would be a failure
+        shown = finite32([1e300, -1e300, np.inf, np.nan, 1.5, 3e38])
+    assert shown.dtype == np.float32 and np.isnan(shown[:4]).all()
+    assert shown[4] == 1.5 and np.isclose(shown[5], 3e38, rtol=1e-7)

@@ -87,6 +87,14 @@ def finite(values) -> np.ndarray:
     return np.where(np.isfinite(x), x, np.nan)
 
 
+def finite32(values) -> np.ndarray:
+    """:func:`finite` in float32 (the page shows 4 digits; it halves a figure's data): values past
+    float32's range (a diverging run's 1e300) are gaps too, not infinities."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        x = np.asarray(values, dtype=float).astype(np.float32)
+    return np.where(np.isfinite(x), x, np.float32(np.nan))
+
+
 def positive(values) -> np.ndarray:
     """Values for a log axis: zeros and negatives (round-off) are left out, as gaps."""
     x = finite(values)

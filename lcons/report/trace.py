@@ -30,7 +30,7 @@ from ..plot.figures import (
 )
 from ..trace import Trace
 from ..trace.variables import BY_PATH
-from .page import COLORS, Page, escape, finite, key_value_table, plain, png_image, positive, preformatted
+from .page import COLORS, Page, escape, finite, finite32, key_value_table, plain, png_image, positive, preformatted
 
 #: the most records a series of the page shows (a uniform stride over the run, plus its last record)
 MAX_POINTS = 2000
@@ -136,7 +136,7 @@ def _panels(t: np.ndarray, data: np.ndarray, labels: list[str], units: list[str]
     _, n, m = data.shape
     fig = make_subplots(rows=m, cols=1, shared_xaxes=True, vertical_spacing=min(0.06, 0.3 / m))
     # float32: the page shows 4 digits; it halves the largest part of the file
-    t, data = t.astype(np.float32), data.astype(np.float32)
+    t, data = finite32(t), finite32(data)
     for k in range(m):
         row = dict(row=k + 1, col=1)
         axis = f"{plain(labels[k])} [{plain(units[k])}]"
@@ -144,7 +144,7 @@ def _panels(t: np.ndarray, data: np.ndarray, labels: list[str], units: list[str]
         for i in range(n):
             color, group = COLORS[i % len(COLORS)], f"agent {i + 1}"
             if behind is not None:
-                fig.add_trace(go.Scatter(x=t, y=behind[:, i, k].astype(np.float32), mode="lines", legendgroup=group,
+                fig.add_trace(go.Scatter(x=t, y=finite32(behind[:, i, k]), mode="lines", legendgroup=group,
                                          showlegend=False, name=f"{group} commanded", opacity=0.7,
                                          line=dict(color=color, width=1, dash="dash"),
                                          hovertemplate=f"{group} commanded{hover}"), **row)
@@ -152,7 +152,7 @@ def _panels(t: np.ndarray, data: np.ndarray, labels: list[str], units: list[str]
                                      line=dict(color=color, width=1.5),
                                      hovertemplate=f"{group}{hover}"), **row)
         if reference is not None:
-            fig.add_trace(go.Scatter(x=t, y=reference[:, k].astype(np.float32), mode="lines", name="reference",
+            fig.add_trace(go.Scatter(x=t, y=finite32(reference[:, k]), mode="lines", name="reference",
                                      legendgroup="reference", showlegend=k == 0, line=dict(color="black", width=1.5, dash="dash"),
                                      hovertemplate=f"reference{hover}"), **row)
         fig.update_yaxes(title_text=axis, **row)
