@@ -101,18 +101,29 @@ def _plain(value):
     return value
 
 
+def _overrides(overrides) -> Mapping[str, Any]:
+    if overrides is None:
+        return {}
+    if not isinstance(overrides, Mapping):
+        raise LconsError(f"set: a mapping of key paths to values ({{'controller.Kp': 2.0}}), got {type(overrides).__name__}")
+    return overrides
+
+
 def _built(scenario: str | Path | Mapping, overrides: Mapping[str, Any] | None):
     from .scenario import ScenarioError, load_source
     from .scenario.build import build
     from .scenario.schema import schema_has_path
     from .scenario.source import Source, apply_value
 
+    if not isinstance(scenario, (str, Path, Mapping)):
+        raise LconsError(f"scenario: a file's path or a mapping of its keys, got {type(scenario).__name__}")
+    overrides = _overrides(overrides)
     try:
         if isinstance(scenario, Mapping):
             source = Source(file="<scenario>", data=copy.deepcopy(_plain(dict(scenario))), lines={})
         else:
             source = load_source(scenario)
-        for key, value in (overrides or {}).items():
+        for key, value in overrides.items():
             apply_value(source, key, _plain(value), schema_has_path)
         return build(source), source.file
     except ScenarioError as exc:
@@ -155,7 +166,7 @@ def _override_strings(overrides: Mapping[str, Any] | None) -> list[str]:
     import yaml
 
     out = []
-    for key, value in (overrides or {}).items():
+    for key, value in _overrides(overrides).items():
         text = yaml.safe_dump(_plain(value), default_flow_style=True, allow_unicode=True).strip()
         out.append(f"{key}={text.removesuffix('...').strip()}")
     return out
@@ -181,8 +192,10 @@ def sweep(config: str | Path, output: str | Path | None = None, set: Mapping[str
 
     if resume and overwrite:
         raise LconsError("resume and overwrite: choose one")
+    if max_members is not None and (not isinstance(max_members, int) or max_members < 1):
+        raise LconsError(f"max_members: a positive count, got {max_members!r}")
     try:
-        plan = load_plan(config, _override_strings(set), max_members or MAX_MEMBERS)
+        plan = load_plan(config, _override_strings(set), MAX_MEMBERS if max_members is None else max_members)
     except ScenarioError as exc:
         raise LconsError(str(exc)) from None
     if dry_run:

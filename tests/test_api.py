@@ -55,6 +55,7 @@ def private_tmp(tmp_path, monkeypatch):
     return scratch
 
 
+@pytest.mark.slow
 def test_run_returns_the_numbers_lcons_run_writes_and_writes_nothing(tmp_path, private_tmp, monkeypatch):
     monkeypatch.chdir(tmp_path)
     trace, summary = lcons.run(OBJ2, set=SHORT)
@@ -67,6 +68,7 @@ def test_run_returns_the_numbers_lcons_run_writes_and_writes_nothing(tmp_path, p
     assert summary.final_disagreement == pytest.approx(float(trace["metrics/disagreement"][-1]), rel=0, abs=0)
 
 
+@pytest.mark.slow
 def test_a_mapping_is_a_scenario_and_set_takes_python_values(tmp_path):
     data = yaml.safe_load(OBJ2.read_text())
     trace, _ = lcons.run(data, set={**SHORT, "integrator.t_final": np.float64(0.5), "controller.P": np.array([1.0, 2.0, 3.0])})
@@ -75,6 +77,7 @@ def test_a_mapping_is_a_scenario_and_set_takes_python_values(tmp_path):
     assert trace.attrs["scenario_file"] == "<scenario>"
 
 
+@pytest.mark.slow
 def test_output_keeps_the_trace_and_an_existing_one_is_refused(tmp_path):
     out = tmp_path / "kept"
     trace, summary = lcons.run(OBJ2, set=SHORT, output=out)
@@ -178,11 +181,32 @@ def test_sweep_returns_the_rows_the_command_writes(tmp_path, dask_scheduler):
         lcons.load_sweep(tmp_path / "empty")
 
 
+@pytest.mark.subprocess
 def test_api_names_are_lazy_and_listed():
+    import subprocess
+    import sys
+
+    # import lcons loads neither the API nor what it needs (the command line and workers import lcons)
+    loaded = subprocess.run([sys.executable, "-c", "import lcons, sys; print(sorted(m for m in ('lcons.api', 'xarray', "
+                             "'lcons.sweep', 'lcons.scenario') if m in sys.modules))"], capture_output=True, text=True)
+    assert loaded.stdout.strip() == "[]", loaded
     assert set(lcons.api.__all__) >= {"run", "sweep", "open_trace", "load_sweep", "LconsError"}
     assert {"run", "sweep", "open_trace", "load_sweep", "LconsError"} <= set(dir(lcons))
     with pytest.raises(AttributeError):
         lcons.no_such_name  # noqa: B018
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: lcons.run(5), "scenario: a file's path or a mapping of its keys, got int"),
+    (lambda: lcons.run(OBJ2, set="controller.Kp=2"), "set: a mapping of key paths to values"),
+    (lambda: lcons.sweep(ROOT / "configs" / "sweeps" / "gains-obj2.yaml", max_members=0), "max_members: a positive count"),
+    (lambda: lcons.sweep(ROOT / "configs" / "sweeps" / "gains-obj2.yaml", max_members=5, dry_run=True),
+     "gains-obj2.yaml:"),
+])
+def test_wrong_arguments_are_lcons_errors(call, message):
+    with pytest.raises(lcons.LconsError) as caught:
+        call()
+    assert str(caught.value).startswith(message) or message in str(caught.value), caught.value
 
 
 def test_load_sweep_and_lcons_plot_refuse_a_broken_sweep_directory_in_the_same_line(tmp_path):
