@@ -598,3 +598,38 @@ def test_a_workers_closed_connection_complaint_is_quieted_and_other_errors_are_n
         import sys
 
         assert quiet.filter(logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, "x", None, sys.exc_info()))
+
+
+SHAPED = f"""\
+name: shaped
+base: {ROOT / 'configs' / 'obj1.yaml'}
+set: {{integrator.method: rkmk-dop853, integrator.dt: null, output.every: null, output.dt: 0.25}}
+grid:
+  controller.law: [paper, chordal]
+  controller.Kp: [0.5, 1, 2]
+  integrator.rtol: [1.0e-6, 1.0e-8]
+  controller.KD: {{linspace: [1, 3, 3]}}
+zip:
+  graph.kind: [path, star]
+  integrator.t_final: [0.5, 0.75]
+monte_carlo: {{count: 2, seed: 0, initial: {{distribution: haar, max_angle_deg: 90}}}}
+"""
+
+
+def test_a_large_plan_checked_by_shape_names_every_member_as_building_it_does(tmp_path, monkeypatch):
+    import lcons.sweep.plan as plans
+
+    path = write(tmp_path, SHAPED)
+    full = load_plan(path)  # 72 points: each built
+    monkeypatch.setattr(plans, "FULL_VALIDATION_POINTS", 0)
+    shaped = load_plan(path)
+    shapes = shaped.__dict__["_shapes"]
+    axes = [key for key, _ in shaped.grid_axes]
+    # Kp and KD change their own key only; rtol also changes the default atol: it shapes the point
+    assert sorted(axes[a] for a in shapes.values) == ["controller.KD", "controller.Kp"]
+    assert len(shapes._dumps) == 2 * 2 * 2  # law x rtol x zip rows
+    assert len(shaped) == len(full) == 144
+    for p in range(len(full.points)):
+        assert shaped.point_dump(p) == full.build_point(p).scenario.model_dump(mode="json", exclude_none=True), p
+    assert [shaped.uid(m) for m in shaped.members()] == [full.uid(m, full.build_point(m.point)) for m in full.members()]
+    assert "_built" not in shaped.__dict__ or len(shaped.__dict__["_built"]) <= plans.KEPT_POINTS

@@ -78,7 +78,7 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
               on_start: Callable[[SweepCounts], None] | None = None,
               on_progress: Callable[[SweepCounts], None] | None = None) -> SweepCounts:
     """Run every member of ``plan`` without a row in ``directory``; rows are written as tasks finish."""
-    done = directory.check_resumable(plan, lambda m: plan.uid(plan.member(m), plan.build_point(plan.member(m).point)))
+    done = directory.check_resumable(plan, lambda m: plan.uid(plan.member(m)))
     todo = deque(i for i in range(len(plan)) if i not in done)
     counts = SweepCounts(total=len(plan), already=len(done))
     if not todo:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
+import itertools
 import json
 import math
 import operator
@@ -75,6 +76,77 @@ class _Recent(OrderedDict):
         return value
 
 
+#: plans of more grid points than this are validated by shape (:class:`Shapes`), not point by point
+FULL_VALIDATION_POINTS = 4096
+
+
+class Shapes:
+    """A large plan's points by shape, so that none needs building to be checked or named.
+
+    A *value axis* is a numeric grid axis whose values change the point's resolved scenario at its
+    own key only: every one of its values is built once, beside point 0, and the resolved scenario
+    compared with point 0's everywhere else. Every other axis (text, a zip, Monte Carlo keys, a
+    number that changes other keys, as ``rtol`` changes the default ``atol``) shapes the point: one
+    point per shape is built, its value axes at their first values. A point's resolved scenario is
+    then its shape's with its values put in, as building it gives (tested on every point of
+    plans of each kind). What is left unchecked is a combination of value-axis values that none
+    makes invalid alone (a step longer than a delay, both swept): that member's build fails when it
+    runs, and its row says why.
+    """
+
+    def __init__(self, plan: "Plan"):
+        self.points = plan.points
+        first = plan.point_dump(0)
+        self.values: dict[int, tuple[tuple, list]] = {}  #: value axis -> (its key path, its values as dumped)
+        base_digits, base_row = self.points.digits(0)
+        for a, (key, values) in enumerate(plan.grid_axes):
+            loc = _key_loc(key)
+            if len(values) < 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values) \
+                    or _dig(first, loc) is None:
+                continue
+            dumped = []
+            for k in range(len(values)):
+                digits = list(base_digits)
+                digits[a] = k
+                d = plan.point_dump(self.points.index(digits, base_row))
+                if _dig(d, loc) is None or _without(d, loc) != _without(first, loc):
+                    break
+                dumped.append(_dig(d, loc))
+            else:
+                self.values[a] = (loc, dumped)
+        self._dumps: dict[tuple, dict] = {}
+        for index in self._representatives():
+            self._dumps[self._shape(index)] = plan.point_dump(index)
+
+    def _shape(self, index: int) -> tuple:
+        digits, row = self.points.digits(index)
+        return tuple(0 if a in self.values else k for a, k in enumerate(digits)) + (row,)
+
+    def _representatives(self):
+        """One point per shape: the value axes at their first values."""
+        axes = [range(1) if a in self.values else range(len(v)) for a, (_, v) in enumerate(self.points.grid_axes)]
+        for digits in itertools.product(*axes):
+            for row in range(len(self.points.zip_rows)):
+                yield self.points.index(list(digits), row)
+
+    def dump(self, index: int) -> dict:
+        """Point ``index``'s resolved scenario: its shape's, with its value axes' values put in."""
+        data = copy.deepcopy(self._dumps[self._shape(index)])
+        digits, _ = self.points.digits(index)
+        for a, (loc, dumped) in self.values.items():
+            _dig(data, loc[:-1])[loc[-1]] = copy.deepcopy(dumped[digits[a]])
+        return data
+
+
+def _without(data: dict, loc: tuple) -> dict:
+    """``data`` less the entry at key path ``loc``."""
+    out = copy.deepcopy(data)
+    parent = _dig(out, loc[:-1]) if len(loc) > 1 else out
+    if isinstance(parent, dict):
+        parent.pop(loc[-1], None)
+    return out
+
+
 class GridPoints(Sequence):
     """The grid points in order (the product of the grid axes, the last fastest, times the zip rows),
     each made from its index when asked for: a 1000 x 1000 grid is two lists of 1000 values, not
@@ -95,14 +167,26 @@ class GridPoints(Sequence):
             index += len(self)
         if not 0 <= index < len(self):
             raise IndexError(index)
-        combo, row = divmod(index, len(self.zip_rows))
-        chosen = []
-        for _, values in reversed(self.grid_axes):  # mixed radix, the last axis the fastest digit
-            combo, k = divmod(combo, len(values))
-            chosen.append(values[k])
-        point = dict(zip([key for key, _ in self.grid_axes], reversed(chosen)))
+        digits, row = self.digits(index)
+        point = {key: values[k] for (key, values), k in zip(self.grid_axes, digits)}
         point.update(zip(self.zip_keys, self.zip_rows[row]))
         return point
+
+    def digits(self, index: int) -> tuple[list[int], int]:
+        """Point ``index`` as its value's position on each grid axis, and its zip row."""
+        combo, row = divmod(index, len(self.zip_rows))
+        digits = []
+        for _, values in reversed(self.grid_axes):  # mixed radix, the last axis the fastest digit
+            combo, k = divmod(combo, len(values))
+            digits.append(k)
+        return digits[::-1], row
+
+    def index(self, digits: list[int], row: int) -> int:
+        """The point at ``digits`` on the grid axes and zip row ``row`` (the inverse of :meth:`digits`)."""
+        combo = 0
+        for (_, values), k in zip(self.grid_axes, digits):
+            combo = combo * len(values) + k
+        return combo * len(self.zip_rows) + row
 
     def values(self, key: str) -> list:
         """The values ``key`` takes over the points (each once per axis entry; what kinds of value it takes)."""
@@ -227,7 +311,7 @@ class Plan:
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         # what stays in its process; workers build their own
-        for cached in ("_built", "_dumped", "_batched", "_uid_text", "_solo", "_groups"):
+        for cached in ("_built", "_dumped", "_batched", "_uid_text", "_solo", "_groups", "_shapes"):
             state.pop(cached, None)
         return state
 
@@ -249,9 +333,23 @@ class Plan:
                              f"{where}: {exc}")
 
     def validate(self) -> None:
-        """Build every grid point (which checks every member: Monte Carlo members differ only in seeds)."""
+        """Build every grid point (which checks every member: Monte Carlo members differ only in seeds);
+        past FULL_VALIDATION_POINTS points, one point per shape and each value of a value axis
+        (:class:`Shapes`), which also gives every point's resolved scenario without building it."""
+        if len(self.points) > FULL_VALIDATION_POINTS:
+            self._shapes = Shapes(self)
+            return
         for p in range(len(self.points)):
             self.build_point(p)
+
+    def point_dump(self, point_index: int) -> dict:
+        """Point ``point_index``'s resolved scenario as data (``model_dump``): its shape's, with its values
+        put in, where the plan has shapes; else from building it."""
+        shapes = self.__dict__.get("_shapes")
+        if shapes is not None:
+            return shapes.dump(point_index)
+        return self.__dict__.setdefault("_dumped", _Recent()).get_or_make(
+            point_index, lambda: self.build_point(point_index).scenario.model_dump(mode="json", exclude_none=True))
 
     # -- members -----------------------------------------------------------------------------------
     def backend(self, built: BuiltScenario) -> str:
@@ -267,8 +365,13 @@ class Plan:
         # the point's scenario as data, once: members differ in name and seed only
         dumped = self.__dict__.setdefault("_dumped", _Recent()).get_or_make(
             member.point, lambda: built.scenario.model_dump(mode="json", exclude_none=True))
-        data = copy.deepcopy(dumped)
+        data = self._member_data(dumped, member)
         data["integrator"]["backend"] = self.backend(built)
+        return data
+
+    def _member_data(self, dumped: dict, member: Member) -> dict:
+        """The point's resolved scenario ``dumped`` made the member's: its name and its seeds."""
+        data = copy.deepcopy(dumped)
         data["name"] = f"{self.spec.name}-{member.index}"
         if member.seed is not None:
             data["agents"]["initial"]["random"]["seed"] = member.seed
@@ -284,13 +387,18 @@ class Plan:
     def member_yaml(self, member: Member, built: BuiltScenario) -> str:
         return scenario_yaml(self.member_scenario(member, built))
 
-    def uid(self, member: Member, built: BuiltScenario) -> str:
-        """A hash of the member's resolved scenario, less its name: what decides its numbers."""
+    def uid(self, member: Member, built: BuiltScenario | None = None) -> str:
+        """A hash of the member's resolved scenario, less its name: what decides its numbers (``built``:
+        its point, if at hand; a plan with shapes needs none)."""
         def text() -> list[str]:  # the point's text, with a stand-in for the seed that members differ in
-            data = self.member_scenario(dataclasses.replace(member, seed=None if member.seed is None else _SEED_MARK), built)
+            marked = dataclasses.replace(member, seed=None if member.seed is None else _SEED_MARK)
+            if built is not None and "_shapes" not in self.__dict__:
+                dumped = built.scenario.model_dump(mode="json", exclude_none=True)
+            else:
+                dumped = self.point_dump(member.point)
+            # the backend asked for (as dumped), not the one this process resolves (a worker without numba would differ)
+            data = self._member_data(dumped, marked)
             data.pop("name")
-            # the backend asked for, not the one this process resolved (a worker without numba would differ)
-            data["integrator"]["backend"] = built.scenario.integrator.backend
             dumped = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)  # 30x faster than YAML
             return dumped.split(str(_SEED_MARK))
 
@@ -373,7 +481,7 @@ def member_rows(plan: Plan, indices=None):
     """``(member, uid, *axis values, seed)`` of the members ``indices`` (default: all), in order
     (what ``--dry-run`` lists)."""
     for m in (plan.member(i) for i in indices) if indices is not None else plan.members():
-        yield (m.index, plan.uid(m, plan.build_point(m.point)), *(m.values[k] for k in plan.axes),
+        yield (m.index, plan.uid(m), *(m.values[k] for k in plan.axes),
                m.seed if m.seed is not None else "")
 
 
