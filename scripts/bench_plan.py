@@ -20,6 +20,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 OBJ1 = ROOT / "configs" / "obj1.yaml"
+sys.path.insert(0, str(ROOT / "scripts"))
+from bench_sweep import SWEEP as MONTE_CARLO  # noqa: E402 - the issue's Monte Carlo study, one home
 
 GRID = """\
 name: bench-grid
@@ -28,17 +30,6 @@ grid:
   controller.Kp: {{linspace: [0.5, 4, {n}]}}
   controller.KD: {{linspace: [0.5, 4, {n}]}}
 """
-MONTE_CARLO = """\
-name: bench-monte-carlo
-base: {base}
-set: {{integrator.method: rkmk-dop853, integrator.dt: null, integrator.rtol: 1.0e-8, integrator.t_final: 10,
-      output.every: null, output.dt: 0.1}}
-monte_carlo:
-  count: {n}
-  seed: 0
-  initial: {{distribution: haar, max_angle_deg: 90}}
-"""
-
 
 def laughs() -> str:
     lines = ["name: x", "group: SO3", "objective: 1", "a0: &a0 [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]"]
@@ -72,7 +63,7 @@ def main() -> int:
         for name in ("laughs", "deep", "typo"):
             rows.append((f"validate {name}.yaml", *measured("validate", f"{name}.yaml", cwd=d)))
         if args.monte_carlo:
-            (d / "mc.yaml").write_text(MONTE_CARLO.format(base=OBJ1, n=args.monte_carlo))
+            (d / "mc.yaml").write_text(MONTE_CARLO.format(base=OBJ1, members=args.monte_carlo))
             rows.append((f"sweep of {args.monte_carlo} Monte Carlo members, 2 workers",
                          *measured("sweep", "mc.yaml", "-o", "out", "--workers", "2", cwd=d)))
     print(f"{'case':<48} {'wall s':>8} {'peak MB':>8} {'exit':>4}  last line")
