@@ -121,10 +121,6 @@ def static_figures(table: pd.DataFrame, record: dict, choice: Choice) -> str:
         return "".join(png_image(fig, f"sweep figure {k + 1}") for k, fig in enumerate(figures.values()))
 
 
-def _words(v) -> str:
-    return f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
-
-
 def _error_bars(frame: pd.DataFrame, column: str) -> tuple[np.ndarray, dict]:
     """A fraction of members and its Wilson 95 % interval as plotly error bars."""
     lo, hi = wilson_interval(frame[column], frame["n"])
@@ -143,8 +139,8 @@ def heatmap_plot(table: pd.DataFrame, x: str, y: str, monte_carlo: bool) -> go.F
         grid = table.groupby([y, x])[value].agg(how).unstack(x).astype(float)
         n = counts.reindex(index=grid.index, columns=grid.columns).to_numpy(dtype=float)
         right = fig.layout[f"xaxis{k + 1 if k else ''}"].domain[1]
-        fig.add_trace(go.Heatmap(z=finite(grid.to_numpy()), x=[_words(v) for v in grid.columns],
-                                 y=[_words(v) for v in grid.index],
+        fig.add_trace(go.Heatmap(z=finite(grid.to_numpy()), x=[value_words(x, v) for v in grid.columns],
+                                 y=[value_words(y, v) for v in grid.index],
                                  customdata=n, colorscale="Viridis", zmin=0 if value == "converged" else None,
                                  zmax=1 if value == "converged" else None, colorbar=dict(x=right + 0.01),
                                  hovertemplate=f"{plain(label(x))} = %{{x}}<br>{plain(label(y))} = %{{y}}<br>{words} = %{{z:.4g}}"

@@ -104,12 +104,12 @@ class Shapes:
             if len(values) < 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values) \
                     or _dig(first, loc) is None:
                 continue
-            dumped = []
+            dumped, rest = [], _without(first, loc)  # point 0 less this key, once per axis
             for k in range(len(values)):
                 digits = list(base_digits)
                 digits[a] = k
                 d = plan.point_dump(self.points.index(digits, base_row))
-                if _dig(d, loc) is None or _without(d, loc) != _without(first, loc):
+                if _dig(d, loc) is None or _without(d, loc) != rest:
                     break
                 dumped.append(_dig(d, loc))
             else:
