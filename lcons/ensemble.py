@@ -1,12 +1,14 @@
-"""Members of one problem that differ only in their initial states, integrated together as one problem.
+"""Members integrated together as one problem: members of one scenario that differ only in their
+initial states, or members that differ in numbers too (gains, inertias, weights, graphs).
 
-On numpy the members are a leading axis of the state (every law is batched over leading axes);
-on the compiled kernels, and through a real loop (lcons.plant: its history and links index
-agents), they are ``B`` disjoint copies of the graph, one problem of ``B n`` agents sharing the
-reference (:meth:`ConsensusLaw.copies`, :meth:`lcons.plant.Loop.copies`). Adaptive steps take the largest of
-the members' own error norms, so the batch steps as its hardest member needs. Records are
-evaluated by the one-member law on the ``(B, n, ...)`` view of the state: a member's metrics are
-what its solo run would record at the same state.
+On numpy the members of one scenario are a leading axis of the state (every law is batched over
+leading axes); on the compiled kernels, and through a real loop (lcons.plant: its history and
+links index agents), they are ``B`` disjoint copies of the graph, one problem of ``B n`` agents
+sharing the reference (:meth:`ConsensusLaw.copies`, :meth:`lcons.plant.Loop.copies`), and members
+that differ are the disjoint union of theirs (:meth:`ConsensusLaw.union`) on either backend.
+Adaptive steps take the largest of the members' own error norms, so the batch steps as its hardest
+member needs. Records are evaluated by the one-member law on the ``(B, n, ...)`` view of the state,
+or by the union, per member: a member's metrics are what its solo run would record at the same state.
 """
 
 from __future__ import annotations
@@ -70,7 +72,10 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
     """Integrate ``problem`` from each of the initial states ``g0 (B, n, d, d)``, ``v0 (B, n, m)``.
 
     ``backend`` is resolved (``"numpy"`` or ``"compiled"``); ``batched_law`` is
-    ``problem.law.copies(B)`` when the caller keeps one (it costs a graph check to build). With a
+    ``problem.law.copies(B)`` when the caller keeps one (it costs a graph check to build), or, for
+    members that differ in their gains, inertias, weights or graphs, their
+    :meth:`~lcons.objectives.base.ConsensusLaw.union` (``problem`` is then the first member's, whose
+    settings every member shares); its records are the union's own, per member. With a
     real loop (``problem.loop``, on numpy) the members are copies too, member ``b`` drawing its noise
     and random disturbances from ``seeds[b]`` (its Monte Carlo seed) as its solo run does.
     """
@@ -93,7 +98,10 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
         raise ValueError(f"initial state of member {bad[0]} is non-finite or not in {G.name}")
     # one problem of B n agents: on the kernels, which take no leading axes, and through a real loop,
     # whose history and links index agents (lcons.plant)
-    flattened = backend == "compiled" or loop is not None
+    union = batched_law is not None and batched_law.members > 1
+    if union and (loop is not None or batched_law.members != B):
+        raise ValueError(f"a union of {batched_law.members} members runs without a real loop, on {B} initial states")
+    flattened = backend == "compiled" or loop is not None or union
     run_loop = None
     if flattened:
         copies = None if loop is None else loop.copies(B, list(seeds))
@@ -127,9 +135,14 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
                     status, message = "diverged", (f"group constraint error above {CONSTRAINT_LIMIT:g} at t = {t:.6g} s "
                                                    f"(members {_few(at_fault)})")
                     break
-                lyapunov, disagreement = law.lyapunov_and_disagreement(t, view)
+                # a union's members differ: their own law (the union) evaluates them, per member
+                lyapunov, disagreement = batched_law.lyapunov_and_disagreement(t, s) if union else \
+                    law.lyapunov_and_disagreement(t, view)
                 if run_loop is not None:  # the applied inputs, as simulate records a loop's
                     u = run_loop.applied(t, s).reshape(view.v.shape)
+                elif union:
+                    _, acc = rhs(t, s)
+                    u = batched_law.agents.torque(s.v, acc).reshape(view.v.shape)
                 else:  # the inputs that realise the accelerations, as simulate records them
                     _, acc = rhs(t, s)
                     u = law.agents.torque(view.v, acc.reshape(view.v.shape))

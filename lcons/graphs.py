@@ -114,6 +114,15 @@ class CommunicationGraph:
             return self
         return CopiedGraph(self, count)
 
+    @staticmethod
+    def union(graphs: "list[CommunicationGraph]") -> "CommunicationGraph":
+        """The disjoint union of graphs of one agent count (member ``b`` holds agents ``b n .. b n + n - 1``
+        and the ``b``-th block of edges), sharing the reference node (``B n``) when directed: members
+        that differ in their graphs integrated as one problem (lcons.ensemble)."""
+        if len(graphs) == 1:
+            return graphs[0]
+        return UnionGraph(graphs)
+
     # -- derived ----------------------------------------------------------------------------
     @property
     def n_edges(self) -> int:
@@ -641,3 +650,32 @@ class CopiedGraph(CommunicationGraph):
         # each copy is the base graph: connected, tree and theorem are per copy
         one = self.base.check(objective)
         return dataclasses.replace(one, n_agents=self.n_agents, in_degrees=one.in_degrees * self.count)
+
+
+class UnionGraph(CommunicationGraph):
+    """The disjoint union of ``members`` (see :meth:`CommunicationGraph.union`)."""
+
+    def __init__(self, members: list[CommunicationGraph]):
+        n = members[0].n_agents
+        if any(g.n_agents != n or g.directed != members[0].directed for g in members):
+            raise ValueError(f"a union of graphs needs one agent count ({n}) and one kind")
+        count = len(members)
+        receiver = np.concatenate([g.receiver + b * n for b, g in enumerate(members)])
+        sender = np.concatenate([np.where(g.sender == n, count * n, g.sender + b * n) if g.directed else g.sender + b * n
+                                 for b, g in enumerate(members)])
+        # the members' graphs were validated; their union cannot add repeated edges or self-loops
+        object.__setattr__(self, "n_agents", count * n)
+        object.__setattr__(self, "receiver", receiver.astype(np.int64))
+        object.__setattr__(self, "sender", sender.astype(np.int64))
+        object.__setattr__(self, "directed", members[0].directed)
+        object.__setattr__(self, "members", tuple(members))
+
+    def _check(self, objective: int) -> GraphCheck:
+        # no theorem couples the members: the union is what each member is, and runnable if each is
+        checks = [g.check(objective) for g in self.members]
+        one = checks[0]
+        return dataclasses.replace(
+            one, n_agents=self.n_agents, in_degrees=sum((c.in_degrees for c in checks), ()),
+            connected=all(c.connected for c in checks), tree=all(c.tree for c in checks),
+            acyclic=all(c.acyclic for c in checks), theorem=one.theorem if all(c.theorem == one.theorem for c in checks) else None,
+            problems=tuple(dict.fromkeys(p for c in checks for p in c.problems)))

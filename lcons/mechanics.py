@@ -72,6 +72,15 @@ class Agents:
 
         return Agents(group=self.group, inertia=tile(self.inertia), alpha=tile(self.alpha), inertia_inv=tile(self.inertia_inv))
 
+    @classmethod
+    def union(cls, members: "list[Agents]") -> "Agents":
+        """``members``' agents one after the other (member ``b``'s agent ``i`` is agent ``b n + i``), for
+        members integrated as one problem (lcons.ensemble); already validated, so not checked again."""
+        def stack(name: str) -> Array:
+            return np.ascontiguousarray(np.concatenate([getattr(a, name) for a in members]))
+
+        return cls(group=members[0].group, inertia=stack("inertia"), alpha=stack("alpha"), inertia_inv=stack("inertia_inv"))
+
     @cached_property
     def _diagonal(self) -> tuple[Array, Array] | None:
         """``(diag I, diag I^{-1})`` as ``(n, m)`` when every inertia is diagonal (the usual case)."""

@@ -427,8 +427,8 @@ def test_monte_carlo_members_run_as_batches_whose_rows_agree_with_solo_rows(tmp_
         "{integrator.t_final: 2, integrator.method: rkmk-dop853, integrator.dt: null, integrator.rtol: 1.0e-8, "
         "output.every: null, output.dt: 0.25}")
     plan = load_plan(write(tmp_path, text))
-    rows = run_members(plan, list(range(10)))  # two grid points of five members
-    assert [r["batch"] for r in rows] == [5] * 10 and all(r["status"] == "completed" for r in rows)
+    rows = run_members(plan, list(range(10)))  # two grid points (two KD) of five members: one batch
+    assert [r["batch"] for r in rows] == [10] * 10 and all(r["status"] == "completed" for r in rows)
     for i in (0, 3, 7):
         alone = run_member(plan, plan.member(i))
         assert alone["batch"] == 1 and alone["uid"] == rows[i]["uid"] and alone["seed"] == rows[i]["seed"]
@@ -468,7 +468,7 @@ def test_kept_traces_are_solo_runs(tmp_path):
     plan = load_plan(write(tmp_path, SWEEP.replace("name: t", "name: t\nkeep_traces: true")))
     assert batches(plan, list(range(6))) == [[i] for i in range(6)]
     plan = load_plan(write(tmp_path, SWEEP.replace("name: t", "name: t\nkeep_traces: failed")))
-    assert batches(plan, [0, 1, 2, 3, 5]) == [[0, 1], [2, 3], [5]]  # per grid point of two members
+    assert batches(plan, [0, 1, 2, 3, 5]) == [[0, 1, 2, 3, 5]]  # points that differ in gains batch together
 
 
 def test_set_reaches_axes_by_their_dotted_keys(tmp_path):

@@ -64,9 +64,9 @@ def position_consensus(g, v, law, acc):
             else:
                 se3_ops.between(g[sender[e]], g[i], rel)
                 se3_ops.pose_grad_add(P, k_pos, rel, grad)
-        _apply(m, R_diss, v[i], damp)
+        _apply(m, R_diss[i], v[i], damp)
         for k in range(m):
-            force[k] = Kp * grad[k] + damp[k]
+            force[k] = Kp[i] * grad[k] + damp[k]
         _apply(m, Iinv[i], force, damp)
         for k in range(m):
             acc[i, k] = -damp[k] / alpha[i]
@@ -112,14 +112,14 @@ def gradient_law(g, v, law, acc):
             if relative:
                 for k in range(m):
                     d[k] += v[i, k] - moved[k]
-        _apply(m, R_diss, d, damp)
+        _apply(m, R_diss[i], d, damp)
         _apply(m, inertia[i], v[i], momentum)
         if m == 3:
             so3_ops.coadjoint(v[i], momentum, gyro)
         else:
             se3_ops.coadjoint(v[i], momentum, gyro)
         for k in range(m):
-            force[k] = gyro[k] - Kp * grad[k] - damp[k]
+            force[k] = gyro[k] - Kp[i] * grad[k] - damp[k]
         _apply(m, Iinv[i], force, acc[i])
 
 
@@ -162,11 +162,11 @@ def sigma_rhs(t, g, v, gd, law, b):
         # sigma_i = sum w_ij + Kp I^{-1} sum grad_ij
         _apply(m, Iinv[i], grad, tmp)
         for k in range(m):
-            sigma[k] = wsum[k] + Kp * tmp[k]
+            sigma[k] = wsum[k] + Kp[i] * tmp[k]
         # target_i = -(1/alpha_i) I^{-1} (Kp sum grad_ij + R_diss sigma_i)
-        _apply(m, R_diss, sigma, tmp)
+        _apply(m, R_diss[i], sigma, tmp)
         for k in range(m):
-            tmp[k] = Kp * grad[k] + tmp[k]
+            tmp[k] = Kp[i] * grad[k] + tmp[k]
         _apply(m, Iinv[i], tmp, tmp2)
         _apply(m, Iinv[i], hess, tmp)
         # b_i = target_i - ad(v_i) sum Ad(.) v_j - Kp I^{-1} sum hessvec(g_ij, w_ij)
@@ -175,7 +175,7 @@ def sigma_rhs(t, g, v, gd, law, b):
         else:
             se3_ops.bracket(v[i], moved_sum, gyro)
         for k in range(m):
-            b[i, k] = -tmp2[k] / alpha[i] - gyro[k] - Kp * tmp[k]
+            b[i, k] = -tmp2[k] / alpha[i] - gyro[k] - Kp[i] * tmp[k]
 
 
 @inline_kernel

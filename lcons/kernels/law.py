@@ -130,11 +130,18 @@ def _laplacian_factors(law: ConsensusLaw) -> tuple:
     return (lap.labels.astype(np.int64), 1.0 / lap.sizes, keep, *Lf, *Uf, perm_r, perm_c)
 
 
+def _dissipation(law: ConsensusLaw) -> np.ndarray:
+    """``R_diss`` of each agent, ``(n, m, m)``."""
+    gains, n, m = law.gains, law.agents.n, law.group.dim
+    R = gains._R_agents if gains.per_member else np.broadcast_to(gains.R_diss, (n, m, m))
+    return np.ascontiguousarray(R, dtype=float)
+
+
 class CompiledLaw:
     """``law`` evaluated by the compiled kernels: a :data:`~lcons.integrators.rkmk.VectorField`.
 
-    The parameter tuple ``params`` holds, in order: the loop (:data:`LOOPS`), ``Kp``, ``P`` (3,) (the trace
-    weights of the rotation), ``R_diss`` (m, m), ``I^{-1}`` (n, m, m), ``alpha`` (n,), in-degree
+    The parameter tuple ``params`` holds, in order: the loop (:data:`LOOPS`), ``Kp`` (n,), ``P`` (3,) (the trace
+    weights of the rotation), ``R_diss`` (n, m, m), ``I^{-1}`` (n, m, m), ``alpha`` (n,), in-degree
     (n,), receiver offsets (n + 1,) and senders (E,) of the receiver-sorted edge list, the solve
     order of the agents (n,), the reference velocity (4, m); then, for objective II, component
     labels, inverse component sizes, grounded nodes and the grounded Laplacian's LU factors (CSC
@@ -166,9 +173,10 @@ class CompiledLaw:
         psi = _kernel_error_function(law)
         self.params = (
             LOOPS[type(law)],
-            float(law.gains.Kp),
+            # Kp and R_diss per agent: one scenario's repeated, a union's each agent's member's (exact copies)
+            np.ascontiguousarray(np.broadcast_to(law.gains.agentwise(law.gains.Kp), (n,)), dtype=float),
             np.ascontiguousarray(getattr(psi, "P", np.ones(3)), dtype=float),  # the baselines' potentials: unused
-            np.ascontiguousarray(law.gains.R_diss, dtype=float),
+            _dissipation(law),
             np.ascontiguousarray(law.agents.inertia_inv, dtype=float),
             np.ascontiguousarray(law.agents.alpha, dtype=float),
             np.ascontiguousarray(graph.degree, dtype=float),

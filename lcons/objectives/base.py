@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -23,11 +24,20 @@ from .pairs import EdgeKernel, PairErrors
 
 @dataclass(frozen=True)
 class Gains:
-    """``Kp``, ``KD`` and the dissipation ``R_diss`` (``m x m``, symmetric PSD; default ``KD I``)."""
+    """``Kp``, ``KD`` and the dissipation ``R_diss`` (``m x m``, symmetric PSD; default ``KD I``).
 
-    Kp: float
-    KD: float
+    The gains of a union of members (:meth:`union`, lcons.ensemble) hold one value per member:
+    ``Kp``, ``KD`` ``(B,)`` and ``R_diss`` ``(B, m, m)``, ``per_member`` agents each. The laws
+    read them through :meth:`agentwise` and :meth:`dissipate`, which give each agent its member's
+    value, so every per-agent number is the member's solo number; ``Kp`` itself then multiplies
+    per-member totals (``ConsensusLaw.member_total``).
+    """
+
+    Kp: float | Array
+    KD: float | Array
     R_diss: Array
+    #: agents per member in a union of members; 0: the gains of one scenario
+    per_member: int = 0
 
     @classmethod
     def build(cls, m: int, Kp: float, KD: float, R_diss: ArrayLike | None = None) -> "Gains":
@@ -40,9 +50,32 @@ class Gains:
             raise ValueError(f"R_diss must be a symmetric positive semi-definite {m}x{m} matrix")
         return cls(float(Kp), float(KD), R)
 
+    @classmethod
+    def union(cls, gains: "list[Gains]", per_member: int) -> "Gains":
+        """The gains of members side by side, each member ``per_member`` agents (already validated)."""
+        return cls(np.array([g.Kp for g in gains], dtype=float), np.array([g.KD for g in gains], dtype=float),
+                   np.stack([g.R_diss for g in gains]), per_member)
+
+    def agentwise(self, value, trailing: int = 0):
+        """A gain (or a number made of gains, ``Kp**2``) as each agent's: itself for one scenario;
+        in a union, each member's value repeated over its agents, ``(n,)`` plus ``trailing`` unit axes
+        (1 to multiply per-agent vectors ``(..., n, m)``)."""
+        if not self.per_member:
+            return value
+        return self._repeat(value).reshape((-1,) + (1,) * trailing)
+
+    def _repeat(self, value) -> Array:
+        return np.repeat(np.asarray(value, dtype=float), self.per_member, axis=0)
+
     def dissipate(self, x: Array) -> Array:
-        """``R_diss x`` for ``x (..., m)``."""
-        return x @ self.R_diss.T
+        """``R_diss x`` for per-agent ``x (..., n, m)`` (or ``(..., m)`` for one scenario)."""
+        if not self.per_member:
+            return x @ self.R_diss.T
+        return np.einsum("nij,...nj->...ni", self._R_agents, x)
+
+    @cached_property
+    def _R_agents(self) -> Array:
+        return np.ascontiguousarray(self._repeat(self.R_diss))
 
 
 @dataclass(frozen=True)
@@ -101,6 +134,7 @@ class ConsensusLaw(abc.ABC):
         *,
         segment: bool = False,
         options: dict | None = None,
+        members: int = 1,
     ):
         if psi.group != agents.group:
             raise ValueError(f"error function is on {psi.group!r}, agents on {agents.group!r}")
@@ -116,13 +150,16 @@ class ConsensusLaw(abc.ABC):
             if not check.runnable:
                 raise ValueError("; ".join(check.problems))
         self.segment = segment
+        #: members side by side (:func:`union`): agents ``b n .. b n + n - 1`` and the ``b``-th block of
+        #: edges are member ``b``'s, and Lyapunov functions and disagreements are per member, ``(..., B)``
+        self.members = members
         self.agents = agents
         self.graph = graph
         self.psi = psi
         self.group = psi.group
         self.gains = gains
         self.reference = reference
-        self.kernel = EdgeKernel(graph, psi)
+        self.kernel = EdgeKernel(graph, psi, members)
         self.options = dict(options or {})
         unknown = sorted(set(self.options) - set(self.option_keys))
         if unknown:
@@ -165,6 +202,31 @@ class ConsensusLaw(abc.ABC):
         if count == 1:
             return self
         return self._remade(self.agents.copies(count), self.graph.copies(count), self.segment)
+
+    @classmethod
+    def union(cls, laws: "list[ConsensusLaw]") -> "ConsensusLaw":
+        """Members that differ only in numbers side by side: the same law on the disjoint union of their
+        agents and graphs (each graph its own edges, the same count), with their own gains, inertias
+        and weights, sharing the reference (lcons.ensemble). What else they share (law, error function,
+        reference, options) must be equal: the caller groups them so (lcons.sweep.members)."""
+        first = laws[0]
+        if len(laws) == 1:
+            return first
+        n, E = first.agents.n, first.graph.n_edges
+        for law in laws[1:]:
+            if type(law) is not type(first) or law.options != first.options or repr(law.psi) != repr(first.psi):
+                raise ValueError("members of a union share their law, its options and its error function")
+            if law.agents.n != n or law.graph.n_edges != E or law.graph.directed != first.graph.directed:
+                raise ValueError(f"members of a union have {n} agents and {E} edges each")
+            if (law.reference is None) != (first.reference is None):
+                raise ValueError("members of a union share their reference")
+        if first.hybrid or first.user:  # a memory per link, or a user's code that may read gains as numbers
+            raise ValueError(f"law {first.law_name} runs each member on its own")
+        law = type(first)(Agents.union([m.agents for m in laws]), CommunicationGraph.union([m.graph for m in laws]),
+                          first.psi, Gains.union([m.gains for m in laws], n), first.reference, segment=True,
+                          options=first.options, members=len(laws))
+        law.law_name = first.law_name
+        return law
 
     def on_graph(self, graph: CommunicationGraph) -> "ConsensusLaw":
         """The same law on another graph of the same agents, which may be disconnected: one
@@ -210,7 +272,7 @@ class ConsensusLaw(abc.ABC):
         g_nodes, v_nodes = self.nodes(t, state)
         pairs = self.kernel.pairs(g_nodes, v_nodes)
         _, sigma = self.sigma(pairs)
-        return np.sum(self.v2_per_agent(pairs, sigma), axis=-1), self.kernel.disagreement(pairs)
+        return self.member_total(self.v2_per_agent(pairs, sigma)), self.kernel.disagreement(pairs)
 
     @abc.abstractmethod
     def _solve(self, t: float, state: State) -> tuple[Array, PairErrors, dict]:
@@ -229,15 +291,26 @@ class ConsensusLaw(abc.ABC):
         v_r = np.broadcast_to(self.reference.velocity.value(t), state.v.shape[:-2] + (1, self.group.dim))
         return np.concatenate([state.g, g_r], axis=-3), np.concatenate([state.v, v_r], axis=-2)
 
+    def member_total(self, x: Array, axes: int = 1) -> Array:
+        """The sum of ``x`` over its last ``axes`` axes (agents or edges, and components), per member:
+        ``(...)`` for one scenario, ``(..., B)`` for a union (each member's block summed as its solo
+        run sums it)."""
+        if self.members == 1:
+            return np.sum(x, axis=tuple(range(-axes, 0)))
+        x = np.asarray(x)
+        lead = x.shape[:x.ndim - axes]
+        return np.sum(np.ascontiguousarray(x).reshape(lead + (self.members, -1)), axis=-1)
+
     def sigma(self, pairs: PairErrors) -> tuple[Array, Array]:
         """``(sum_j a_ij grad_ij, sigma_i)`` with ``sigma_i = sum_j a_ij w_ij + Kp I^{-1} sum_j a_ij grad_ij``."""
         grad_sum = self.kernel.to_receivers(pairs.grad)
-        sigma = self.kernel.to_receivers(pairs.w) + self.gains.Kp * self.agents.apply_inverse(grad_sum)
+        sigma = self.kernel.to_receivers(pairs.w) + self.gains.agentwise(self.gains.Kp, 1) * self.agents.apply_inverse(grad_sum)
         return grad_sum, sigma
 
     def sigma_target(self, grad_sum: Array, sigma: Array) -> Array:
         """The prescribed ``sigma_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss sigma_i)``."""
-        return -self.agents.apply_inverse(self.gains.Kp * grad_sum + self.gains.dissipate(sigma)) / self.agents.alpha[:, None]
+        force = self.gains.agentwise(self.gains.Kp, 1) * grad_sum + self.gains.dissipate(sigma)
+        return -self.agents.apply_inverse(force) / self.agents.alpha[:, None]
 
     def sigma_rhs(self, state: State, pairs: PairErrors, target: Array) -> Array:
         """``b_i`` of ``delta_i v_i' - sum_j a_ij Ad(g_i^{-1} g_j) v_j' = b_i`` (docs/design.md#objective-ii).
@@ -248,7 +321,7 @@ class ConsensusLaw(abc.ABC):
         transported_sum = self.kernel.to_receivers(pairs.transported)
         gyro = np.einsum("...ij,...j->...i", self.group.ad(state.v), transported_sum)
         hess_sum = self.kernel.to_receivers(self.psi.hessvec(pairs.g_rel, pairs.w))
-        return target - gyro - self.gains.Kp * self.agents.apply_inverse(hess_sum)
+        return target - gyro - self.gains.agentwise(self.gains.Kp, 1) * self.agents.apply_inverse(hess_sum)
 
     def sigma_evaluation(self, state: State, acc: Array, pairs: PairErrors, sigma: Array, **diagnostics) -> Evaluation:
         """The :class:`Evaluation` of a ``sigma``-based law (II, III), per-agent ``V2`` included."""
@@ -256,7 +329,7 @@ class ConsensusLaw(abc.ABC):
         return Evaluation(
             acceleration=acc,
             torque=self.agents.torque(state.v, acc),
-            lyapunov=np.sum(v2, axis=-1),
+            lyapunov=self.member_total(v2),
             lyapunov_agent=v2,
             disagreement=self.kernel.disagreement(pairs),
             coupling_residual=diagnostics.pop("coupling_residual", None),
@@ -276,13 +349,15 @@ class ConsensusLaw(abc.ABC):
         g_nodes, v_nodes = self.nodes(0.0, State(g0, v0, g_ref))
         pairs = self.kernel.pairs(g_nodes, v_nodes)
         _, sigma = self.sigma(pairs)
-        terms = self.gains.Kp * self.kernel.potential(pairs) + self.agents.kinetic_energy(sigma)[..., self.graph.receiver]
+        kp = self.gains.agentwise(self.gains.Kp)
+        kp = kp[self.graph.receiver] if np.ndim(kp) else kp
+        terms = kp * self.kernel.potential(pairs) + self.agents.kinetic_energy(sigma)[..., self.graph.receiver]
         return terms, self.psi.tau_L
 
     def v2_per_agent(self, pairs: PairErrors, sigma: Array) -> Array:
         """``V2_i = Kp sum_j a_ij Psi(g_j^{-1} g_i) + 1/2 alpha_i sigma_i . I_i sigma_i``, ``(..., n)``."""
         potential = self.kernel.to_receivers(self.kernel.potential(pairs)[..., None])[..., 0]
-        return self.gains.Kp * potential + self.agents.kinetic_energy(sigma)
+        return self.gains.agentwise(self.gains.Kp) * potential + self.agents.kinetic_energy(sigma)
 
 
 class TorqueLaw(ConsensusLaw):

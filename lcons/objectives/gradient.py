@@ -46,12 +46,12 @@ class GradientLaw(TorqueLaw):
 
     def coupling(self, pairs: PairErrors) -> Array:
         """``-Kp sum_j a_ij grad Phi(g_ij)`` per agent."""
-        return -self.gains.Kp * self.kernel.to_receivers(self.edge_gradient(pairs))
+        return -self.gains.agentwise(self.gains.Kp, 1) * self.kernel.to_receivers(self.edge_gradient(pairs))
 
     def energy(self, pairs, v: Array) -> Array:
         """``V = Kp/2 sum_ij a_ij Phi(g_ij) + 1/2 sum_i v_i . I_i v_i`` (each undirected edge counted twice)."""
-        potential = 0.5 * self.gains.Kp * np.sum(self.edge_potential(pairs), axis=-1)
-        return potential + 0.5 * np.sum(v * self.agents.apply_inertia(v), axis=(-2, -1))
+        potential = 0.5 * self.gains.Kp * self.member_total(self.edge_potential(pairs))
+        return potential + 0.5 * self.member_total(v * self.agents.apply_inertia(v), axes=2)
 
     def claim(self) -> str:
         """What the source claims for this objective on a connected graph."""
@@ -75,7 +75,7 @@ class AtRest(GradientLaw):
     def energy_rate(self, state: State, pairs: PairErrors) -> Array:
         """``dV/dt = -sum_i v_i . R_diss v_i``: the gyroscopic term does no work, and the coupling's
         work is the potential's decrease (``Phi(g^-1) = Phi(g)``)."""
-        return -np.sum(state.v * self.gains.dissipate(state.v), axis=(-2, -1))
+        return -self.member_total(state.v * self.gains.dissipate(state.v), axes=2)
 
 
 class RelativeDamping(GradientLaw):
@@ -93,7 +93,7 @@ class RelativeDamping(GradientLaw):
     def energy_rate(self, state: State, pairs: PairErrors) -> Array:
         """``dV/dt = -sum_i v_i . R_diss sum_j a_ij w_ij`` (on SO(n), ``-1/2 sum_ij w_ij . R_diss w_ij``
         for ``R_diss = KD I``: non-positive)."""
-        return -np.sum(state.v * self.gains.dissipate(self.kernel.to_receivers(pairs.w)), axis=(-2, -1))
+        return -self.member_total(state.v * self.gains.dissipate(self.kernel.to_receivers(pairs.w)), axes=2)
 
 
 class Tracking(GradientLaw):

@@ -36,8 +36,10 @@ _REDUCEAT_MAX_EDGES = 256
 class EdgeKernel:
     """Evaluates pair errors on a graph's edge list and sums them per receiver, in O(E)."""
 
-    def __init__(self, graph: CommunicationGraph, psi: ErrorFunction):
+    def __init__(self, graph: CommunicationGraph, psi: ErrorFunction, members: int = 1):
         self.graph = graph
+        #: members side by side (ConsensusLaw.union): each holds the same number of edges, in blocks
+        self.members = members
         self.psi = psi
         self.group = psi.group
         self.receiver = graph.receiver
@@ -98,6 +100,10 @@ class EdgeKernel:
         return self.psi.value(pairs.g_rel if isinstance(pairs, PairErrors) else pairs)
 
     def disagreement(self, pairs: PairErrors | Array) -> Array:
-        """Largest geodesic distance ``|log(g_j^{-1} g_i)|`` over the edges, ``(...)``."""
+        """Largest geodesic distance ``|log(g_j^{-1} g_i)|`` over the edges, ``(...)``; per member,
+        ``(..., B)``, for a union of members."""
+        distance = self.group.log_norm(pairs.g_rel if isinstance(pairs, PairErrors) else pairs)
+        if self.members > 1:
+            distance = distance.reshape(distance.shape[:-1] + (self.members, -1))
         # initial=0: a graph with no edges (every link of a switching graph down) disagrees on nothing
-        return np.max(self.group.log_norm(pairs.g_rel if isinstance(pairs, PairErrors) else pairs), axis=-1, initial=0.0)
+        return np.max(distance, axis=-1, initial=0.0)

@@ -25,15 +25,15 @@ class PositionConsensus(ConsensusLaw):
     def _solve(self, t, state: State):
         pairs = self.kernel.pairs(state.g)  # objective I needs no velocity errors
         grad_sum = self.kernel.to_receivers(pairs.grad)
-        force = self.gains.Kp * grad_sum + self.gains.dissipate(state.v)
+        force = self.gains.agentwise(self.gains.Kp, 1) * grad_sum + self.gains.dissipate(state.v)
         acc = -self.agents.apply_inverse(force) / self.agents.alpha[:, None]
         return acc, pairs, {}
 
     def _v1(self, pairs, v):
         """``V1`` from the pair errors (or the ``g_ij``) and the velocities."""
         # the sum over ordered pairs counts each undirected edge twice, hence Kp/2
-        v1 = 0.5 * self.gains.Kp * np.sum(self.kernel.potential(pairs), axis=-1)
-        return v1 + np.sum(self.agents.kinetic_energy(v), axis=-1)
+        v1 = 0.5 * self.gains.Kp * self.member_total(self.kernel.potential(pairs))
+        return v1 + self.member_total(self.agents.kinetic_energy(v))
 
     certified_set = "S^1"
 
@@ -47,7 +47,7 @@ class PositionConsensus(ConsensusLaw):
 
     def evaluate(self, t, state: State) -> Evaluation:
         acc, pairs, _ = self._solve(t, state)
-        rate = -np.sum(state.v * self.gains.dissipate(state.v), axis=(-2, -1))
+        rate = -self.member_total(state.v * self.gains.dissipate(state.v), axes=2)
         return Evaluation(
             acceleration=acc,
             torque=self.agents.torque(state.v, acc),

@@ -68,6 +68,6 @@ class ReferenceTracking(ConsensusLaw):
         acc, pairs, extra = self._solve(t, state)
         sigma, grad_sum = extra["sigma"], extra["grad_sum"]
         # Theorem 3: dV2_i/dt = -Kp^2 grad . I^{-1} grad - sigma . R_diss sigma (in-degree 1)
-        rate = -(self.gains.Kp**2) * np.sum(grad_sum * self.agents.apply_inverse(grad_sum), axis=-1)
+        rate = -self.gains.agentwise(self.gains.Kp**2) * np.sum(grad_sum * self.agents.apply_inverse(grad_sum), axis=-1)
         rate = rate - np.sum(sigma * self.gains.dissipate(sigma), axis=-1)
         return self.sigma_evaluation(state, acc, pairs, sigma, lyapunov_rate=rate)

@@ -9,7 +9,10 @@ diverges or raises is a row with its own run's status and message.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import hashlib
+import json
 import math
 import time
 import traceback
@@ -24,7 +27,8 @@ from ..runner import run_record, settle_time, utc_now
 from ..simulate import simulate
 from ..trace import TraceWriter
 from ..trace.variables import trace_coordinates, trace_units
-from .plan import Member, Plan
+from ..objectives.base import ConsensusLaw
+from .plan import Member, Plan, _dig, _Recent
 
 #: result columns, in order, after ``member``, ``uid`` and the swept keys
 COLUMNS = ("seed", "status", "message", "converged", "final_disagreement_deg", "final_disagreement", "settle_time_s",
@@ -71,48 +75,70 @@ def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -
 
 
 def batching(plan: Plan) -> bool:
-    """Whether members run in batches: Monte Carlo members do, unless every trace is kept (a kept
-    trace is the member's own run), the graph switches (each member may have its own schedule,
-    and a batch shares one graph), or a real loop's members do not share a sample grid (jitter) or
-    its law keeps a memory per link (lcons.plant.Loop.batchable)."""
-    if plan.spec.monte_carlo is None or plan.spec.keep_traces is True:
+    """Whether the plan's members run in batches (what the engine sizes its tasks by): unless every
+    trace is kept (a kept trace is the member's own run), when its first point's members can share
+    a batch (:func:`batch_class`): Monte Carlo members of a point, or the members of different
+    points that differ only in numbers. Which members do share one is decided point by point."""
+    if plan.spec.keep_traces is True:
         return False
-    return not _solo(plan)
+    kind = batch_class(plan, 0)
+    if plan.spec.monte_carlo is not None:
+        return kind is not None
+    return len(plan.points) > 1 and kind is not None and kind[0] == "shared"
 
 
-#: swept keys under which a grid point may gain a switching graph or a loop that cannot batch
-_SOLO_KEYS = ("graph", "communication", "controller")
+#: the resolved scenario's keys that members may differ in and still run as one problem, the union of
+#: theirs (ConsensusLaw.union): per-agent numbers, gains and edge lists (of one count: checked apart)
+UNION_KEYS = (("name",), ("description",), ("agents", "inertia"), ("agents", "alpha"), ("agents", "initial"),
+              ("graph",), ("controller", "Kp"), ("controller", "KD"), ("controller", "R_diss"))
 
 
-def _solo(plan: Plan) -> bool:
-    """Whether some grid point's graph changes in time or its loop's members cannot batch (every point
-    is looked at only when a swept key could make it so; otherwise the first point tells)."""
-    cache = plan.__dict__.setdefault("_solo", [])
-    if not cache:
-        swept = [k for k, _ in plan.grid_axes] + list(plan.zip_keys)
-        points = range(len(plan.points)) if any(k.startswith(_SOLO_KEYS) for k in swept) else range(1)
-        try:
-            def alone(problem) -> bool:
-                return problem.schedule is not None or (problem.loop is not None and not problem.loop.batchable)
+def batch_class(plan: Plan, point: int) -> tuple | None:
+    """Which members the members of ``point`` may run with: ``("shared", key)``, those of every
+    point of the same key (their scenarios equal but for :data:`UNION_KEYS`, with as many agents and
+    edges); ``("point", point)``, its own Monte Carlo members only (a real loop, a hybrid or a user's
+    law); None, each alone (a switching graph: each member may have its own schedule, and a batch
+    integrates one graph; a real loop whose members do not share a sample grid; a bad point)."""
+    return plan.__dict__.setdefault("_classes", _Recent()).get_or_make(point, lambda: _batch_class(plan, point))
 
-            cache.append(any(alone(plan.build_point(p).problem) for p in points))
-        except Exception:  # noqa: BLE001 - a bad point: its members' rows say so, one by one
-            cache.append(True)
-    return cache[0]
+
+def _batch_class(plan: Plan, point: int) -> tuple | None:
+    try:
+        built = plan.build_point(point)
+    except Exception:  # noqa: BLE001 - a bad point: its members' rows say so, one by one
+        return None
+    problem, mc = built.problem, plan.spec.monte_carlo is not None
+    if problem.schedule is not None or (problem.loop is not None and not problem.loop.batchable):
+        return None
+    law = problem.law
+    if problem.loop is not None or law.hybrid or law.user:
+        return ("point", point) if mc else None
+    data = copy.deepcopy(plan.point_dump(point))
+    for path in UNION_KEYS:
+        parent = _dig(data, path[:-1]) if len(path) > 1 else data
+        if isinstance(parent, dict):
+            parent.pop(path[-1], None)
+    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built)], sort_keys=True, default=str)
+    return ("shared", hashlib.sha256(text.encode()).hexdigest())
 
 
 def batches(plan: Plan, indices: list[int]) -> list[list[int]]:
-    """``indices`` in runs of Monte Carlo members of one grid point, at most :func:`batch_size` each
-    (each alone when the plan is not :func:`batching`)."""
+    """``indices`` in batches of members that share a :func:`batch_class`, at most :func:`batch_size`
+    each, in the order their first members come (each alone when the plan is not :func:`batching`)."""
     if not batching(plan):
         return [[i] for i in indices]
     out: list[list[int]] = []
+    open_batches: dict[tuple, list[int]] = {}
     for i in indices:
         point = i // plan.count
-        if out and out[-1][0] // plan.count == point and len(out[-1]) < batch_size(plan, point):
-            out[-1].append(i)
-        else:
-            out.append([i])
+        kind = batch_class(plan, point)
+        current = None if kind is None else open_batches.get(kind)
+        if current is None or len(current) >= batch_size(plan, point):
+            current = []
+            out.append(current)
+            if kind is not None:
+                open_batches[kind] = current
+        current.append(i)
     return out
 
 
@@ -171,12 +197,17 @@ def _batch_rows(plan: Plan, members: list[Member]) -> dict[int, dict] | set[int]
     names as at fault (an empty set when it names no one)."""
     start = time.perf_counter()
     try:
-        built = plan.build_point(members[0].point)
-        # the point's problem (a real loop's seeds the scenario's: each member's are added in the batch)
-        problem = dataclasses.replace(built.problem, backend=plan.backend(built))
-        g0, v0 = plan.member_states(members, built)
+        built = {p: plan.build_point(p) for p in dict.fromkeys(m.point for m in members)}
+        # the first member's problem: its settings are every member's (one batch class); a real
+        # loop's seeds are the scenario's (each member's are added in the batch)
+        first = built[members[0].point]
+        problem = dataclasses.replace(first.problem, backend=plan.backend(first))
+        g0, v0 = _initial_states(plan, members, built)
         with np.errstate(all="ignore"):
-            batched = plan.batched_law(members[0].point, len(members), problem.backend)
+            if len(built) == 1:  # members of one scenario: its law, on copies of its graph where compiled
+                batched = plan.batched_law(members[0].point, len(members), problem.backend)
+            else:  # members that differ in numbers: the union of their laws
+                batched = ConsensusLaw.union([built[m.point].problem.law for m in members])
             result = simulate_ensemble(problem, g0, v0, problem.backend, batched, seeds=[m.seed for m in members])
     except Exception:  # noqa: BLE001 - alone, each member's row says what went wrong
         return set()
@@ -186,29 +217,50 @@ def _batch_rows(plan: Plan, members: list[Member]) -> dict[int, dict] | set[int]
         law = problem.law
         angular = law.group.parts.angular_distance
         threshold = criterion(plan, angular)
-        if law.certified_set is None:  # a baseline: nothing certified
-            cert, bound = np.full(len(members), np.nan), np.nan
-        else:
-            terms, bound = certificate_terms(law, g0, v0)
-            cert = terms if terms.ndim == 1 else np.max(terms, axis=-1)
+        cert, bound = np.full(len(members), np.nan), np.full(len(members), np.nan)
+        for point, b in _by_point(members).items():  # each member against its own scenario's set
+            point_law = built[point].problem.law
+            if point_law.certified_set is not None:  # a baseline certifies nothing
+                terms, tau = certificate_terms(point_law, g0[b], v0[b])
+                cert[b], bound[b] = terms if terms.ndim == 1 else np.max(terms, axis=-1), tau
         settle = settle_times(result.time, result.metrics["disagreement"], threshold)
         share = (time.perf_counter() - start) / len(members)
         rows = {}
         for b, member in enumerate(members):
             row = base_row(plan, member)
-            row["uid"] = plan.uid(member, built)
+            row["uid"] = plan.uid(member, built[member.point])
             row.update(_summary(result.time, result.metrics["disagreement"][:, b], result.metrics["lyapunov"][:, b],
                                 result.metrics["constraint"][:, b], result.status, result.message, threshold, angular,
                                 settle=settle[b]))
             row.update({column: float(result.effort[key][b]) for key, column in _EFFORT_COLUMNS.items()}, law=law.law_name)
             row.update(rhs_evaluations=result.attrs["rhs_evaluations"], wall_time_s=share, backend=result.attrs["backend"],
-                       batch=len(members), certified=bool(cert[b] <= bound) and problem.loop is None,
+                       batch=len(members), certified=bool(cert[b] <= bound[b]) and problem.loop is None,
                        certificate_value=float(cert[b]),
                        tau_L=float(law.psi.tau_L))
             rows[member.index] = {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}
     except Exception:  # noqa: BLE001 - members alone then, where a failure is one member's row
         return set(range(len(members)))
     return rows
+
+
+def _by_point(members: list[Member]) -> dict[int, np.ndarray]:
+    """The positions in ``members`` of each point's members."""
+    points = np.array([m.point for m in members])
+    return {int(p): np.flatnonzero(points == p) for p in dict.fromkeys(points.tolist())}
+
+
+def _initial_states(plan: Plan, members: list[Member], built: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(B, n, ...)`` initial states of ``members``: each Monte Carlo member's drawn as its solo run
+    draws it (a point's together), each other member its scenario's."""
+    law = built[members[0].point].problem.law
+    g0 = np.empty((len(members), law.agents.n, law.group.matrix_dim, law.group.matrix_dim))
+    v0 = np.empty((len(members), law.agents.n, law.group.dim))
+    for point, b in _by_point(members).items():
+        if members[b[0]].seed is None:
+            g0[b], v0[b] = built[point].problem.g0, built[point].problem.v0
+        else:
+            g0[b], v0[b] = plan.member_states([members[i] for i in b], built[point])
+    return g0, v0
 
 
 def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dict:

@@ -311,7 +311,7 @@ class Plan:
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         # what stays in its process; workers build their own
-        for cached in ("_built", "_dumped", "_batched", "_uid_text", "_solo", "_groups", "_shapes"):
+        for cached in ("_built", "_dumped", "_batched", "_uid_text", "_classes", "_groups", "_shapes"):
             state.pop(cached, None)
         return state
 
