@@ -677,5 +677,6 @@ class UnionGraph(CommunicationGraph):
         return dataclasses.replace(
             one, n_agents=self.n_agents, in_degrees=sum((c.in_degrees for c in checks), ()),
             connected=all(c.connected for c in checks), tree=all(c.tree for c in checks),
-            acyclic=all(c.acyclic for c in checks), theorem=one.theorem if all(c.theorem == one.theorem for c in checks) else None,
+            acyclic=all(c.acyclic for c in checks),
+            theorem=one.theorem if all(c.theorem == one.theorem for c in checks) else None,
             problems=tuple(dict.fromkeys(p for c in checks for p in c.problems)))

@@ -22,12 +22,12 @@ import numpy as np
 
 from ..ensemble import settle_times, simulate_ensemble
 from ..integrators.tableau import get_tableau
+from ..objectives.base import ConsensusLaw
 from ..objectives.certificates import certificate, certificate_terms
 from ..runner import run_record, settle_time, utc_now
 from ..simulate import simulate
 from ..trace import TraceWriter
 from ..trace.variables import trace_coordinates, trace_units
-from ..objectives.base import ConsensusLaw
 from .plan import Member, Plan, _dig, _Recent
 
 #: result columns, in order, after ``member``, ``uid`` and the swept keys

@@ -1,0 +1,232 @@
+"""Members that differ in numbers (gains, inertias, weights, graphs) integrated as one problem, the
+union of their laws (ConsensusLaw.union, lcons.ensemble), and how a sweep groups them: each member's
+numbers are its solo run's -- bit for bit for fixed steps on objectives I and III, within ulps on II
+(the Laplacian solve) and on a non-diagonal dissipation, within the tolerance's bound for adaptive
+steps."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lcons.ensemble import simulate_ensemble
+from lcons.integrators.rkmk import State
+from lcons.kernels.law import CompiledLaw
+from lcons.objectives.base import ConsensusLaw
+from lcons.scenario.build import load_scenario
+from lcons.simulate import simulate
+from lcons.sweep import load_plan
+from lcons.sweep.members import batch_class, batches, run_member, run_members
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = {k: str(ROOT / "configs" / f"obj{k}.yaml") for k in (1, 2, 3)}
+FIXED = ["integrator.method=rkmk4", "integrator.dt=0.01", "integrator.t_final=1", "output.every=10"]
+#: what the members of each objective differ in (each also in its initial states, which the scenarios vary below)
+NON_DIAGONAL_INERTIA = "agents.inertia=[[0.5, 0.02, 0.0], [0.02, 0.6, -0.01], [0.0, -0.01, 0.9]]"
+VARIANTS = {
+    1: [[], ["controller.Kp=2.5", "controller.KD=0.7"], [NON_DIAGONAL_INERTIA, "agents.alpha=[1, 2, 0.5, 1.5]"],
+        ["graph.kind=star"]],
+    2: [[], ["controller.Kp=2.5", "controller.KD=0.7"], [NON_DIAGONAL_INERTIA, "agents.alpha=[1, 2, 0.5, 1.5]"],
+        ["graph.kind=star"]],
+    3: [[], ["controller.Kp=2.5", "controller.KD=0.7"], [NON_DIAGONAL_INERTIA, "agents.alpha=[1, 2, 0.5, 1.5]"],
+        ["graph.edges=[[r, 1], [1, 2], [2, 3], [3, 4]]"]],
+}
+#: a different start for each member: its Table I attitudes turned by its own amount about x
+TURNS = ("agents.initial=[{{euler_deg: [{a}, 20, 20]}}, {{euler_deg: [30, {a}, 30]}}, {{euler_deg: [50, 50, {a}]}}, "
+         "{{euler_deg: [70, 70, 70], omega_deg_s: [2, 2, 2]}}]")
+
+
+def built_members(objective, extra=(), law="paper"):
+    out = []
+    for b, changes in enumerate(VARIANTS[objective]):
+        if law != "paper":  # the baselines have no Lyapunov weights alpha
+            changes = [c for c in changes if not c.startswith("agents.alpha")]
+        out.append(load_scenario(CONFIGS[objective], [*extra, *changes, f"controller.law={law}",
+                                                     TURNS.format(a=10 + 17 * b)]))
+    return out
+
+
+def same(batched, alone, objective, what):
+    if objective == 2:  # the Laplacian solve (one factorisation of the block-diagonal Laplacian): ulps
+        np.testing.assert_allclose(batched, alone, rtol=1e-14, atol=1e-15, err_msg=what)
+    else:
+        np.testing.assert_array_equal(batched, alone, err_msg=what)
+
+
+def state_of(problems):
+    ref = problems[0].law.reference
+    return State(np.concatenate([p.g0 for p in problems]), np.concatenate([p.v0 for p in problems]),
+                 None if ref is None else np.asarray(ref.g0, dtype=float))
+
+
+@pytest.mark.parametrize("objective, law", [(1, "paper"), (2, "paper"), (3, "paper"), (1, "chordal"), (1, "geodesic"),
+                                            (2, "chordal"), (3, "chordal")])
+def test_a_union_evaluates_every_member_as_its_own_law(objective, law):
+    """Accelerations (numpy and compiled), Lyapunov functions and disagreements of the union at a
+    state are each member's own at its part of the state: every member differs from the others in
+    its gains, inertia (non-diagonal), weights or edges, so a member read with another's numbers,
+    or a per-member total summed across members, differs at O(1)."""
+    problems = [b.problem for b in built_members(objective, law=law)]
+    laws = [p.law for p in problems]
+    union = ConsensusLaw.union(laws)
+    assert union.members == len(laws) and union.agents.n == 4 * len(laws)
+    s = state_of(problems)
+    acc = union.acceleration(0.3, s)
+    lyapunov, disagreement = union.lyapunov_and_disagreement(0.3, s)
+    assert lyapunov.shape == disagreement.shape == (len(laws),)
+    compiled = CompiledLaw(union).acceleration(0.3, s) if _compiles(union) else None
+    for b, (law_b, p) in enumerate(zip(laws, problems)):
+        own = State(p.g0, p.v0, s.g_driven)
+        same(acc[4 * b:4 * b + 4], law_b.acceleration(0.3, own), objective, f"acceleration {b}")
+        l_b, d_b = law_b.lyapunov_and_disagreement(0.3, own)
+        same(lyapunov[b], l_b, objective, f"lyapunov {b}")
+        assert disagreement[b] == d_b
+        if compiled is not None:
+            same(compiled[4 * b:4 * b + 4], CompiledLaw(law_b).acceleration(0.3, own), objective, f"compiled {b}")
+    assert len({float(x) for x in lyapunov}) == len(laws)  # the members do differ
+
+
+def _compiles(law) -> bool:
+    from lcons.kernels.law import unsupported
+
+    return unsupported(law) is None
+
+
+def test_a_non_diagonal_dissipation_per_member_is_within_ulps():
+    """``R_diss`` per agent is applied by one einsum, a member's own ``x @ R.T`` by BLAS: for a
+    diagonal ``R`` both are exact products, for a full one the three-term sums may round apart."""
+    extra = ["controller.R_diss=[[2.0, 0.3, 0.1], [0.3, 1.5, 0.0], [0.1, 0.0, 1.0]]"]
+    problems = [b.problem for b in built_members(1, extra)]
+    union = ConsensusLaw.union([p.law for p in problems])
+    s = state_of(problems)
+    acc = union.acceleration(0.0, s)
+    for b, p in enumerate(problems):
+        np.testing.assert_array_max_ulp(acc[4 * b:4 * b + 4], p.law.acceleration(0.0, State(p.g0, p.v0)), maxulp=4)
+    first = CompiledLaw(problems[0].law).acceleration(0.0, state_of(problems[:1]))
+    assert np.array_equal(CompiledLaw(union).acceleration(0.0, s)[:4], first)
+
+
+@pytest.mark.parametrize("backend, objective", [
+    pytest.param(backend, objective, id=f"{backend}-{objective}",
+                 marks=pytest.mark.slow if (backend, objective) in {("numpy", 2), ("numpy", 3)} else ())
+    for objective in (1, 2, 3) for backend in ("numpy", "compiled")])
+def test_fixed_step_union_members_equal_their_solo_runs(objective, backend):
+    problems = [dataclasses.replace(b.problem, backend=backend) for b in built_members(objective, FIXED)]
+    union = ConsensusLaw.union([p.law for p in problems])
+    g0, v0 = np.stack([p.g0 for p in problems]), np.stack([p.v0 for p in problems])
+    batch = simulate_ensemble(problems[0], g0, v0, backend, union)
+    assert batch.status == "completed" and batch.members == len(problems)
+    for b, p in enumerate(problems):
+        alone = simulate(p)
+        assert np.array_equal(alone["time"], batch.time)
+        for key in ("lyapunov", "disagreement", "constraint"):
+            same(batch.metrics[key][:, b], alone[f"metrics/{key}"], objective, key)
+        # the batch's inputs come from its accelerations, a solo compiled run's from the numpy law: ulps
+        for key in ("peak_input", "control_effort"):
+            assert batch.effort[key][b] == pytest.approx(alone.attrs[key], rel=1e-13), key
+
+
+def test_adaptive_union_members_are_within_the_tolerance_bound():
+    """The union steps as its hardest member needs (the largest of the members' own error norms), so
+    each member is within ``C rtol (1 + |x|)`` of its run at rtol 1e-12, as Monte Carlo batches are
+    (tests/test_ensemble.py derives ``C = 5``)."""
+    adaptive = ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
+                "output.dt=0.25", "integrator.t_final=3"]
+    problems = [dataclasses.replace(b.problem, backend="compiled") for b in built_members(1, adaptive)]
+    union = ConsensusLaw.union([p.law for p in problems])
+    batch = simulate_ensemble(problems[0], np.stack([p.g0 for p in problems]), np.stack([p.v0 for p in problems]),
+                              "compiled", union)
+    for b, p in enumerate(problems):
+        exact = simulate(dataclasses.replace(p, rtol=1e-12, atol=1e-15))
+        assert np.array_equal(exact["time"], batch.time)
+        for key in ("lyapunov", "disagreement"):
+            x = exact[f"metrics/{key}"]
+            assert np.all(np.abs(batch.metrics[key][:, b] - x) <= 5 * 1e-8 * (1 + np.abs(x))), (key, b)
+
+
+def test_a_union_refuses_members_that_differ_in_more_than_numbers():
+    one = built_members(1)[0].problem.law
+    with pytest.raises(ValueError, match="share their law"):
+        ConsensusLaw.union([one, load_scenario(CONFIGS[1], ["controller.law=chordal"]).problem.law])
+    with pytest.raises(ValueError, match="share their law"):  # another error function: P is not a union key
+        ConsensusLaw.union([one, load_scenario(CONFIGS[1], ["controller.P=[1, 2, 3]"]).problem.law])
+    with pytest.raises(ValueError, match="4 agents and 6 edges each"):
+        ConsensusLaw.union([one, load_scenario(CONFIGS[1], ["graph.kind=complete"]).problem.law])
+    assert ConsensusLaw.union([one]) is one
+
+
+# -- sweeps: which members share a batch -----------------------------------------------------------
+
+GRID = f"""\
+name: u
+base: {ROOT / 'configs' / 'obj1.yaml'}
+set: {{integrator.t_final: 0.5, integrator.dt: 0.01, output.every: 5}}
+grid:
+  controller.Kp: [1, 4]
+  agents.alpha: [1, 2]
+  graph.kind: [path, star]
+"""
+
+
+def write(tmp_path, text):
+    path = tmp_path / "sweep.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_grid_points_that_differ_in_numbers_run_as_one_batch_with_their_solo_rows(tmp_path, backend):
+    """Eight points that differ in Kp, alpha and the graph (the same agent and edge counts) are one
+    batch; each row is the member's solo row, number for number (the inputs within ulps)."""
+    plan = load_plan(write(tmp_path, GRID), [f"set.integrator.backend={backend}"])
+    assert batches(plan, list(range(8))) == [list(range(8))]
+    rows = run_members(plan, list(range(8)))
+    assert {r["batch"] for r in rows} == {8}
+    for row in rows:
+        alone = run_member(plan, plan.member(row["member"]))
+        assert alone["batch"] == 1 and alone["backend"] == row["backend"] == backend
+        for key, value in alone.items():
+            if key in ("wall_time_s", "batch", "rhs_evaluations", "message"):
+                continue
+            if key in ("peak_torque", "control_effort"):
+                assert row[key] == pytest.approx(value, rel=1e-13), key
+            else:
+                assert row[key] == value or (value != value and row[key] != row[key]), (key, row[key], value)
+    assert len({r["lyapunov_final"] for r in rows}) == 8
+
+
+def test_batch_classes_part_members_that_differ_in_more_than_numbers(tmp_path):
+    """Points part where their problems differ in more than the union's numbers: the error function
+    (P), the step size, the law, the edge count (a complete graph); a switching graph runs alone."""
+    text = GRID.replace("  graph.kind: [path, star]\n", "  graph.kind: [path, star, complete]\n")
+    plan = load_plan(write(tmp_path, text))
+    kinds = [batch_class(plan, p) for p in range(len(plan.points))]
+    by_graph = {plan.points[p]["graph.kind"]: kinds[p] for p in range(len(plan.points))}
+    assert by_graph["path"] == by_graph["star"] != by_graph["complete"]
+    assert len(set(kinds)) == 2
+    assert [len(b) for b in batches(plan, list(range(len(plan))))] == [8, 4]
+    same_numbers = load_plan(write(tmp_path, GRID.replace("  agents.alpha: [1, 2]\n", "")))
+    assert batch_class(same_numbers, 0) == batch_class(plan, 0)
+    for change in ("controller.P=[1, 1, 2]", "integrator.dt=0.005", "controller.law=chordal"):
+        other = load_plan(write(tmp_path, GRID.replace("  agents.alpha: [1, 2]\n", "")), [f"set.{change}"])
+        assert batch_class(other, 0)[0] == "shared" and batch_class(other, 0) != batch_class(plan, 0), change
+    switching = load_plan(write(tmp_path, GRID.replace(
+        "set: {", "set: {graph.failures: {rate_hz: 0.5, mean_outage_s: 0.2, seed: 1}, ")))
+    assert batch_class(switching, 0) is None and batches(switching, [0, 1, 2]) == [[0], [1], [2]]
+
+
+def test_monte_carlo_members_of_points_that_differ_in_gains_share_a_batch(tmp_path):
+    """Monte Carlo members of two KD values: one batch of both points' members, each drawn as its
+    solo run draws it (its point's random spec, its own seed)."""
+    text = GRID.replace("  agents.alpha: [1, 2]\n  graph.kind: [path, star]\n", "").replace(
+        "controller.Kp: [1, 4]", "controller.KD: [1, 3]")
+    text += "monte_carlo: {count: 3, seed: 0, initial: {distribution: haar, max_angle_deg: 90}}\n"
+    plan = load_plan(write(tmp_path, text))
+    rows = run_members(plan, list(range(6)))
+    assert [r["batch"] for r in rows] == [6] * 6
+    for i in (1, 4):
+        alone = run_member(plan, plan.member(i))
+        assert json.dumps([alone[k] for k in ("uid", "seed", "lyapunov_initial", "lyapunov_final", "final_disagreement")]) \
+            == json.dumps([rows[i][k] for k in ("uid", "seed", "lyapunov_initial", "lyapunov_final", "final_disagreement")])
