@@ -9,7 +9,17 @@ start-up included, on 2 and on 1 local workers (scaling). The peer: a Python loo
 (VmHWM) and each worker's, as `lcons sweep` reports them.
 The machine's speed drifts by 10-20 % over a minute (a shared VM): the scipy loop is timed before
 and after the sweeps and averaged, and each sweep is run `--repeat` times (median reported).
+
+`--study gains`: the issue's gains grid instead, an N x N `Kp x KD` grid (logspace 0.25-16 each;
+objective I, the paper's agents and Table I states, DOP853 at rtol 1e-8, 40 s, records every 0.1 s),
+whose members differ in their gains and run as unions of their laws; the scipy loop is timed on
+`--scipy-members` members spread evenly over the grid (cost varies with the gains).
+`--study configs`: `lcons sweep` of configs/sweeps/gains-obj2.yaml and link-failures-obj1.yaml, here
+and with the lcons of `--peer CHECKOUT` (another revision's source tree) in the same session.
+
 Usage: python scripts/bench_sweep.py [--members 10000] [--scipy-members 200] [--repeat 3]
+       python scripts/bench_sweep.py --study gains [--grid 100] [--scipy-members 40] [--repeat 1]
+       python scripts/bench_sweep.py --study configs [--peer /tmp/old-lcons] [--repeat 1]
 """
 
 from __future__ import annotations
@@ -21,6 +31,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -37,13 +49,25 @@ monte_carlo:
 """
 
 
-def lcons_sweep(path: Path, out: Path, workers: int) -> tuple[float, str, float]:
+GAINS = """\
+name: bench-gains
+base: {base}
+set: {{integrator.method: rkmk-dop853, integrator.dt: null, integrator.rtol: 1.0e-8, integrator.t_final: 40,
+      output.every: null, output.dt: 0.1}}
+grid:
+  controller.Kp: {{logspace: [0.25, 16, {size}]}}
+  controller.KD: {{logspace: [0.25, 16, {size}]}}
+"""
+
+
+def lcons_sweep(path: Path, out: Path, workers: int, source: Path = ROOT) -> tuple[float, str, float]:
     code = ("import sys; from lcons.cli import entry; sys.argv = ['lcons'] + sys.argv[1:]\n"
             "try:\n entry()\nexcept SystemExit: pass\n"
             "print('MAXRSS', [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM:')][0])")
     start = time.perf_counter()
+    env = {**os.environ, "PYTHONPATH": str(source)}  # the lcons of another checkout, for --peer
     done = subprocess.run([sys.executable, "-c", code, "sweep", str(path), "-o", str(out), "--workers", str(workers)],
-                          capture_output=True, text=True, cwd=ROOT)
+                          capture_output=True, text=True, cwd=source, env=env)
     wall = time.perf_counter() - start
     if "members have rows" not in done.stdout:
         raise RuntimeError(done.stdout[-500:] + done.stderr[-500:])
@@ -53,13 +77,14 @@ def lcons_sweep(path: Path, out: Path, workers: int) -> tuple[float, str, float]
 
 
 def scipy_loop(path: Path, count: int) -> tuple[float, float]:
+    """The scipy loop's wall time over ``count`` members spread evenly over the plan, and its evaluations per member."""
     from bench import scipy_run  # the peer of scripts/bench.py: solve_ivp on lcons's closed loop
 
     from lcons.sweep import load_plan
 
     plan = load_plan(path)
-    built = plan.build_point(0)
-    problems = [plan.member_problem(plan.member(i), built) for i in range(count)]
+    picked = np.linspace(0, len(plan) - 1, count).round().astype(int)
+    problems = [plan.member_problem(plan.member(int(i)), plan.build_point(plan.member(int(i)).point)) for i in picked]
     start = time.perf_counter()
     evaluations = 0
     for p in problems:
@@ -70,25 +95,37 @@ def scipy_loop(path: Path, count: int) -> tuple[float, float]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--study", choices=("monte-carlo", "gains", "configs"), default="monte-carlo")
     parser.add_argument("--members", type=int, default=10_000)
-    parser.add_argument("--scipy-members", type=int, default=200)
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--grid", type=int, default=100, help="--study gains: the grid is N x N")
+    parser.add_argument("--scipy-members", type=int, default=None, help="default 200 (monte-carlo), 40 (gains)")
+    parser.add_argument("--repeat", type=int, default=None, help="default 3 (monte-carlo), 1 otherwise")
+    parser.add_argument("--peer", type=Path, default=None, help="--study configs: another checkout to time too")
     args = parser.parse_args()
+    repeat = args.repeat or (3 if args.study == "monte-carlo" else 1)
+    if args.study == "configs":
+        return configs(args.peer, repeat)
+    scipy_members = args.scipy_members or (200 if args.study == "monte-carlo" else 40)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench-sweep.yaml"
-        path.write_text(SWEEP.format(base=ROOT / "configs" / "obj1.yaml", members=args.members))
-        before, scipy_evals = scipy_loop(path, args.scipy_members)
+        if args.study == "gains":
+            members = args.grid ** 2
+            path.write_text(GAINS.format(base=ROOT / "configs" / "obj1.yaml", size=args.grid))
+        else:
+            members = args.members
+            path.write_text(SWEEP.format(base=ROOT / "configs" / "obj1.yaml", members=members))
+        before, scipy_evals = scipy_loop(path, scipy_members)
         runs: dict[int, list] = {2: [], 1: []}
-        for r in range(args.repeat):
+        for r in range(repeat):
             for workers in (2, 1):
                 runs[workers].append(lcons_sweep(path, Path(tmp) / f"out-{workers}-{r}", workers))
-        after, _ = scipy_loop(path, args.scipy_members)
+        after, _ = scipy_loop(path, scipy_members)
     scipy_wall = 0.5 * (before + after)
-    scipy_total = scipy_wall / args.scipy_members * args.members
-    print(f"machine: {os.cpu_count()} cores; {args.members} members\n")
-    print(f"scipy loop: {before:.2f} s before and {after:.2f} s after the sweeps for {args.scipy_members} members "
-          f"({1e3 * scipy_wall / args.scipy_members:.1f} ms each, {scipy_evals:.0f} evaluations each): "
-          f"{scipy_total:.0f} s scaled to {args.members}\n")
+    scipy_total = scipy_wall / scipy_members * members
+    print(f"machine: {os.cpu_count()} cores; {args.study}: {members} members\n")
+    print(f"scipy loop: {before:.2f} s before and {after:.2f} s after the sweeps for {scipy_members} members "
+          f"({1e3 * scipy_wall / scipy_members:.1f} ms each, {scipy_evals:.0f} evaluations each): "
+          f"{scipy_total:.0f} s scaled to {members}\n")
     print("| lcons sweep | wall [s], median (all) | ms per member | scipy loop / lcons | sweep process peak [MiB] | summary |")
     print("| --- | --- | --- | --- | --- | --- |")
     median = {}
@@ -97,8 +134,29 @@ def main() -> int:
         median[workers] = walls[len(walls) // 2]
         wall, summary, rss = next(r for r in results if r[0] == median[workers])
         print(f"| {workers} worker{'s' if workers > 1 else ''} | {wall:.1f} ({', '.join(f'{w:.1f}' for w, _, _ in results)}) | "
-              f"{1e3 * wall / args.members:.2f} | {scipy_total / wall:.1f} | {rss:.0f} | {summary} |")
+              f"{1e3 * wall / members:.2f} | {scipy_total / wall:.1f} | {rss:.0f} | {summary} |")
     print(f"\nscaling, 2 workers against 1 (medians): {median[1] / median[2]:.2f}x")
+    return 0
+
+
+def configs(peer: Path | None, repeat: int) -> int:
+    """``lcons sweep`` of the shipped gains and link-failure studies on 2 workers, here and in ``peer``."""
+    trees = {"this checkout": ROOT, **({f"peer {peer}": peer.resolve()} if peer is not None else {})}
+    print(f"machine: {os.cpu_count()} cores; lcons sweep on 2 workers, start-up included, median of {repeat}\n")
+    print("| study | " + " | ".join(f"{name} [s]" for name in trees) + (" | peer / this |" if peer else " |"))
+    print("| --- |" + " --- |" * (len(trees) + (1 if peer else 0)))
+    with tempfile.TemporaryDirectory() as tmp:
+        for t, tree in enumerate(trees.values()):  # each tree's kernels compiled and cached before anything is timed
+            subprocess.run([sys.executable, "-m", "lcons", "run", "configs/obj1.yaml", "-o", str(Path(tmp) / f"warm-{t}")],
+                           cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True)
+        for study in ("gains-obj2", "link-failures-obj1"):
+            walls = []
+            for t, tree in enumerate(trees.values()):
+                times = sorted(lcons_sweep(ROOT / "configs" / "sweeps" / f"{study}.yaml", Path(tmp) / f"{study}-{t}-{r}", 2,
+                                           tree)[0] for r in range(repeat))
+                walls.append(times[len(times) // 2])
+            ratio = f" {walls[1] / walls[0]:.1f} |" if peer else ""
+            print(f"| {study} | " + " | ".join(f"{w:.1f}" for w in walls) + " |" + ratio)
     return 0
 
 

@@ -538,7 +538,9 @@ def test_a_batched_task_never_shrinks_below_its_first_batch():
     assert task_size(4.0, 32, 32, 10_000, 2) == 32  # slow members: still a full first batch
     assert task_size(4.0, 2, 1, 10_000, 2) == 1  # unbatched members: one at a time is right
     assert task_size(1e-4, 32, 32, 10**7, 2) == MAX_TASK_MEMBERS  # about a second of cheap members
-    assert task_size(1e-4, 32, 32, 40, 2) == MIN_TAIL_MEMBERS  # the tail: smaller tasks
+    assert task_size(1e-4, 2, 1, 40, 2) == MIN_TAIL_MEMBERS  # the tail: smaller tasks
+    assert task_size(1e-4, 32, 32, 49, 2, batched=True) == 25  # batches: one share per worker, not two
+    assert task_size(1e-4, 32, 32, 20, 2, batched=True) == MIN_TAIL_MEMBERS
 
 
 def test_library_tracebacks_during_a_stops_teardown_are_quieted(caplog):

@@ -44,7 +44,6 @@ class EdgeKernel:
         self.group = psi.group
         self.receiver = graph.receiver
         self.sender = graph.sender
-        self._sum = graph.receiver_sum
         # Few edges, sorted by receiver, every agent receiving: a segmented sum (reduceat) avoids
         # scipy.sparse's per-call overhead, which dominates at small n; reduceat is the slower of
         # the two past a few hundred edges (measured: 0.7 vs 2.8 us at E = 6, 343 vs 88 us at 2e4).
@@ -88,7 +87,7 @@ class EdgeKernel:
         if x.shape[0] == 0:  # no edges at all (a switching graph with every link down): nothing to sum
             return np.zeros(per_edge.shape[:-2] + (self.graph.n_agents, per_edge.shape[-1]))
         flat = x.reshape(x.shape[0], -1)
-        out = self._sum @ flat
+        out = self.graph.receiver_sum @ flat  # built on first use: reduceat needs none
         return np.moveaxis(out.reshape((self.graph.n_agents,) + x.shape[1:]), 0, -2)
 
     def transport(self, pairs: PairErrors, a: Array) -> Array:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from ..interrupts import signal_of, stopping
-from .members import COLUMNS, base_row, batch_size, batching, run_members
+from .members import COLUMNS, base_row, batch_class, batch_size, batching, run_members
 from .plan import Plan
 from .results import SweepDirectory
 
@@ -66,12 +66,15 @@ def connect(workers: int | None, scheduler: str | None):
     return Client(cluster), cluster
 
 
-def task_size(per_member: float | None, first: int, floor: int, remaining: int, workers: int) -> int:
+def task_size(per_member: float | None, first: int, floor: int, remaining: int, workers: int,
+              batched: bool = False) -> int:
     """Members in the next task: ``first`` until a cost is measured, then about ``TASK_SECONDS`` of
     them, never fewer than ``floor`` (a batch's first size) nor more than ``MAX_TASK_MEMBERS``; near the
-    end smaller, so that the workers finish together (guided self-scheduling)."""
+    end smaller, so that the workers finish together (guided self-scheduling: half a worker's share
+    of what remains; a whole share when members run in batches, where a task of half as many members
+    costs about as much: measured, 49 members of gains-obj2 in tasks of 16 took 5.9 s, of 25 4.x s)."""
     size = first if per_member is None else int(min(MAX_TASK_MEMBERS, max(floor, TASK_SECONDS / max(per_member, 1e-6))))
-    return min(size, max(MIN_TAIL_MEMBERS, -(-remaining // (2 * workers))))
+    return min(size, max(MIN_TAIL_MEMBERS, -(-remaining // (workers if batched else 2 * workers))))
 
 
 def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None, scheduler: str | None = None,
@@ -98,23 +101,27 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
         plan_future = client.scatter(plan, broadcast=True, hash=False)
         traces = str(directory.traces) if plan.spec.keep_traces else None
         token = secrets.token_hex(4)
-        per_member = None  #: seconds per member in the last task (batches get cheaper per member as they grow)
-        # a first task of a few members alone (their cost is unknown), or one small batch
-        first = min(FIRST_BATCH_MEMBERS, batch_size(plan, todo[0] // plan.count)) if batching(plan) else FIRST_TASK_MEMBERS
-        first = max(FIRST_TASK_MEMBERS, first)
-        # batched members cost less each the more of them run together: a task of batches never shrinks
-        # below the first batch, or a slow law's cost measured alone would keep its tasks alone (one
-        # member at a time, measured: 4 s each against 0.2-0.5 s in a batch of 26)
-        floor = first if batching(plan) else 1
+        batched = batching(plan)
+        #: seconds per member in the last task of members in batches (True) and alone (False): batches
+        #: get cheaper per member as they grow, and one kind's cost says nothing of the other's (a
+        #: link-failure study batches its static point's members and runs the others alone)
+        per_member: dict[bool, float] = {}
         queue = as_completed()
 
         def submit(workers: int) -> None:
-            size = task_size(per_member, first, floor, len(todo), workers)
+            together = batched and batch_class(plan, todo[0] // plan.count) is not None
+            # a first task of a few members alone (their cost is unknown), or one small batch
+            first = max(FIRST_TASK_MEMBERS, min(FIRST_BATCH_MEMBERS, batch_size(plan, todo[0] // plan.count))) \
+                if together else FIRST_TASK_MEMBERS
+            # batched members cost less each the more of them run together: a task of batches never shrinks
+            # below the first batch, or a slow law's cost measured alone would keep its tasks alone (one
+            # member at a time, measured: 4 s each against 0.2-0.5 s in a batch of 26)
+            size = task_size(per_member.get(together), first, first if together else 1, len(todo), workers, together)
             ids = [todo.popleft() for _ in range(min(size, len(todo)))]
             # pure=False and the member ids in the key: identical-looking tasks must not be merged
             future = client.submit(run_task, plan_future, ids, traces, key=f"lcons-members-{ids[0]}-{ids[-1]}-{token}",
                                    pure=False)
-            pending[future.key] = (future, ids)
+            pending[future.key] = (future, ids, together)
             queue.add(future)
 
         def fill() -> None:  # two tasks per worker in flight, as workers come and go
@@ -124,7 +131,7 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
 
         fill()
         for future in queue:
-            _, ids = pending.pop(future.key)
+            _, ids, together = pending.pop(future.key)
             try:
                 rows, worker, peak = future.result()
                 counts.worker_peak_mb[worker] = max(peak, counts.worker_peak_mb.get(worker, 0.0))
@@ -136,14 +143,14 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
                 status = row["status"] if row["status"] in ("completed", "diverged") else "failed"
                 setattr(counts, status, getattr(counts, status) + 1)
             if timed:  # a failed task's rows have no times: keep the last estimate, do not size the next at 4096
-                per_member = sum(timed) / len(timed)
+                per_member[together] = sum(timed) / len(timed)
             if on_progress is not None:
                 on_progress(counts)
             fill()
     except KeyboardInterrupt as exc:
         counts.interrupted = True
         counts.signal = signal_of(exc)
-        client.cancel([f for f, _ in pending.values()], force=True)
+        client.cancel([f for f, *_ in pending.values()], force=True)
     finally:
         client.close()
         if cluster is not None:

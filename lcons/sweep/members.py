@@ -9,7 +9,6 @@ diverges or raises is a row with its own run's status and message.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 import json
@@ -28,7 +27,7 @@ from ..runner import run_record, settle_time, utc_now
 from ..simulate import simulate
 from ..trace import TraceWriter
 from ..trace.variables import trace_coordinates, trace_units
-from .plan import Member, Plan, _dig, _Recent
+from .plan import Member, Plan, _Recent
 
 #: result columns, in order, after ``member``, ``uid`` and the swept keys
 COLUMNS = ("seed", "status", "message", "converged", "final_disagreement_deg", "final_disagreement", "settle_time_s",
@@ -66,11 +65,11 @@ def base_row(plan: Plan, member: Member) -> dict:
 def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -> list[dict]:
     """Simulate members ``indices`` of ``plan``; one row each, in the order of ``indices``."""
     rows: dict[int, dict] = {}
-    for batch in batches(plan, indices):
+    for batch, built in _grouped(plan, indices):
         if len(batch) == 1:
             rows[batch[0]] = run_member(plan, plan.member(batch[0]), traces_dir)
         else:
-            rows.update(run_batch(plan, [plan.member(i) for i in batch], traces_dir))
+            rows.update(run_batch(plan, [plan.member(i) for i in batch], traces_dir, built))
     return [rows[i] for i in indices]
 
 
@@ -113,33 +112,53 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
     law = problem.law
     if problem.loop is not None or law.hybrid or law.user:
         return ("point", point) if mc else None
-    data = copy.deepcopy(plan.point_dump(point))
-    for path in UNION_KEYS:
-        parent = _dig(data, path[:-1]) if len(path) > 1 else data
-        if isinstance(parent, dict):
-            parent.pop(path[-1], None)
+    data = _without(plan.point_dump(point), UNION_KEYS)
     text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built)], sort_keys=True, default=str)
     return ("shared", hashlib.sha256(text.encode()).hexdigest())
 
 
+def _without(data: dict, paths: tuple) -> dict:
+    """``data`` less the keys at ``paths``, copied only along them (``data`` is left as it is)."""
+    out = dict(data)
+    heads: dict[str, list] = {}
+    for path in paths:
+        heads.setdefault(path[0], []).append(path[1:])
+    for head, rests in heads.items():
+        if head not in out:
+            continue
+        if any(not rest for rest in rests):
+            del out[head]
+        elif isinstance(out[head], dict):
+            out[head] = _without(out[head], tuple(rests))
+    return out
+
+
 def batches(plan: Plan, indices: list[int]) -> list[list[int]]:
     """``indices`` in batches of members that share a :func:`batch_class`, at most :func:`batch_size`
-    each, in the order their first members come (each alone when the plan is not :func:`batching`)."""
+    each (each alone when the plan is not :func:`batching`)."""
+    return [batch for batch, _ in _grouped(plan, indices)]
+
+
+def _grouped(plan: Plan, indices: list[int]):
+    """The batches of :func:`batches` as each is complete, with their points built: a batch holds its
+    own (a process keeps a few dozen points, and a batch may span a thousand)."""
     if not batching(plan):
-        return [[i] for i in indices]
-    out: list[list[int]] = []
-    open_batches: dict[tuple, list[int]] = {}
+        yield from (([i], None) for i in indices)
+        return
+    open_batches: dict[tuple, tuple[list[int], dict]] = {}
     for i in indices:
         point = i // plan.count
         kind = batch_class(plan, point)
-        current = None if kind is None else open_batches.get(kind)
-        if current is None or len(current) >= batch_size(plan, point):
-            current = []
-            out.append(current)
-            if kind is not None:
-                open_batches[kind] = current
-        current.append(i)
-    return out
+        if kind is None:
+            yield [i], None
+            continue
+        members, built = open_batches.setdefault(kind, ([], {}))
+        members.append(i)
+        if point not in built:
+            built[point] = plan.build_point(point)  # just built by batch_class, or kept since
+        if len(members) >= batch_size(plan, point):
+            yield open_batches.pop(kind)
+    yield from open_batches.values()
 
 
 def batch_size(plan: Plan, point: int) -> int:
@@ -159,7 +178,8 @@ def batch_size(plan: Plan, point: int) -> int:
     return max(1, int(limit))
 
 
-def run_batch(plan: Plan, members: list[Member], traces_dir: str | None = None) -> dict[int, dict]:
+def run_batch(plan: Plan, members: list[Member], traces_dir: str | None = None,
+              built: dict | None = None) -> dict[int, dict]:
     """Members of one grid point integrated together, each ending with one row.
 
     When a batch diverges and names the members at fault, they run alone (their rows are their
@@ -175,7 +195,7 @@ def run_batch(plan: Plan, members: list[Member], traces_dir: str | None = None) 
         if len(batch) == 1:
             rows[batch[0].index] = run_member(plan, batch[0], traces_dir)
             continue
-        done = _batch_rows(plan, batch)
+        done = _batch_rows(plan, batch, built)
         if isinstance(done, dict):
             rows.update(done)
             continue
@@ -192,12 +212,13 @@ def run_batch(plan: Plan, members: list[Member], traces_dir: str | None = None) 
     return rows
 
 
-def _batch_rows(plan: Plan, members: list[Member]) -> dict[int, dict] | set[int]:
+def _batch_rows(plan: Plan, members: list[Member], built: dict | None = None) -> dict[int, dict] | set[int]:
     """The rows of ``members`` run as one batch, or, when it did not complete, the members it
-    names as at fault (an empty set when it names no one)."""
+    names as at fault (an empty set when it names no one); ``built``: their points, if at hand."""
     start = time.perf_counter()
     try:
-        built = {p: plan.build_point(p) for p in dict.fromkeys(m.point for m in members)}
+        known = built or {}
+        built = {p: known[p] if p in known else plan.build_point(p) for p in dict.fromkeys(m.point for m in members)}
         # the first member's problem: its settings are every member's (one batch class); a real
         # loop's seeds are the scenario's (each member's are added in the batch)
         first = built[members[0].point]
