@@ -45,6 +45,33 @@ class Effort:
                 self._path = self._path + 0.5 * h * (speed0 + speed)
         self._last = (t, power, speed)
 
+    def add_records(self, times: Array, u: Array, v: Array) -> None:
+        """Records one after another, ``u``, ``v`` ``(R, ..., n, m)`` at ``times (R,)``: the numbers of
+        :meth:`add` on each in turn (the running sums are sequential, as there)."""
+        times = np.asarray(times, dtype=float)
+        if times.size == 0:
+            return
+        norm2 = np.sum(u * u, axis=-1)
+        self.peak = np.maximum(self.peak, np.max(np.sqrt(np.max(norm2, axis=-1)), axis=0))
+        power = np.sum(norm2, axis=-1)
+        speed = np.linalg.norm(v[..., self._angular], axis=-1) if self._angular is not None else None
+        if self._last is None:  # the first record starts the sums
+            self._path = None if speed is None else np.zeros(speed.shape[1:])
+            self._last = (float(times[0]), power[0], None if speed is None else speed[0])
+            times, power, speed = times[1:], power[1:], None if speed is None else speed[1:]
+        if times.size:
+            t0, power0, speed0 = self._last
+            h = np.diff(np.concatenate([[t0], times]))
+            half = (0.5 * h).reshape((-1,) + (1,) * (power.ndim - 1))
+            previous = np.concatenate([np.asarray(power0)[None], power[:-1]])
+            # cumsum adds left to right, as the record-by-record sums do
+            self.effort = np.cumsum(np.concatenate([np.asarray(self.effort)[None], half * (previous + power)]), axis=0)[-1]
+            if speed is not None:
+                before = np.concatenate([speed0[None], speed[:-1]])
+                half_n = half.reshape(half.shape + (1,))
+                self._path = np.cumsum(np.concatenate([self._path[None], half_n * (before + speed)]), axis=0)[-1]
+            self._last = (float(times[-1]), power[-1], None if speed is None else speed[-1])
+
     @property
     def path_length_deg(self) -> Array:
         """The longest path any body's rotation travelled, deg (NaN without rotation or records)."""

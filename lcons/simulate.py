@@ -9,6 +9,7 @@ above ``1e-6``; what was recorded up to then is kept.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 import time as _time
@@ -396,10 +397,16 @@ def simulate(
     return SimulationResult(datasets=datasets, units=units, status=status, message=message, wall_time_s=wall, attrs=attrs)
 
 
+#: records evaluated together (``_run_chunked``): at most this many, of at most CHUNK_VALUES state values
+CHUNK_RECORDS, CHUNK_VALUES = 512, 1 << 18
+
+
 def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None = None,
          effort: Effort | None = None, loop: Loop | None = None) -> tuple[str, str]:
     """Evaluate and record each state of ``trajectory`` (by the law holding at its time when the
     graph switches); return ``(status, message)``."""
+    if _chunkable(law, switched, loop):
+        return _run_chunked(law, trajectory, sink, summary, on_record, effort)
     G, ref = law.group, law.reference
     parts = G.parts
     views = bool(parts.views)  # Euler angles or heading, and positions on SE(n)
@@ -416,28 +423,9 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
             ev, extra = loop.record(t, s)
         if effort is not None:
             effort.add(t, ev.torque, s.v)
-        record = {
-            # nominal grid time: n dt and k output_dt differ in the last bit (0.001 * 150 is not
-            # 0.05 * 3); rounding to 1 ps makes traces of different integrators comparable exactly
-            "time": np.float64(round(t, 12)),
-            "agents/g": s.g,
-            "agents/v": s.v,
-            "agents/u": ev.torque,
-            "metrics/lyapunov": ev.lyapunov,
-            "metrics/disagreement": ev.disagreement,
-            "metrics/constraint": np.float64(constraint),
-        }
-        if views:
-            record.update({f"agents/{k}": v for k, v in parts.derived(s.g).items()})
+        record = _record(t, s, ev, constraint, parts.derived(s.g) if views else {})
         if extra:
             record.update(extra)
-        for key, value in (
-            ("metrics/lyapunov_agent", ev.lyapunov_agent),
-            ("metrics/lyapunov_rate", ev.lyapunov_rate),  # None through a loop (an identity of the ideal one)
-            ("metrics/coupling_residual", ev.coupling_residual),
-        ):
-            if value is not None:
-                record[key] = value
         if switched is not None:
             record["metrics/active_edges"] = np.float64(switched.active_links(t))
             record["metrics/disagreement"] = switched.disagreement(t, s)
@@ -448,9 +436,106 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
             record["reference/v"] = ref.velocity.value(t)
             if views:
                 record.update({f"reference/{k}": v for k, v in parts.derived(s.g_driven).items()})
-        sink.append({k: np.asarray(v, dtype=float) for k, v in record.items()})
-        for key, values in summary.items():
-            values.append(float(record[key]))
-        if on_record is not None:
-            on_record(t)
+        _store(record, sink, summary, on_record, t)
     return "completed", "reached t = {:g} s".format(t)
+
+
+def _chunkable(law, switched, loop) -> bool:
+    """Whether records may be evaluated many at once: the law's evaluation reads no time (no
+    reference, switching graph, loop, memory or user code)."""
+    return switched is None and loop is None and law.reference is None and not (law.user or law.hybrid)
+
+
+def _record(t: float, s: State, ev, constraint, derived: dict) -> dict:
+    """One record's datasets from its state, the law's evaluation there and the readable views."""
+    record = {
+        # nominal grid time: n dt and k output_dt differ in the last bit (0.001 * 150 is not
+        # 0.05 * 3); rounding to 1 ps makes traces of different integrators comparable exactly
+        "time": np.float64(round(t, 12)),
+        "agents/g": s.g,
+        "agents/v": s.v,
+        "agents/u": ev.torque,
+        "metrics/lyapunov": ev.lyapunov,
+        "metrics/disagreement": ev.disagreement,
+        "metrics/constraint": np.float64(constraint),
+    }
+    record.update({f"agents/{k}": v for k, v in derived.items()})
+    for key, value in (
+        ("metrics/lyapunov_agent", ev.lyapunov_agent),
+        ("metrics/lyapunov_rate", ev.lyapunov_rate),  # None through a loop (an identity of the ideal one)
+        ("metrics/coupling_residual", ev.coupling_residual),
+    ):
+        if value is not None:
+            record[key] = value
+    return record
+
+
+def _store(record: dict, sink, summary, on_record, t: float) -> None:
+    sink.append({k: np.asarray(v, dtype=float) for k, v in record.items()})
+    for key, values in summary.items():
+        values.append(float(record[key]))
+    if on_record is not None:
+        on_record(t)
+
+
+def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | None) -> tuple[str, str]:
+    """:func:`_run` for a law of relative states alone (no reference, loop, switching, memory or user
+    code: its evaluation reads no time), evaluating up to CHUNK_RECORDS records at once along a
+    leading axis: a small problem's records then cost microseconds each, not a hundred numpy calls.
+    The laws are batched over leading axes, so each record's numbers are the ones evaluating it
+    alone gives (tested); a record is stored only once every record before it is."""
+    G = law.group
+    views = bool(G.parts.views)
+    size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // (law.agents.n * (G.matrix_dim ** 2 + G.dim))))
+    times: list[float] = []
+    states: list[State] = []
+
+    def flush() -> tuple[str, str] | None:
+        """Record the buffered states; the run's end if one of them left the group or is not finite."""
+        if not states:
+            return None
+        g = np.stack([s.g for s in states])
+        v = np.stack([s.v for s in states])
+        finite = np.isfinite(g).all(axis=(-3, -2, -1)) & np.isfinite(v).all(axis=(-2, -1))
+        with np.errstate(invalid="ignore"):
+            constraint = np.max(G.constraint_error(g), axis=-1)
+        bad = np.flatnonzero(~(finite & (constraint <= CONSTRAINT_LIMIT)))
+        good = int(bad[0]) if bad.size else len(states)
+        if good:
+            ev = law.evaluate(times[0], State(g[:good], v[:good], None))  # reads no time (see above)
+            if effort is not None:
+                effort.add_records(np.asarray(times[:good]), ev.torque, v[:good])
+            derived = G.parts.derived(g[:good]) if views else {}
+            for k in range(good):
+                per = _record_slice(ev, k)
+                _store(_record(times[k], states[k], per, constraint[k], {key: x[k] for key, x in derived.items()}),
+                       sink, summary, on_record, times[k])
+        stop = None
+        if bad.size:
+            t = times[good]
+            stop = ("diverged", f"non-finite state at t = {t:.6g} s") if not finite[good] else \
+                ("diverged", f"group constraint error {float(constraint[good]):.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s")
+        times.clear()
+        states.clear()
+        return stop
+
+    t = float("nan")
+    try:
+        for _, t, s in trajectory:
+            times.append(t)
+            states.append(s)
+            if len(states) >= size:
+                stop = flush()
+                if stop is not None:
+                    return stop
+    except BaseException:  # an interrupt or a failed step: what was reached is recorded first
+        flush()
+        raise
+    stop = flush()
+    return stop if stop is not None else ("completed", "reached t = {:g} s".format(t))
+
+
+def _record_slice(ev, k: int):
+    """Record ``k`` of an evaluation of many records (the leading axis)."""
+    return type(ev)(**{f.name: None if getattr(ev, f.name) is None else getattr(ev, f.name)[k]
+                       for f in dataclasses.fields(ev)})

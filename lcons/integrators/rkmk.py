@@ -221,6 +221,13 @@ class StepGrid(Sequence):
         # the same operations as t0 + dt * arange(...): the grids agree bit for bit
         return self.t_final if k == self.steps else float(np.float64(self.t0) + np.float64(self.dt) * np.float64(k))
 
+    def span(self, first: int, last: int) -> np.ndarray:
+        """``[self[first], ..., self[last]]`` as one array, by the same operations."""
+        times = np.float64(self.t0) + np.float64(self.dt) * np.arange(first, last + 1, dtype=np.float64)
+        if last == self.steps:
+            times[-1] = self.t_final
+        return times
+
 
 #: a cut within this fraction of a step of a grid point is that grid point (no sliver of a step)
 SNAP = 1e-9
@@ -286,6 +293,16 @@ def iterate(
     if memory is not None:
         memory.start(float(times[0]), state)
     yield 0, float(times[0]), state
+    advance = getattr(stepper, "advance", None)
+    if advance is not None and memory is None:  # the compiled stepper: the steps between records in one call
+        n = 0
+        while n < last:
+            k = min((n // record_every + 1) * record_every, last)
+            span = times.span(n, k) if isinstance(times, StepGrid) else np.array([times[i] for i in range(n, k + 1)])
+            state = advance(rhs, span, state)
+            n = k
+            yield n, float(times[n]), state
+        return
     for n in range(last):
         state = stepper.step(rhs, float(times[n]), float(times[n + 1] - times[n]), state, driven_velocity)
         if memory is not None:

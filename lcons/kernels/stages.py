@@ -117,6 +117,28 @@ def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out, dim
 
 
 @kernel
+def advance(A, c, b, times, g, v, gd, driven, K, L, KD, law):
+    """Fixed steps along ``times`` from ``(g, v, gd)``, in place: each step what ``FusedRKMK.step`` does
+    (``stage_range`` at ``t + c h``, then ``combine`` with ``b``), with no Python between the steps.
+    ``K``, ``L``, ``KD`` are the stages' buffers (``KD`` zero when nothing is driven)."""
+    s = b.size
+    g1, v1, gd1 = np.empty_like(g), np.empty_like(v), np.empty_like(gd)
+    last_v = np.empty_like(v)
+    stage_times = np.empty(s)
+    for q in range(times.size - 1):
+        t = times[q]
+        h = times[q + 1] - times[q]
+        for i in range(s):
+            stage_times[i] = t + c[i] * h
+        stage_range(A, stage_times, 0, h, g, v, gd, driven, K, L, KD, law, last_v)
+        combine(b, h, g, v, gd, driven, K, L, KD, g1, v1, gd1, law[25])
+        g[:] = g1
+        v[:] = v1
+        if driven:
+            gd[:] = gd1
+
+
+@kernel
 def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol, a0, a1):
     """``sum (x / scale)^2`` of the combination ``e`` of the slopes (AdaptiveRKMK._scales), over
     agents ``a0 .. a1 - 1`` and the driven element."""

@@ -111,6 +111,21 @@ class FusedRKMK(RKMK):
                         st.k.buf, st.l.buf, kd, g, v, gd, self.law.params[25])
         return State(g=g, v=v, g_driven=gd if driven and st.kd else state.g_driven)
 
+    def advance(self, rhs, times: np.ndarray, state: State) -> State:
+        """``state`` stepped along ``times`` (fixed steps), every step as :meth:`step` takes it, in one
+        compiled call: a small problem's steps then cost microseconds, not Python's tens."""
+        self._field(rhs)
+        driven, gd0 = self._driven(state)
+        g = np.array(state.g, dtype=float)
+        v = np.array(state.v, dtype=float)
+        gd = np.array(gd0, dtype=float)
+        cap, n = self.capacity, v.shape[0]
+        K, L, KD = np.empty((cap, n, self._m)), np.empty((cap, n, self._m)), np.zeros((cap, self._m))
+        s = self.tableau.stages
+        kernels.advance(self._A[:s, :s].copy(), self._c[:s].copy(), np.ascontiguousarray(self.tableau.b, dtype=float),
+                        np.ascontiguousarray(times, dtype=float), g, v, gd, driven, K, L, KD, self.law.params)
+        return State(g=g, v=v, g_driven=gd if driven else state.g_driven)
+
     def error_norm(self, h, start: State, end: State, st: Stages, rtol: float, atol: float, members: int = 1) -> float:
         """``AdaptiveRKMK.error_norm``, compiled: the largest over ``members`` equal blocks of agents."""
         if start.v.shape[0] % members:

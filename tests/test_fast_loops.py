@@ -1,0 +1,173 @@
+"""Small runs without Python per step or per record: the compiled fixed-step loop
+(``FusedRKMK.advance``) takes every step ``FusedRKMK.step`` takes, and records evaluated many at a
+time (``simulate._run_chunked``) are the law's evaluation of each record alone -- bit for bit."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lcons.simulate as simulate_module
+from lcons.effort import Effort
+from lcons.integrators.rkmk import State, StepGrid
+from lcons.integrators.tableau import get_tableau
+from lcons.scenario.build import load_scenario
+from lcons.simulate import simulate, stepper_for
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "configs"
+
+
+FIXED = ["integrator.method=rkmk4", "integrator.dt=0.001", "integrator.rtol=null", "output.dt=null", "output.every=10"]
+
+
+@pytest.mark.parametrize("config", ["obj1", "obj2", "obj3", "se3-obj2"])
+def test_the_compiled_fixed_step_loop_takes_the_steps_of_the_stepper(config):
+    problem = load_scenario(CONFIGS / f"{config}.yaml", [*FIXED, "integrator.t_final=0.2"]).problem
+    stepper, rhs = stepper_for(problem.law, get_tableau(problem.method), "compiled")
+    ref = problem.law.reference
+    start = State(problem.g0, problem.v0, None if ref is None else np.asarray(ref.g0, dtype=float))
+    grid = StepGrid(problem.t0, problem.t_final, problem.dt)
+    assert np.array_equal(grid.span(0, len(grid) - 1), [grid[k] for k in range(len(grid))])
+    one = start
+    for k in range(len(grid) - 1):
+        one = stepper.step(rhs, grid[k], grid[k + 1] - grid[k], one, None if ref is None else ref.velocity.value)
+    fused = stepper.advance(rhs, grid.span(0, 80), start)
+    fused = stepper.advance(rhs, grid.span(80, len(grid) - 1), fused)  # two calls: state carried between
+    assert np.array_equal(fused.g, one.g) and np.array_equal(fused.v, one.v)
+    if ref is not None:
+        assert np.array_equal(fused.g_driven, one.g_driven) and not np.array_equal(fused.g_driven, start.g_driven)
+
+
+CASES = [("obj1", []), ("obj2", []), ("so2-obj1", []), ("se3-obj2", FIXED), ("se3-obj2", []),
+         ("obj1", ["controller.law=chordal"]), ("obj2", ["integrator.backend=numpy", "integrator.dt=0.005", "output.every=2"]),
+         ("obj1", ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
+                   "output.dt=0.05"])]
+
+
+@pytest.mark.parametrize("config, changes", CASES)
+def test_records_evaluated_together_equal_records_evaluated_one_by_one(config, changes, monkeypatch):
+    """The whole result -- every dataset, the effort attributes, the status -- of a run whose records
+    are evaluated together equals the record-by-record run's (the definition), bit for bit; small
+    chunks (7 records) put chunk edges everywhere."""
+    problem = load_scenario(CONFIGS / f"{config}.yaml", ["integrator.t_final=2", *changes]).problem
+    monkeypatch.setattr(simulate_module, "_chunkable", lambda *args: False)
+    alone = simulate(problem)
+    monkeypatch.undo()
+    monkeypatch.setattr(simulate_module, "CHUNK_RECORDS", 7)
+    together = simulate(problem)
+    assert together.status == alone.status == "completed" and together.attrs["n_records"] > 20
+    assert sorted(together.datasets) == sorted(alone.datasets)
+    for key in alone.datasets:
+        assert np.array_equal(together[key], alone[key]), key
+    for key in ("peak_input", "control_effort", "path_length_deg", "n_records", "backend", "rhs_evaluations"):
+        assert together.attrs.get(key) == alone.attrs.get(key), key
+
+
+@pytest.mark.parametrize("config, changes", CASES[:3])
+def test_each_record_is_the_laws_evaluation_of_its_state(config, changes, monkeypatch):
+    """Against the law itself: each recorded input, Lyapunov value, rate, residual and view is what the
+    law evaluates at that record's state alone."""
+    monkeypatch.setattr(simulate_module, "CHUNK_RECORDS", 7)
+    problem = load_scenario(CONFIGS / f"{config}.yaml", ["integrator.t_final=2", *changes]).problem
+    result = simulate(problem)
+    law, G = problem.law, problem.law.group
+    g, v, times = np.asarray(result["agents/g"]), np.asarray(result["agents/v"]), np.asarray(result["time"])
+    for k in range(len(times)):
+        ev = law.evaluate(float(times[k]), State(g[k], v[k]))
+        assert np.array_equal(result["agents/u"][k], ev.torque)
+        assert result["metrics/lyapunov"][k] == ev.lyapunov and result["metrics/disagreement"][k] == ev.disagreement
+        assert result["metrics/constraint"][k] == np.max(G.constraint_error(g[k]))
+        for name, key in (("lyapunov_rate", "metrics/lyapunov_rate"), ("coupling_residual", "metrics/coupling_residual"),
+                          ("lyapunov_agent", "metrics/lyapunov_agent")):
+            if getattr(ev, name) is not None:
+                assert np.array_equal(result[key][k], getattr(ev, name)), name
+        for name, view in G.parts.derived(g[k]).items():
+            assert np.array_equal(result[f"agents/{name}"][k], view), name
+
+
+def test_effort_added_many_records_at_once_is_effort_added_one_by_one():
+    rng = np.random.default_rng(1)
+    from lcons.groups import SO3
+
+    for members in [(), (3,)]:
+        T = np.cumsum(rng.uniform(0.01, 0.2, size=50))
+        u, v = rng.normal(size=(50, *members, 4, 3)), rng.normal(size=(50, *members, 4, 3))
+        one, many = Effort(SO3, members), Effort(SO3, members)
+        for k in range(50):
+            one.add(float(T[k]), u[k], v[k])
+        for lo, hi in ((0, 7), (7, 8), (8, 50)):
+            many.add_records(T[lo:hi], u[lo:hi], v[lo:hi])
+        for key, value in one.values().items():
+            assert np.array_equal(many.values()[key], value), key
+
+
+def test_a_run_that_leaves_the_group_inside_a_chunk_stops_at_the_record_before(monkeypatch):
+    """RK4 at 50 ms with KD = 1e4 blows up; its trace ends where the record-by-record run's ends: at
+    the last record whose state is finite and on the group, with the first bad record's words."""
+    problem = load_scenario(CONFIGS / "obj1.yaml", ["controller.KD=10000", "integrator.dt=0.05", "output.every=1",
+                                                    "integrator.t_final=5"]).problem
+    result = simulate(problem)
+    assert result.status == "diverged"
+    times = np.asarray(result["time"])
+    stepper, rhs = stepper_for(problem.law, get_tableau("rk4"), result.attrs["backend"])
+    grid = StepGrid(problem.t0, problem.t_final, problem.dt)
+    s, k = State(problem.g0, problem.v0), 0
+    with np.errstate(over="ignore", invalid="ignore"):
+        while True:  # the first bad record, found by stepping
+            bad = not (np.isfinite(s.g).all() and np.isfinite(s.v).all()) or \
+                np.max(problem.law.group.constraint_error(s.g)) > 1e-6
+            if bad:
+                break
+            s, k = stepper.step(rhs, grid[k], grid[k + 1] - grid[k], s), k + 1
+    assert len(times) == k and times[-1] == pytest.approx(grid[k - 1], abs=1e-12)
+    assert f"at t = {grid[k]:.6g} s" in result.message
+    assert 0 < k < len(grid) - 1 and k % simulate_module.CHUNK_RECORDS != 0  # inside a chunk
+
+
+def test_records_go_chunked_only_where_no_time_is_read():
+    """A reference (objective III), a switching graph, a loop or a user's law evaluate record by record."""
+    calls = []
+    real = simulate_module._run_chunked
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    simulate_module._run_chunked = spy
+    try:
+        simulate(load_scenario(CONFIGS / "obj2.yaml", ["integrator.t_final=0.05"]).problem)
+        assert calls == [1]
+        simulate(load_scenario(CONFIGS / "obj3.yaml", ["integrator.t_final=0.05"]).problem)
+        simulate(load_scenario(CONFIGS / "switching-obj2.yaml", ["integrator.t_final=5", "integrator.dt=0.01"]).problem)
+        assert calls == [1]
+    finally:
+        simulate_module._run_chunked = real
+
+
+def test_chunks_are_bounded_in_state_values(monkeypatch):
+    """A chunk holds at most CHUNK_VALUES state values: at 10^4 agents two records, so no more than
+    two states are ever integrated ahead of the records stored."""
+    events = []
+    real_chunked, real_store = simulate_module._run_chunked, simulate_module._store
+
+    def chunked(law, trajectory, *args):
+        def counted():
+            for item in trajectory:
+                events.append("step")
+                yield item
+        return real_chunked(law, counted(), *args)
+
+    def store(*args):
+        events.append("store")
+        return real_store(*args)
+
+    monkeypatch.setattr(simulate_module, "_run_chunked", chunked)
+    monkeypatch.setattr(simulate_module, "_store", store)
+    problem = load_scenario(CONFIGS / "obj1.yaml", ["agents.count=10000", "agents.initial={random: {seed: 1}}",
+                                                    "graph.kind=random_tree", "graph.seed=0", "integrator.t_final=0.01",
+                                                    "output.every=1", "integrator.dt=0.001"]).problem
+    assert simulate(problem).status == "completed"
+    runs = "".join("s" if e == "step" else "." for e in events).split(".")
+    assert events.count("step") == events.count("store") == 11
+    assert max(len(r) for r in runs) == simulate_module.CHUNK_VALUES // (10_000 * 12) == 2
