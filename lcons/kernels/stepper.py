@@ -46,8 +46,11 @@ class FusedRKMK(RKMK):
         h = 1e-9
         st = self.stages(self.law.rhs, 0.0, h, state)
         end = self.combine(state, h, self.tableau.b, st)
+        self.law.rhs(0.0, state)  # the adaptive loop's first slope, and every record's input on a union
         if adaptive:
             self.error_norm(h, state, end, st, 1e-6, 1e-9, 1)
+        else:
+            self.advance(self.law.rhs, np.array([0.0, h]), state)
 
     def _field(self, rhs) -> None:
         if rhs != self.law.rhs and rhs is not self.law:
