@@ -253,11 +253,26 @@ def test_sigterm_stops_a_sweep_with_143_keeping_its_rows_and_leaving_no_process(
         time.sleep(0.1)
 
 
+#: a plan past FULL_VALIDATION_POINTS (checked by shape, uids without building points), of cheap members
+LARGE = f"""\
+name: large
+base: {ROOT / 'configs' / 'obj1.yaml'}
+set: {{integrator.t_final: 1.0, integrator.dt: 0.01, output.every: 10}}
+grid:
+  controller.Kp: {{logspace: [0.5, 8, 70]}}
+  controller.KD: {{logspace: [0.5, 8, 70]}}
+"""
+
+
 @pytest.mark.slow
 @pytest.mark.dask
 @pytest.mark.subprocess
-def test_a_killed_sweep_resumes_without_recomputing_and_ends_with_every_row_once(tmp_path, dask_scheduler):
-    path = write(tmp_path, LONG)
+@pytest.mark.parametrize("text, total", [(LONG, 120), (LARGE, 4900)], ids=["monte-carlo", "large-grid"])
+def test_a_killed_sweep_resumes_without_recomputing_and_ends_with_every_row_once(tmp_path, dask_scheduler, text, total):
+    from lcons.sweep.plan import FULL_VALIDATION_POINTS
+
+    assert (total > FULL_VALIDATION_POINTS) == (text is LARGE)
+    path = write(tmp_path, text)
     out = tmp_path / "out"
     proc = _start_sweep(path, out)
     try:
@@ -269,14 +284,15 @@ def test_a_killed_sweep_resumes_without_recomputing_and_ends_with_every_row_once
             os.killpg(proc.pid, signal.SIGKILL)
     before = {p.name: p.read_bytes() for p in (out / "results").glob("part-*.parquet")}
     finished = len(pd.concat([pd.read_parquet(out / "results" / name) for name in before]))
-    assert 0 < finished < 120
+    assert 0 < finished < total
     result = invoke("sweep", path, "-o", out, "--resume", "--scheduler", dask_scheduler)
     assert result.exit_code == 0, result.stderr
-    assert f"120 of 120 members have rows ({finished} before this run)" in result.stdout
+    assert f"{total} of {total} members have rows ({finished} before this run)" in result.stdout
     after = {p.name: p.read_bytes() for p in (out / "results").glob("part-*.parquet")}
     assert all(after[name] == data for name, data in before.items())  # finished parts untouched
     table = pd.read_parquet(out / "results")
-    assert sorted(table["member"]) == list(range(120))  # every row exactly once
+    assert sorted(table["member"]) == list(range(total))  # every row exactly once
+    assert (table["status"] == "completed").all()
     assert not list((out / "results").glob(".*")) and not (out / ".sweep.lock").exists()
 
 
