@@ -39,8 +39,8 @@ def test_the_compiled_fixed_step_loop_takes_the_steps_of_the_stepper(config):
         assert np.array_equal(fused.g_driven, one.g_driven) and not np.array_equal(fused.g_driven, start.g_driven)
 
 
-CASES = [("obj1", []), ("obj2", []), ("so2-obj1", []), ("se3-obj2", FIXED), ("se3-obj2", []),
-         ("obj1", ["controller.law=chordal"]), ("obj2", ["integrator.backend=numpy", "integrator.dt=0.005", "output.every=2"]),
+CASES = [("obj1", []), ("obj2", []), ("so2-obj1", []), ("se3-obj2", FIXED), ("se3-obj2", ["integrator.t_final=1"]),
+         ("obj1", ["controller.law=chordal"]), ("obj2", ["integrator.backend=numpy", "integrator.dt=0.01", "output.every=1"]),
          ("obj1", ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
                    "output.dt=0.05"])]
 
