@@ -64,6 +64,9 @@ class Problem:
     max_step: float = math.inf
     #: "auto" (compiled kernels where the law has them, else numpy), "numpy" or "compiled"
     backend: str = "auto"
+    #: threads of the compiled kernels (None: every core; used from 1000 agents, lcons.kernels.stepper);
+    #: the numbers are the same for any count
+    threads: int | None = None
     #: a graph that changes in time; ``law`` is then the law on its graph at ``t0`` (lcons.switching)
     schedule: GraphSchedule | None = None
     #: the law closed through real links and actuators (lcons.plant); None: the ideal closed loop
@@ -233,14 +236,15 @@ def resolve_backend(law: ConsensusLaw, backend: str = "auto") -> str:
     return "numpy"
 
 
-def stepper_for(law: ConsensusLaw, tableau, backend: str) -> tuple[RKMK, Callable]:
-    """The RKMK stepper and vector field of ``law`` on the resolved ``backend``."""
+def stepper_for(law: ConsensusLaw, tableau, backend: str, threads: int | None = 1) -> tuple[RKMK, Callable]:
+    """The RKMK stepper and vector field of ``law`` on the resolved ``backend`` (``threads``: the
+    compiled kernels', :attr:`Problem.threads`)."""
     if backend == "compiled":
         from .kernels.law import CompiledLaw
         from .kernels.stepper import FusedRKMK
 
         compiled = CompiledLaw(law)
-        return FusedRKMK(compiled, tableau), compiled.rhs
+        return FusedRKMK(compiled, tableau, threads), compiled.rhs
     return RKMK(law.group, tableau), law.rhs
 
 
@@ -251,7 +255,7 @@ def load_stepper(problem: Problem, state: State, backend: str, notify: Callable[
     from numba's cache, 10-20 s to compile once), not a cost of the run.
     """
     tableau = get_tableau(problem.method)
-    stepper, rhs = stepper_for(problem.law, tableau, backend)
+    stepper, rhs = stepper_for(problem.law, tableau, backend, problem.threads)
     if backend == "compiled":
         from .kernels import cache_is_warm
 
@@ -278,7 +282,7 @@ def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, member
         backend = stats.get("backend", "numpy")
 
         def factory(segment_law):  # the run's own stepper for the law at t0, which is loaded already
-            return (stepper, rhs) if segment_law is law else stepper_for(segment_law, tableau, backend)
+            return (stepper, rhs) if segment_law is law else stepper_for(segment_law, tableau, backend, problem.threads)
 
     if problem.adaptive:
         integ = _adaptive_integrator(problem, tableau, stepper, members)
@@ -346,6 +350,7 @@ def simulate(
     start, kernel_load = _time.perf_counter(), 0.0
     try:
         stepper, rhs = load_stepper(problem, state, stats["backend"], notify)
+        stats["threads"] = getattr(stepper, "threads", 1)
         if backend == "compiled":
             kernel_load = _time.perf_counter() - start
         start = _time.perf_counter()
@@ -375,6 +380,7 @@ def simulate(
         "n_records": len(summary["time"]),
         "backend": stats["backend"],
         "kernel_load_s": float(kernel_load),
+        "threads": int(stats.get("threads", 1)),
         **{key: float(value) for key, value in effort.values().items()},
     }
     if why:

@@ -46,16 +46,16 @@ def _apply(m, M, x, out):
 
 
 @kernel
-def position_consensus(g, v, law, acc):
-    """Objective I: ``v_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss v_i)``."""
+def position_consensus(g, v, law, acc, lo, hi):
+    """Objective I: ``v_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss v_i)``, agents ``lo .. hi - 1``."""
     _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender = law[:9]
     k_pos = law[24]
-    n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    m = len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
     rel = np.empty_like(g[0])
     grad = np.empty(m)
     force = np.empty(m)
     damp = np.empty(m)
-    for i in range(n):
+    for i in range(lo, hi):
         grad[:] = 0.0
         for e in range(offsets[i], offsets[i + 1]):
             if m == 3:  # g_ij = g_j^{-1} g_i and its gradient
@@ -73,20 +73,20 @@ def position_consensus(g, v, law, acc):
 
 
 @kernel
-def gradient_law(g, v, law, acc):
+def gradient_law(g, v, law, acc, lo, hi):
     """The edge-potential baselines (lcons.objectives.gradient), applied through the plant:
     ``v_i' = I^{-1} (ad*_v (I v) - Kp sum_j a_ij grad_ij - R_diss d_i)``, ``d_i = v_i`` at rest
     (loop 4) or ``sum_j a_ij w_ij`` (relative damping, loop 5); ``grad`` of the group's own error
     function (chordal, potential 0) or, on SO(3), the geodesic (1, reshaped past ``rho``) or the
-    memoryless quaternion potential (2)."""
+    memoryless quaternion potential (2). Agents ``lo .. hi - 1``."""
     loop, Kp, P, R_diss, Iinv, _, _, offsets, sender = law[:9]
     k_pos, inertia, potential, rho, radius = law[24], law[26], law[27], law[28], law[29]
     relative = loop == 5
-    n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    m = len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
     rel = np.empty_like(g[0])
     grad, d, moved = np.empty(m), np.empty(m), np.empty(m)
     damp, momentum, gyro, force = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
-    for i in range(n):
+    for i in range(lo, hi):
         grad[:] = 0.0
         if relative:
             d[:] = 0.0
@@ -124,8 +124,9 @@ def gradient_law(g, v, law, acc):
 
 
 @kernel
-def sigma_rhs(t, g, v, gd, law, b):
-    """``b_i`` of the sigma-based loops (II, III), docs/design.md#sigma-loops; node ``n`` is the reference."""
+def sigma_rhs(t, g, v, gd, law, b, lo, hi):
+    """``b_i`` of the sigma-based loops (II, III), docs/design.md#sigma-loops, for agents ``lo .. hi - 1``;
+    node ``n`` is the reference."""
     _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender, _, ref = law[:11]
     k_pos = law[24]
     n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
@@ -134,7 +135,7 @@ def sigma_rhs(t, g, v, gd, law, b):
     rel = np.empty_like(g[0])
     grad, wsum, moved_sum, hess = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     moved, w, tmp, sigma, tmp2, gyro = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
-    for i in range(n):
+    for i in range(lo, hi):
         grad[:] = 0.0
         wsum[:] = 0.0
         moved_sum[:] = 0.0
@@ -225,20 +226,22 @@ def laplacian_pinv(x, law, y):
 
 
 @kernel
-def velocity_consensus(t, g, v, law, acc):
-    """Objective II: spatial accelerations ``y = L^+ D b``, ``v_i' = Ad(g_i^{-1}) y_i`` (errata 3)."""
-    n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
-    b = np.empty((n, m))
-    sigma_rhs(t, g, v, g[0], law, b)  # no reference node: g[0] is never read
-    x = np.empty((n, m))
-    for i in range(n):
+def spatial_targets(t, g, v, law, b, x, lo, hi):
+    """Objective II, agents ``lo .. hi - 1``: ``b_i`` and the spatial ``x_i = Ad(g_i) b_i``."""
+    m = len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    sigma_rhs(t, g, v, g[0], law, b, lo, hi)  # no reference node: g[0] is never read
+    for i in range(lo, hi):
         if m == 3:
             so3_ops.act(g[i], b[i], x[i])
         else:
             se3_ops.act(g[i], b[i], x[i])
-    y = np.empty((n, m))
-    laplacian_pinv(x, law, y)
-    for i in range(n):
+
+
+@kernel
+def body_accelerations(g, y, acc, lo, hi):
+    """Objective II, agents ``lo .. hi - 1``: ``v_i' = Ad(g_i^{-1}) y_i``."""
+    m = y.shape[1]
+    for i in range(lo, hi):
         if m == 3:
             so3_ops.act_inverse(g[i], y[i], acc[i])
         else:
@@ -246,12 +249,21 @@ def velocity_consensus(t, g, v, law, acc):
 
 
 @kernel
-def reference_tracking(t, g, v, gd, law, acc):
-    """Objective III: ``v_i' = (b_i + sum_j a_ij Ad(g_i^{-1} g_j) v_j') / delta_i`` in solve order."""
-    degree, offsets, sender, order, ref = law[6], law[7], law[8], law[9], law[10]
+def velocity_consensus(t, g, v, law, acc):
+    """Objective II: spatial accelerations ``y = L^+ D b``, ``v_i' = Ad(g_i^{-1}) y_i`` (errata 3)."""
     n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
-    b = np.empty((n, m))
-    sigma_rhs(t, g, v, gd, law, b)
+    b, x, y = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+    spatial_targets(t, g, v, law, b, x, 0, n)
+    laplacian_pinv(x, law, y)
+    body_accelerations(g, y, acc, 0, n)
+
+
+@kernel
+def tracking_solve(t, g, gd, law, b, acc):
+    """Objective III from the ``b_i``: ``v_i' = (b_i + sum_j a_ij Ad(g_i^{-1} g_j) v_j') / delta_i`` in
+    solve order (each agent after its parents: sequential)."""
+    degree, offsets, sender, order, ref = law[6], law[7], law[8], law[9], law[10]
+    n, m = b.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
     a_ref = np.empty(m)
     reference_acceleration(ref, t, a_ref)
     tmp, moved = np.empty(m), np.empty(m)
@@ -276,15 +288,25 @@ def reference_tracking(t, g, v, gd, law, acc):
 
 
 @kernel
+def reference_tracking(t, g, v, gd, law, acc):
+    """Objective III: ``b_i`` per agent, then :func:`tracking_solve`."""
+    n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    b = np.empty((n, m))
+    sigma_rhs(t, g, v, gd, law, b, 0, n)
+    tracking_solve(t, g, gd, law, b, acc)
+
+
+@kernel
 def acceleration(t, g, v, gd, law, acc):
     """Body accelerations ``acc (n, m)`` of the law's loop (``law[0]``: 1-3 the paper's objectives,
     4-5 the baselines' at rest and relative damping)."""
     loop = law[0]
+    n = v.shape[0]
     if loop == 1:
-        position_consensus(g, v, law, acc)
+        position_consensus(g, v, law, acc, 0, n)
     elif loop == 2:
         velocity_consensus(t, g, v, law, acc)
     elif loop == 3:
         reference_tracking(t, g, v, gd, law, acc)
     else:
-        gradient_law(g, v, law, acc)
+        gradient_law(g, v, law, acc, 0, n)

@@ -11,5 +11,7 @@ from __future__ import annotations
 from numba import njit
 
 kernel = njit(cache=True, error_model="numpy")
+#: the same, with ``prange`` loops run on numba's threads (``integrator.threads``)
+parallel_kernel = njit(cache=True, error_model="numpy", parallel=True)
 #: small per-element functions, inlined into the loops that call them
 inline_kernel = njit(cache=True, inline="always", error_model="numpy")

@@ -12,10 +12,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import prange
 
 from . import se3_ops, so3_ops
-from .closed_loops import acceleration, reference_velocity
-from .jit import inline_kernel, kernel
+from .closed_loops import (
+    body_accelerations,
+    gradient_law,
+    laplacian_pinv,
+    position_consensus,
+    reference_velocity,
+    sigma_rhs,
+    spatial_targets,
+    tracking_solve,
+)
+from .jit import inline_kernel, kernel, parallel_kernel
 
 
 @inline_kernel
@@ -40,33 +50,46 @@ def _driven_combination(c, count, KD, k):
     return s
 
 
-@kernel
-def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
+@inline_kernel
+def _chunk(n, chunks, c):
+    """Agents ``lo .. hi - 1`` of chunk ``c`` of ``chunks``."""
+    return (c * n) // chunks, ((c + 1) * n) // chunks
+
+
+def _stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v, chunks):
     """Stages ``i0 .. i0 + len(rows) - 1``; stage ``i0 + q`` uses ``rows[q, :i0 + q]`` at ``times[q]``.
 
     Writes ``K[i]`` (algebra slopes), ``L[i]`` (accelerations), ``KD[i]`` (driven element) and
-    the last stage's velocity into ``last_v`` (the field's ``xi`` there, for FSAL).
+    the last stage's velocity into ``last_v`` (the field's ``xi`` there, for FSAL). Agents go in
+    ``chunks`` blocks, in parallel in :data:`stage_range_threads` (each agent's arithmetic is the
+    same whatever the blocks: no sum crosses agents, so the numbers do not depend on the threads);
+    objective II's Laplacian solve and objective III's solve in generations stay sequential.
     """
     n, m = v0.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
+    loop = law[0]
     Yg = np.empty_like(g0)
     Yv = np.empty_like(v0)
     u = np.empty((n, m))
     acc = np.empty((n, m))
+    b, x, y = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
     gd = gd0.copy()
     ud = np.zeros(m)
     vr = np.empty(m)
     for q in range(rows.shape[0]):
         i = i0 + q
         row = rows[q]
-        for a in range(n):
-            for k in range(m):
-                su, sv = _combination(row, i, K, L, a, k)
-                u[a, k] = h * su
-                Yv[a, k] = v0[a, k] + h * sv
-            if m == 3:
-                so3_ops.exp_compose(g0[a], u[a], Yg[a])
-            else:
-                se3_ops.exp_compose(g0[a], u[a], Yg[a])
+        t = times[q]
+        for c in prange(chunks):
+            lo, hi = _chunk(n, chunks, c)
+            for a in range(lo, hi):
+                for k in range(m):
+                    su, sv = _combination(row, i, K, L, a, k)
+                    u[a, k] = h * su
+                    Yv[a, k] = v0[a, k] + h * sv
+                if m == 3:
+                    so3_ops.exp_compose(g0[a], u[a], Yg[a])
+                else:
+                    se3_ops.exp_compose(g0[a], u[a], Yg[a])
         if driven:
             for k in range(m):
                 ud[k] = h * _driven_combination(row, i, KD, k)
@@ -74,16 +97,38 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
                 so3_ops.exp_compose(gd0, ud, gd)
             else:
                 se3_ops.exp_compose(gd0, ud, gd)
-        acceleration(times[q], Yg, Yv, gd, law, acc)
-        for a in range(n):
-            if m == 3:
-                so3_ops.dexpinv(u[a], Yv[a], K[i, a])
-            else:
-                se3_ops.dexpinv(u[a], Yv[a], K[i, a])
-            for k in range(m):
-                L[i, a, k] = acc[a, k]
+        # the law's accelerations at the stage (closed_loops.acceleration, its per-agent parts in blocks)
+        if loop == 2:
+            for c in prange(chunks):
+                lo, hi = _chunk(n, chunks, c)
+                spatial_targets(t, Yg, Yv, law, b, x, lo, hi)
+            laplacian_pinv(x, law, y)
+            for c in prange(chunks):
+                lo, hi = _chunk(n, chunks, c)
+                body_accelerations(Yg, y, acc, lo, hi)
+        elif loop == 3:
+            for c in prange(chunks):
+                lo, hi = _chunk(n, chunks, c)
+                sigma_rhs(t, Yg, Yv, gd, law, b, lo, hi)
+            tracking_solve(t, Yg, gd, law, b, acc)
+        else:
+            for c in prange(chunks):
+                lo, hi = _chunk(n, chunks, c)
+                if loop == 1:
+                    position_consensus(Yg, Yv, law, acc, lo, hi)
+                else:
+                    gradient_law(Yg, Yv, law, acc, lo, hi)
+        for c in prange(chunks):
+            lo, hi = _chunk(n, chunks, c)
+            for a in range(lo, hi):
+                if m == 3:
+                    so3_ops.dexpinv(u[a], Yv[a], K[i, a])
+                else:
+                    se3_ops.dexpinv(u[a], Yv[a], K[i, a])
+                for k in range(m):
+                    L[i, a, k] = acc[a, k]
         if driven:
-            reference_velocity(law[10], times[q], vr)
+            reference_velocity(law[10], t, vr)
             if m == 3:
                 so3_ops.dexpinv(ud, vr, KD[i])
             else:
@@ -91,29 +136,38 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     last_v[:] = Yv
 
 
-@kernel
-def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out, dim):
+def _combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out, dim, chunks):
     """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` and the driven element likewise (``dim``: the
-    law's dimension marker, ``params[25]``)."""
+    law's dimension marker, ``params[25]``); agents in ``chunks`` blocks, as :func:`_stage_range`."""
     s = weights.size
     m = len(dim)
-    u = np.empty(m)
-    for a in range(g0.shape[0]):
-        for k in range(m):
-            su, sv = _combination(weights, s, K, L, a, k)
-            u[k] = h * su
-            v_out[a, k] = v0[a, k] + h * sv
-        if m == 3:
-            so3_ops.exp_compose(g0[a], u, g_out[a])
-        else:
-            se3_ops.exp_compose(g0[a], u, g_out[a])
+    n = g0.shape[0]
+    for c in prange(chunks):
+        lo, hi = _chunk(n, chunks, c)
+        u = np.empty(m)
+        for a in range(lo, hi):
+            for k in range(m):
+                su, sv = _combination(weights, s, K, L, a, k)
+                u[k] = h * su
+                v_out[a, k] = v0[a, k] + h * sv
+            if m == 3:
+                so3_ops.exp_compose(g0[a], u, g_out[a])
+            else:
+                se3_ops.exp_compose(g0[a], u, g_out[a])
     if driven:
+        ud = np.empty(m)
         for k in range(m):
-            u[k] = h * _driven_combination(weights, s, KD, k)
+            ud[k] = h * _driven_combination(weights, s, KD, k)
         if m == 3:
-            so3_ops.exp_compose(gd0, u, gd_out)
+            so3_ops.exp_compose(gd0, ud, gd_out)
         else:
-            se3_ops.exp_compose(gd0, u, gd_out)
+            se3_ops.exp_compose(gd0, ud, gd_out)
+
+
+#: one source, two compilations: on one thread (``chunks`` 1, the loops plain ranges), and on
+#: numba's threads (``integrator.threads``; the blocks in parallel)
+stage_range, stage_range_threads = kernel(_stage_range), parallel_kernel(_stage_range)
+combine, combine_threads = kernel(_combine), parallel_kernel(_combine)
 
 
 @kernel
@@ -130,8 +184,8 @@ def advance(A, c, b, times, g, v, gd, driven, K, L, KD, law):
         h = times[q + 1] - times[q]
         for i in range(s):
             stage_times[i] = t + c[i] * h
-        stage_range(A, stage_times, 0, h, g, v, gd, driven, K, L, KD, law, last_v)
-        combine(b, h, g, v, gd, driven, K, L, KD, g1, v1, gd1, law[25])
+        stage_range(A, stage_times, 0, h, g, v, gd, driven, K, L, KD, law, last_v, 1)
+        combine(b, h, g, v, gd, driven, K, L, KD, g1, v1, gd1, law[25], 1)
         g[:] = g1
         v[:] = v1
         if driven:

@@ -8,6 +8,7 @@ arithmetic of a step runs compiled (``lcons.kernels.stages``).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from ..integrators.rkmk import RKMK, Slopes, Stages, State
@@ -22,6 +23,19 @@ def _slopes(buf: np.ndarray, count: int) -> Slopes:
     return s
 
 
+#: the fewest agents a run uses threads for: below, a parallel region's start costs more than it saves
+THREADED_MIN_AGENTS = 1000
+
+
+def threads_for(threads: int | None, agents: int) -> int:
+    """The threads a run of ``agents`` agents uses when ``threads`` are asked for (None: every core
+    numba may use), never more than numba's pool."""
+    if agents < THREADED_MIN_AGENTS:
+        return 1
+    pool = numba.config.NUMBA_NUM_THREADS
+    return max(1, min(pool, pool if threads is None else int(threads)))
+
+
 class FusedRKMK(RKMK):
     """RKMK on ``tableau`` whose stages evaluate ``law`` inside the compiled kernel.
 
@@ -29,9 +43,15 @@ class FusedRKMK(RKMK):
     caller cannot believe it is integrating another field).
     """
 
-    def __init__(self, law: CompiledLaw, tableau: ButcherTableau):
+    def __init__(self, law: CompiledLaw, tableau: ButcherTableau, threads: int = 1):
         super().__init__(law.group, tableau)
         self.law = law
+        self.threads = threads_for(threads, law.law.agents.n)
+        # blocks of agents: a few per thread, so that uneven degrees even out (the numbers do not
+        # depend on the blocks: kernels.stages)
+        self._chunks = 1 if self.threads == 1 else min(law.law.agents.n, 4 * self.threads)
+        self._stage_range = kernels.stage_range if self.threads == 1 else kernels.stage_range_threads
+        self._combine = kernels.combine if self.threads == 1 else kernels.combine_threads
         s = tableau.stages
         extra = 0 if tableau.dense is None or tableau.dense.A_extra is None else len(tableau.dense.A_extra)
         self.capacity = s + extra  # room for DOP853's dense-output stages
@@ -51,6 +71,10 @@ class FusedRKMK(RKMK):
             self.error_norm(h, state, end, st, 1e-6, 1e-9, 1)
         else:
             self.advance(self.law.rhs, np.array([0.0, h]), state)
+
+    def _set_threads(self) -> None:
+        if self.threads > 1:
+            numba.set_num_threads(self.threads)
 
     def _field(self, rhs) -> None:
         if rhs != self.law.rhs and rhs is not self.law:
@@ -79,8 +103,9 @@ class FusedRKMK(RKMK):
             i0 = 1
         s = self.tableau.stages
         last_v = np.empty_like(v0)
-        kernels.stage_range(self._A[i0:], t + self._c[i0:] * h, i0, float(h), g0, v0, gd0, driven, K, L, KD,
-                            self.law.params, last_v)
+        self._set_threads()
+        self._stage_range(self._A[i0:], t + self._c[i0:] * h, i0, float(h), g0, v0, gd0, driven, K, L, KD,
+                          self.law.params, last_v, self._chunks)
         st = Stages(driven=driven, capacity=cap, k=_slopes(K, s), l=_slopes(L, s), kd=_slopes(KD, s if driven else 0))
         st.last = (last_v, L[s - 1])
         st.evaluations = s - i0
@@ -95,9 +120,10 @@ class FusedRKMK(RKMK):
         i = st.l.count
         kd = st.kd.buf if st.kd.buf is not None else np.zeros_like(st.l.buf[:, 0, :])
         last_v = np.empty_like(np.asarray(state.v, dtype=float))
-        kernels.stage_range(np.asarray(row, dtype=float)[None, :i], np.array([float(ti)]), i, float(h),
-                            np.ascontiguousarray(state.g, dtype=float), np.ascontiguousarray(state.v, dtype=float),
-                            gd0, driven, st.k.buf, st.l.buf, kd, self.law.params, last_v)
+        self._set_threads()
+        self._stage_range(np.asarray(row, dtype=float)[None, :i], np.array([float(ti)]), i, float(h),
+                          np.ascontiguousarray(state.g, dtype=float), np.ascontiguousarray(state.v, dtype=float),
+                          gd0, driven, st.k.buf, st.l.buf, kd, self.law.params, last_v, self._chunks)
         st.k.count = st.l.count = i + 1
         if driven:
             st.kd.count = i + 1
@@ -110,14 +136,20 @@ class FusedRKMK(RKMK):
         v0 = np.ascontiguousarray(state.v, dtype=float)
         g, v, gd = np.empty_like(g0), np.empty_like(v0), np.empty_like(self._no_driven)
         kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], self._m))
-        kernels.combine(np.ascontiguousarray(weights, dtype=float), float(h), g0, v0, gd0, driven and bool(st.kd),
-                        st.k.buf, st.l.buf, kd, g, v, gd, self.law.params[25])
+        self._combine(np.ascontiguousarray(weights, dtype=float), float(h), g0, v0, gd0, driven and bool(st.kd),
+                      st.k.buf, st.l.buf, kd, g, v, gd, self.law.params[25], self._chunks)
         return State(g=g, v=v, g_driven=gd if driven and st.kd else state.g_driven)
 
     def advance(self, rhs, times: np.ndarray, state: State) -> State:
         """``state`` stepped along ``times`` (fixed steps), every step as :meth:`step` takes it, in one
-        compiled call: a small problem's steps then cost microseconds, not Python's tens."""
+        compiled call: a small problem's steps then cost microseconds, not Python's tens (on threads,
+        a large problem's steps run one call each: Python's share is small there)."""
         self._field(rhs)
+        if self.threads > 1:
+            for q in range(len(times) - 1):
+                state = self.step(rhs, float(times[q]), float(times[q + 1] - times[q]), state,
+                                  self.law.driven_velocity)
+            return state
         driven, gd0 = self._driven(state)
         g = np.array(state.g, dtype=float)
         v = np.array(state.v, dtype=float)

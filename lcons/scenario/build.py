@@ -529,6 +529,7 @@ class RunSettings:
     atol: float | None
     max_step: float
     backend: str
+    threads: int | None  #: None: every core (lcons.kernels.stepper.threads_for)
     #: the scenario's ``integrator`` and ``output`` keys with the defaults filled in
     integrator_keys: dict
     output_keys: dict
@@ -536,7 +537,8 @@ class RunSettings:
     def problem_fields(self) -> dict:
         """Keyword arguments of :class:`lcons.simulate.Problem`."""
         return dict(method=self.method, dt=self.dt, t_final=self.t_final, record_every=self.record_every,
-                    output_dt=self.output_dt, rtol=self.rtol, atol=self.atol, max_step=self.max_step, backend=self.backend)
+                    output_dt=self.output_dt, rtol=self.rtol, atol=self.atol, max_step=self.max_step, backend=self.backend,
+                    threads=self.threads)
 
     def resolve_into(self, s: Scenario) -> Scenario:
         """A copy of ``s`` whose integrator and output sections say what the run does."""
@@ -592,7 +594,7 @@ def _run_settings(s: Scenario, source: Source) -> RunSettings:
         method=tableau.name, dt=dt if dt is not None else 0.0, t_final=integ.t_final,
         record_every=every if every is not None else 1, output_dt=output_dt, rtol=integ.rtol, atol=atol,
         max_step=integ.max_step if integ.max_step is not None else float("inf"), backend=integ.backend,
-        integrator_keys={"dt": dt, "atol": atol}, output_keys={"every": every, "dt": output_dt},
+        threads=integ.threads, integrator_keys={"dt": dt, "atol": atol}, output_keys={"every": every, "dt": output_dt},
     )
 
 

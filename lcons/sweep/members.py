@@ -27,7 +27,7 @@ from ..runner import run_record, settle_time, utc_now
 from ..simulate import simulate
 from ..trace import TraceWriter
 from ..trace.variables import trace_coordinates, trace_units
-from .plan import Member, Plan, _Recent
+from .plan import SWEEP_THREADS, Member, Plan, _Recent
 
 #: result columns, in order, after ``member``, ``uid`` and the swept keys
 COLUMNS = ("seed", "status", "message", "converged", "final_disagreement_deg", "final_disagreement", "settle_time_s",
@@ -222,7 +222,7 @@ def _batch_rows(plan: Plan, members: list[Member], built: dict | None = None) ->
         # the first member's problem: its settings are every member's (one batch class); a real
         # loop's seeds are the scenario's (each member's are added in the batch)
         first = built[members[0].point]
-        problem = dataclasses.replace(first.problem, backend=plan.backend(first))
+        problem = dataclasses.replace(first.problem, backend=plan.backend(first), threads=SWEEP_THREADS)
         g0, v0 = _initial_states(plan, members, built)
         with np.errstate(all="ignore"):
             if len(built) == 1:  # members of one scenario: its law, on copies of its graph where compiled

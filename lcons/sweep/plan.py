@@ -399,6 +399,7 @@ class Plan:
             # the backend asked for (as dumped), not the one this process resolves (a worker without numba would differ)
             data = self._member_data(dumped, marked)
             data.pop("name")
+            data.get("integrator", {}).pop("threads", None)  # the numbers are the same on any number of threads
             dumped = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)  # 30x faster than YAML
             return dumped.split(str(_SEED_MARK))
 
@@ -410,7 +411,7 @@ class Plan:
         """The member's problem: the point's, with its own initial states (and, with random link
         failures, its own failure history, from the seeds ``(failures.seed, member seed)``) and the
         sweep's backend."""
-        problem = dataclasses.replace(built.problem, backend=self.backend(built))
+        problem = dataclasses.replace(built.problem, backend=self.backend(built), threads=SWEEP_THREADS)
         if member.seed is None:
             return problem
         if problem.loop is not None and any(_dig(built.scenario.model_dump(), path) is not None for path in MEMBER_SEEDS):
@@ -418,7 +419,7 @@ class Plan:
             # (a member with a loop runs alone and takes seconds: building it is a small part of that)
             data = self.member_scenario(member, built)
             source = Source(file=self.base_file, data=data, lines=self.base_lines)
-            return dataclasses.replace(build(source).problem, backend=self.backend(built))
+            return dataclasses.replace(build(source).problem, backend=self.backend(built), threads=SWEEP_THREADS)
         # the point's random spec (as the scenario builder reads it), with the member's seed
         settings = random_settings(built.scenario.agents.initial.random)
         g0, v0 = random_states(built.problem.law.group, built.problem.law.agents.n, member.seed, **settings)
@@ -435,6 +436,10 @@ class Plan:
         settings = random_settings(built.scenario.agents.initial.random)
         law = built.problem.law
         return random_states_batch(law.group, law.agents.n, [m.seed for m in members], **settings)
+
+
+#: the compiled kernels' threads in a sweep: one per worker, the workers are the parallelism
+SWEEP_THREADS = 1
 
 
 #: the seeds of a loop's random parts, which each Monte Carlo member draws for itself (as its failures)

@@ -1,0 +1,97 @@
+"""Every core for one large run: the compiled kernels' agents go in blocks on numba's threads
+(``integrator.threads``), and the numbers are the same for any thread count (no sum crosses agents;
+objective II's Laplacian solve and objective III's generations stay sequential)."""
+
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+from lcons.kernels.stepper import THREADED_MIN_AGENTS, threads_for
+from lcons.scenario.build import load_scenario
+from lcons.simulate import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "configs"
+TWO = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here (one core)")
+LARGE = ["agents.count=1200", "agents.initial={random: {seed: 3, max_angle_deg: 60, max_omega_deg_s: 5}}",
+         "integrator.backend=compiled"]
+
+
+def run(config, changes, threads):
+    problem = load_scenario(CONFIGS / f"{config}.yaml", [*LARGE, *changes, f"integrator.threads={threads}"]).problem
+    return simulate(problem)
+
+
+@TWO
+@pytest.mark.parametrize("config, changes", [
+    ("obj1", ["graph.kind=random_tree", "graph.seed=2", "integrator.t_final=0.05", "integrator.dt=0.01", "output.every=1"]),
+    ("obj2", ["graph.kind=random_tree", "graph.seed=2", "integrator.t_final=0.002", "integrator.dt=0.0005",
+              "output.every=1"]),
+    ("obj3", ["graph={kind: random_tree, seed: 2, directed: true}", "integrator.t_final=0.05", "integrator.dt=0.01",
+              "output.every=1"]),
+    ("obj1", ["graph.kind=random_tree", "graph.seed=2", "integrator.t_final=0.2", "integrator.method=rkmk-dop853",
+              "integrator.dt=null", "integrator.rtol=1e-6", "output.every=null", "output.dt=0.05"]),
+    ("obj1", ["graph.kind=random_tree", "graph.seed=2", "integrator.t_final=0.05", "integrator.dt=0.01", "output.every=1",
+              "controller.law=chordal"]),
+])
+def test_one_and_two_threads_give_identical_traces(config, changes):
+    one, two = run(config, changes, 1), run(config, changes, 2)
+    assert one.attrs["threads"] == 1 and two.attrs["threads"] == 2
+    assert one.status == two.status == "completed" and one.attrs["n_records"] > 1
+    assert sorted(one.datasets) == sorted(two.datasets)
+    for key in one.datasets:
+        assert np.array_equal(one[key], two[key]), key
+    for key in ("peak_input", "control_effort", "rhs_evaluations", "steps_accepted"):
+        assert one.attrs.get(key) == two.attrs.get(key), key
+    assert not np.array_equal(one["agents/g"][0], one["agents/g"][-1])  # the run moved
+
+
+@TWO
+def test_threads_on_se3_give_identical_traces():
+    changes = ["agents.count=1100", "agents.initial={random: {seed: 3}}", "graph.kind=random_tree", "graph.seed=2",
+               "integrator.method=rkmk4", "integrator.dt=0.01", "integrator.rtol=null", "output.dt=null",
+               "output.every=1", "integrator.t_final=0.03", "integrator.backend=compiled"]
+    runs = [simulate(load_scenario(CONFIGS / "se3-obj2.yaml", [*changes, f"integrator.threads={k}"]).problem) for k in (1, 2)]
+    assert [r.attrs["threads"] for r in runs] == [1, 2]
+    for key in runs[0].datasets:
+        assert np.array_equal(runs[0][key], runs[1][key]), key
+
+
+def test_small_runs_and_numpy_runs_use_one_thread():
+    assert threads_for(8, THREADED_MIN_AGENTS - 1) == 1
+    assert threads_for(None, THREADED_MIN_AGENTS) == numba.config.NUMBA_NUM_THREADS
+    assert threads_for(10**6, THREADED_MIN_AGENTS) == numba.config.NUMBA_NUM_THREADS  # never past numba's pool
+    small = simulate(load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=0.01", "integrator.threads=2",
+                                                           "integrator.backend=compiled"]).problem)
+    assert small.attrs["threads"] == 1
+    numpy = simulate(load_scenario(CONFIGS / "obj1.yaml", [*LARGE[:2], "integrator.t_final=0.01", "integrator.backend=numpy",
+                                                           "integrator.dt=0.01"]).problem)
+    assert numpy.attrs["threads"] == 1
+
+
+def test_sweep_members_run_on_one_thread_and_threads_do_not_change_a_uid(tmp_path):
+    from lcons.sweep import load_plan
+
+    text = f"name: t\nbase: {CONFIGS / 'obj1.yaml'}\nset: {{integrator.t_final: 0.1}}\ngrid:\n  controller.Kp: [1, 2]\n"
+    (tmp_path / "a.yaml").write_text(text)
+    (tmp_path / "b.yaml").write_text(text.replace("set: {", "set: {integrator.threads: 2, "))
+    plain, threaded = load_plan(tmp_path / "a.yaml"), load_plan(tmp_path / "b.yaml")
+    member = threaded.member(1)
+    assert threaded.member_problem(member, threaded.build_point(1)).threads == 1
+    assert threaded.uid(member) == plain.uid(plain.member(1))
+
+
+def test_a_bad_thread_count_is_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from lcons.cli import app
+
+    path = tmp_path / "s.yaml"
+    text = (CONFIGS / "obj1.yaml").read_text()
+    path.write_text(text.replace("integrator: {method: rkmk4,", "integrator: {threads: 0, method: rkmk4,"))
+    result = CliRunner().invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2
+    line = (result.stderr or result.stdout).strip()
+    assert line.count("\n") == 0 and f"{path}:" in line and "integrator.threads" in line and "greater than or equal to 1" in line
