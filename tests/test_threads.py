@@ -1,10 +1,10 @@
-"""Every core for one large run: the compiled kernels' agents go in blocks on numba's threads
+"""Every core for one large run: the compiled kernels' agents go in blocks, one per thread
 (``integrator.threads``), and the numbers are the same for any thread count (no sum crosses agents;
 objective II's Laplacian solve and objective III's generations stay sequential)."""
 
+import os
 from pathlib import Path
 
-import numba
 import numpy as np
 import pytest
 
@@ -14,7 +14,6 @@ from lcons.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
-TWO = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here (one core)")
 LARGE = ["agents.count=1200", "agents.initial={random: {seed: 3, max_angle_deg: 60, max_omega_deg_s: 5}}",
          "integrator.backend=compiled"]
 
@@ -24,7 +23,6 @@ def run(config, changes, threads):
     return simulate(problem)
 
 
-@TWO
 @pytest.mark.parametrize("config, changes", [
     ("obj1", ["graph.kind=random_tree", "graph.seed=2", "integrator.t_final=0.05", "integrator.dt=0.01", "output.every=1"]),
     ("obj2", ["graph.kind=random_tree", "graph.seed=2", "integrator.t_final=0.002", "integrator.dt=0.0005",
@@ -48,7 +46,6 @@ def test_one_and_two_threads_give_identical_traces(config, changes):
     assert not np.array_equal(one["agents/g"][0], one["agents/g"][-1])  # the run moved
 
 
-@TWO
 def test_threads_on_se3_give_identical_traces():
     changes = ["agents.count=1100", "agents.initial={random: {seed: 3}}", "graph.kind=random_tree", "graph.seed=2",
                "integrator.method=rkmk4", "integrator.dt=0.01", "integrator.rtol=null", "output.dt=null",
@@ -59,12 +56,11 @@ def test_threads_on_se3_give_identical_traces():
         assert np.array_equal(runs[0][key], runs[1][key]), key
 
 
-def test_small_runs_and_numpy_runs_use_one_thread():
-    assert threads_for(8, THREADED_MIN_AGENTS - 1) == 1
-    assert threads_for(None, THREADED_MIN_AGENTS) == numba.config.NUMBA_NUM_THREADS
-    assert threads_for(10**6, THREADED_MIN_AGENTS) == numba.config.NUMBA_NUM_THREADS  # never past numba's pool
-    small = simulate(load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=0.01", "integrator.threads=2",
-                                                           "integrator.backend=compiled"]).problem)
+def test_the_default_takes_every_core_for_large_runs_only_and_numpy_runs_use_one_thread():
+    assert threads_for(None, THREADED_MIN_AGENTS - 1) == 1
+    assert threads_for(None, THREADED_MIN_AGENTS) == os.cpu_count() and threads_for(3, 10**4) == 3
+    assert threads_for(8, 4) == 4  # never more blocks than agents
+    small = simulate(load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=0.01", "integrator.backend=compiled"]).problem)
     assert small.attrs["threads"] == 1
     numpy = simulate(load_scenario(CONFIGS / "obj1.yaml", [*LARGE[:2], "integrator.t_final=0.01", "integrator.backend=numpy",
                                                            "integrator.dt=0.01"]).problem)

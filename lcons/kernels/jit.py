@@ -4,14 +4,13 @@
 reports the run as diverged) instead of raising inside compiled code. ``cache=True``: compiled
 code is kept next to the source (or in the user cache), so only the first run compiles.
 No ``fastmath``: it would let the compiler reorder sums, and the two paths must agree.
+``nogil=True``: blocks of agents run on Python threads at once (``integrator.threads``).
 """
 
 from __future__ import annotations
 
 from numba import njit
 
-kernel = njit(cache=True, error_model="numpy")
-#: the same, with ``prange`` loops run on numba's threads (``integrator.threads``)
-parallel_kernel = njit(cache=True, error_model="numpy", parallel=True)
+kernel = njit(cache=True, error_model="numpy", nogil=True)
 #: small per-element functions, inlined into the loops that call them
 inline_kernel = njit(cache=True, inline="always", error_model="numpy")

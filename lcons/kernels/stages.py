@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import prange
 
 from . import se3_ops, so3_ops
 from .closed_loops import (
@@ -25,7 +24,7 @@ from .closed_loops import (
     spatial_targets,
     tracking_solve,
 )
-from .jit import inline_kernel, kernel, parallel_kernel
+from .jit import inline_kernel, kernel
 
 
 @inline_kernel
@@ -50,23 +49,94 @@ def _driven_combination(c, count, KD, k):
     return s
 
 
-@inline_kernel
-def _chunk(n, chunks, c):
-    """Agents ``lo .. hi - 1`` of chunk ``c`` of ``chunks``."""
-    return (c * n) // chunks, ((c + 1) * n) // chunks
+@kernel
+def stage_states(row, i, h, g0, v0, K, L, u, Yg, Yv, dim, lo, hi):
+    """Stage ``i``'s states of agents ``lo .. hi - 1``: ``u = h sum_j a_ij k_j``, ``Yg = g0 exp(u)``,
+    ``Yv = v0 + h sum_j a_ij l_j`` (``dim``: the law's dimension marker)."""
+    m = len(dim)
+    for a in range(lo, hi):
+        for k in range(m):
+            su, sv = _combination(row, i, K, L, a, k)
+            u[a, k] = h * su
+            Yv[a, k] = v0[a, k] + h * sv
+        if m == 3:
+            so3_ops.exp_compose(g0[a], u[a], Yg[a])
+        else:
+            se3_ops.exp_compose(g0[a], u[a], Yg[a])
 
 
-def _stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v, chunks):
+@kernel
+def stage_slopes(u, Yv, acc, Ki, Li, dim, lo, hi):
+    """Stage slopes of agents ``lo .. hi - 1``: ``k = dexpinv(u, Yv)``, ``l = acc``."""
+    m = len(dim)
+    for a in range(lo, hi):
+        if m == 3:
+            so3_ops.dexpinv(u[a], Yv[a], Ki[a])
+        else:
+            se3_ops.dexpinv(u[a], Yv[a], Ki[a])
+        for k in range(m):
+            Li[a, k] = acc[a, k]
+
+
+@kernel
+def driven_state(row, i, h, gd0, KD, ud, gd, dim):
+    """The driven element (objective III's reference) at stage ``i``."""
+    m = len(dim)
+    for k in range(m):
+        ud[k] = h * _driven_combination(row, i, KD, k)
+    if m == 3:
+        so3_ops.exp_compose(gd0, ud, gd)
+    else:
+        se3_ops.exp_compose(gd0, ud, gd)
+
+
+@kernel
+def driven_slope(ud, ref, t, vr, KDi, dim):
+    m = len(dim)
+    reference_velocity(ref, t, vr)
+    if m == 3:
+        so3_ops.dexpinv(ud, vr, KDi)
+    else:
+        se3_ops.dexpinv(ud, vr, KDi)
+
+
+@kernel
+def stage_accelerations(t, Yg, Yv, gd, law, acc, b, x, y, lo, hi):
+    """The per-agent part of the law's accelerations, agents ``lo .. hi - 1`` (all of them on objective
+    I and the baselines; objective II: the spatial targets ``x``; objective III: the ``b_i``)."""
+    loop = law[0]
+    if loop == 1:
+        position_consensus(Yg, Yv, law, acc, lo, hi)
+    elif loop == 2:
+        spatial_targets(t, Yg, Yv, law, b, x, lo, hi)
+    elif loop == 3:
+        sigma_rhs(t, Yg, Yv, gd, law, b, lo, hi)
+    else:
+        gradient_law(Yg, Yv, law, acc, lo, hi)
+
+
+@kernel
+def solve_accelerations(t, Yg, gd, law, acc, b, x, y):
+    """The sequential part of the law's accelerations: objective II's Laplacian solve (then
+    :func:`body_accelerations` per agent), objective III's solve in generations; nothing otherwise."""
+    loop = law[0]
+    if loop == 2:
+        laplacian_pinv(x, law, y)
+    elif loop == 3:
+        tracking_solve(t, Yg, gd, law, b, acc)
+
+
+@kernel
+def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     """Stages ``i0 .. i0 + len(rows) - 1``; stage ``i0 + q`` uses ``rows[q, :i0 + q]`` at ``times[q]``.
 
     Writes ``K[i]`` (algebra slopes), ``L[i]`` (accelerations), ``KD[i]`` (driven element) and
-    the last stage's velocity into ``last_v`` (the field's ``xi`` there, for FSAL). Agents go in
-    ``chunks`` blocks, in parallel in :data:`stage_range_threads` (each agent's arithmetic is the
-    same whatever the blocks: no sum crosses agents, so the numbers do not depend on the threads);
-    objective II's Laplacian solve and objective III's solve in generations stay sequential.
+    the last stage's velocity into ``last_v`` (the field's ``xi`` there, for FSAL). The pieces are
+    the block kernels above, for all agents at once; ``FusedRKMK`` on threads calls the same pieces
+    on blocks of agents (each agent's arithmetic is the same: the numbers do not depend on threads).
     """
     n, m = v0.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
-    loop = law[0]
+    dim = law[25]
     Yg = np.empty_like(g0)
     Yv = np.empty_like(v0)
     u = np.empty((n, m))
@@ -77,97 +147,57 @@ def _stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v,
     vr = np.empty(m)
     for q in range(rows.shape[0]):
         i = i0 + q
-        row = rows[q]
         t = times[q]
-        for c in prange(chunks):
-            lo, hi = _chunk(n, chunks, c)
-            for a in range(lo, hi):
-                for k in range(m):
-                    su, sv = _combination(row, i, K, L, a, k)
-                    u[a, k] = h * su
-                    Yv[a, k] = v0[a, k] + h * sv
-                if m == 3:
-                    so3_ops.exp_compose(g0[a], u[a], Yg[a])
-                else:
-                    se3_ops.exp_compose(g0[a], u[a], Yg[a])
+        stage_states(rows[q], i, h, g0, v0, K, L, u, Yg, Yv, dim, 0, n)
         if driven:
-            for k in range(m):
-                ud[k] = h * _driven_combination(row, i, KD, k)
-            if m == 3:
-                so3_ops.exp_compose(gd0, ud, gd)
-            else:
-                se3_ops.exp_compose(gd0, ud, gd)
-        # the law's accelerations at the stage (closed_loops.acceleration, its per-agent parts in blocks)
-        if loop == 2:
-            for c in prange(chunks):
-                lo, hi = _chunk(n, chunks, c)
-                spatial_targets(t, Yg, Yv, law, b, x, lo, hi)
-            laplacian_pinv(x, law, y)
-            for c in prange(chunks):
-                lo, hi = _chunk(n, chunks, c)
-                body_accelerations(Yg, y, acc, lo, hi)
-        elif loop == 3:
-            for c in prange(chunks):
-                lo, hi = _chunk(n, chunks, c)
-                sigma_rhs(t, Yg, Yv, gd, law, b, lo, hi)
-            tracking_solve(t, Yg, gd, law, b, acc)
-        else:
-            for c in prange(chunks):
-                lo, hi = _chunk(n, chunks, c)
-                if loop == 1:
-                    position_consensus(Yg, Yv, law, acc, lo, hi)
-                else:
-                    gradient_law(Yg, Yv, law, acc, lo, hi)
-        for c in prange(chunks):
-            lo, hi = _chunk(n, chunks, c)
-            for a in range(lo, hi):
-                if m == 3:
-                    so3_ops.dexpinv(u[a], Yv[a], K[i, a])
-                else:
-                    se3_ops.dexpinv(u[a], Yv[a], K[i, a])
-                for k in range(m):
-                    L[i, a, k] = acc[a, k]
+            driven_state(rows[q], i, h, gd0, KD, ud, gd, dim)
+        stage_accelerations(t, Yg, Yv, gd, law, acc, b, x, y, 0, n)
+        solve_accelerations(t, Yg, gd, law, acc, b, x, y)
+        if law[0] == 2:
+            body_accelerations(Yg, y, acc, 0, n)
+        stage_slopes(u, Yv, acc, K[i], L[i], dim, 0, n)
         if driven:
-            reference_velocity(law[10], t, vr)
-            if m == 3:
-                so3_ops.dexpinv(ud, vr, KD[i])
-            else:
-                se3_ops.dexpinv(ud, vr, KD[i])
+            driven_slope(ud, law[10], t, vr, KD[i], dim)
     last_v[:] = Yv
 
 
-def _combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out, dim, chunks):
-    """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` and the driven element likewise (``dim``: the
-    law's dimension marker, ``params[25]``); agents in ``chunks`` blocks, as :func:`_stage_range`."""
+@kernel
+def combine_block(weights, h, g0, v0, K, L, g_out, v_out, dim, lo, hi):
+    """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` for agents ``lo .. hi - 1``."""
     s = weights.size
     m = len(dim)
-    n = g0.shape[0]
-    for c in prange(chunks):
-        lo, hi = _chunk(n, chunks, c)
-        u = np.empty(m)
-        for a in range(lo, hi):
-            for k in range(m):
-                su, sv = _combination(weights, s, K, L, a, k)
-                u[k] = h * su
-                v_out[a, k] = v0[a, k] + h * sv
-            if m == 3:
-                so3_ops.exp_compose(g0[a], u, g_out[a])
-            else:
-                se3_ops.exp_compose(g0[a], u, g_out[a])
-    if driven:
-        ud = np.empty(m)
+    u = np.empty(m)
+    for a in range(lo, hi):
         for k in range(m):
-            ud[k] = h * _driven_combination(weights, s, KD, k)
+            su, sv = _combination(weights, s, K, L, a, k)
+            u[k] = h * su
+            v_out[a, k] = v0[a, k] + h * sv
         if m == 3:
-            so3_ops.exp_compose(gd0, ud, gd_out)
+            so3_ops.exp_compose(g0[a], u, g_out[a])
         else:
-            se3_ops.exp_compose(gd0, ud, gd_out)
+            se3_ops.exp_compose(g0[a], u, g_out[a])
 
 
-#: one source, two compilations: on one thread (``chunks`` 1, the loops plain ranges), and on
-#: numba's threads (``integrator.threads``; the blocks in parallel)
-stage_range, stage_range_threads = kernel(_stage_range), parallel_kernel(_stage_range)
-combine, combine_threads = kernel(_combine), parallel_kernel(_combine)
+@kernel
+def combine_driven(weights, h, gd0, KD, gd_out, dim):
+    s = weights.size
+    m = len(dim)
+    u = np.empty(m)
+    for k in range(m):
+        u[k] = h * _driven_combination(weights, s, KD, k)
+    if m == 3:
+        so3_ops.exp_compose(gd0, u, gd_out)
+    else:
+        se3_ops.exp_compose(gd0, u, gd_out)
+
+
+@kernel
+def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out, dim):
+    """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` and the driven element likewise (``dim``: the
+    law's dimension marker, ``params[25]``)."""
+    combine_block(weights, h, g0, v0, K, L, g_out, v_out, dim, 0, g0.shape[0])
+    if driven:
+        combine_driven(weights, h, gd0, KD, gd_out, dim)
 
 
 @kernel
@@ -184,8 +214,8 @@ def advance(A, c, b, times, g, v, gd, driven, K, L, KD, law):
         h = times[q + 1] - times[q]
         for i in range(s):
             stage_times[i] = t + c[i] * h
-        stage_range(A, stage_times, 0, h, g, v, gd, driven, K, L, KD, law, last_v, 1)
-        combine(b, h, g, v, gd, driven, K, L, KD, g1, v1, gd1, law[25], 1)
+        stage_range(A, stage_times, 0, h, g, v, gd, driven, K, L, KD, law, last_v)
+        combine(b, h, g, v, gd, driven, K, L, KD, g1, v1, gd1, law[25])
         g[:] = g1
         v[:] = v1
         if driven:

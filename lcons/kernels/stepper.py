@@ -8,7 +8,9 @@ arithmetic of a step runs compiled (``lcons.kernels.stages``).
 
 from __future__ import annotations
 
-import numba
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from ..integrators.rkmk import RKMK, Slopes, Stages, State
@@ -23,17 +25,28 @@ def _slopes(buf: np.ndarray, count: int) -> Slopes:
     return s
 
 
-#: the fewest agents a run uses threads for: below, a parallel region's start costs more than it saves
-THREADED_MIN_AGENTS = 1000
+#: the fewest agents a run takes every core for by default: handing blocks to threads costs ~0.4 ms
+#: a stage phase (argument unboxing under the GIL; measured, 2 threads at 10^4 agents: a DOP853 step
+#: 28 ms against 14 ms on one), so only large runs gain (10^5 agents: 166-250 ms against 249-254 ms)
+THREADED_MIN_AGENTS = 50_000
 
 
 def threads_for(threads: int | None, agents: int) -> int:
-    """The threads a run of ``agents`` agents uses when ``threads`` are asked for (None: every core
-    numba may use), never more than numba's pool."""
-    if agents < THREADED_MIN_AGENTS:
-        return 1
-    pool = numba.config.NUMBA_NUM_THREADS
-    return max(1, min(pool, pool if threads is None else int(threads)))
+    """The threads a run of ``agents`` agents uses: ``threads`` when given (at most one per agent);
+    by default every core from THREADED_MIN_AGENTS agents, else one."""
+    if threads is None:
+        return (os.cpu_count() or 1) if agents >= THREADED_MIN_AGENTS else 1
+    return max(1, min(int(threads), agents))
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """One pool of ``threads`` threads per process (the kernels release the GIL: kernels.jit)."""
+    if threads not in _POOLS:
+        _POOLS[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lcons-kernels")
+    return _POOLS[threads]
 
 
 class FusedRKMK(RKMK):
@@ -47,11 +60,10 @@ class FusedRKMK(RKMK):
         super().__init__(law.group, tableau)
         self.law = law
         self.threads = threads_for(threads, law.law.agents.n)
-        # blocks of agents: a few per thread, so that uneven degrees even out (the numbers do not
-        # depend on the blocks: kernels.stages)
-        self._chunks = 1 if self.threads == 1 else min(law.law.agents.n, 4 * self.threads)
-        self._stage_range = kernels.stage_range if self.threads == 1 else kernels.stage_range_threads
-        self._combine = kernels.combine if self.threads == 1 else kernels.combine_threads
+        n = law.law.agents.n
+        # one block of agents per thread: each agent's arithmetic is the same in any block, so the
+        # numbers do not depend on the threads (kernels.stages)
+        self._blocks = [(k * n // self.threads, (k + 1) * n // self.threads) for k in range(self.threads)]
         s = tableau.stages
         extra = 0 if tableau.dense is None or tableau.dense.A_extra is None else len(tableau.dense.A_extra)
         self.capacity = s + extra  # room for DOP853's dense-output stages
@@ -72,9 +84,42 @@ class FusedRKMK(RKMK):
         else:
             self.advance(self.law.rhs, np.array([0.0, h]), state)
 
-    def _set_threads(self) -> None:
-        if self.threads > 1:
-            numba.set_num_threads(self.threads)
+    def _on_blocks(self, kernel, *args) -> None:
+        """``kernel(*args, lo, hi)`` for every block of agents, one per thread, all finished on return."""
+        for done in [_pool(self.threads).submit(kernel, *args, lo, hi) for lo, hi in self._blocks]:
+            done.result()
+
+    def _stage_range(self, rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v) -> None:
+        """``kernels.stage_range``; on threads, its pieces with the per-agent ones on blocks."""
+        if self.threads == 1:
+            kernels.stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v)
+            return
+        n, m = v0.shape
+        dim = law[25]
+        Yg, Yv, u, acc = np.empty_like(g0), np.empty_like(v0), np.empty((n, m)), np.empty((n, m))
+        b, x, y = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+        gd, ud, vr = gd0.copy(), np.zeros(m), np.empty(m)
+        for q in range(rows.shape[0]):
+            i, t = i0 + q, float(times[q])
+            self._on_blocks(kernels.stage_states, rows[q], i, h, g0, v0, K, L, u, Yg, Yv, dim)
+            if driven:
+                kernels.driven_state(rows[q], i, h, gd0, KD, ud, gd, dim)
+            self._on_blocks(kernels.stage_accelerations, t, Yg, Yv, gd, law, acc, b, x, y)
+            kernels.solve_accelerations(t, Yg, gd, law, acc, b, x, y)
+            if law[0] == 2:
+                self._on_blocks(kernels.body_accelerations, Yg, y, acc)
+            self._on_blocks(kernels.stage_slopes, u, Yv, acc, K[i], L[i], dim)
+            if driven:
+                kernels.driven_slope(ud, law[10], t, vr, KD[i], dim)
+        last_v[:] = Yv
+
+    def _combine(self, weights, h, g0, v0, gd0, driven, K, L, KD, g, v, gd, dim) -> None:
+        if self.threads == 1:
+            kernels.combine(weights, h, g0, v0, gd0, driven, K, L, KD, g, v, gd, dim)
+            return
+        self._on_blocks(kernels.combine_block, weights, h, g0, v0, K, L, g, v, dim)
+        if driven:
+            kernels.combine_driven(weights, h, gd0, KD, gd, dim)
 
     def _field(self, rhs) -> None:
         if rhs != self.law.rhs and rhs is not self.law:
@@ -103,9 +148,8 @@ class FusedRKMK(RKMK):
             i0 = 1
         s = self.tableau.stages
         last_v = np.empty_like(v0)
-        self._set_threads()
         self._stage_range(self._A[i0:], t + self._c[i0:] * h, i0, float(h), g0, v0, gd0, driven, K, L, KD,
-                          self.law.params, last_v, self._chunks)
+                          self.law.params, last_v)
         st = Stages(driven=driven, capacity=cap, k=_slopes(K, s), l=_slopes(L, s), kd=_slopes(KD, s if driven else 0))
         st.last = (last_v, L[s - 1])
         st.evaluations = s - i0
@@ -120,10 +164,9 @@ class FusedRKMK(RKMK):
         i = st.l.count
         kd = st.kd.buf if st.kd.buf is not None else np.zeros_like(st.l.buf[:, 0, :])
         last_v = np.empty_like(np.asarray(state.v, dtype=float))
-        self._set_threads()
         self._stage_range(np.asarray(row, dtype=float)[None, :i], np.array([float(ti)]), i, float(h),
                           np.ascontiguousarray(state.g, dtype=float), np.ascontiguousarray(state.v, dtype=float),
-                          gd0, driven, st.k.buf, st.l.buf, kd, self.law.params, last_v, self._chunks)
+                          gd0, driven, st.k.buf, st.l.buf, kd, self.law.params, last_v)
         st.k.count = st.l.count = i + 1
         if driven:
             st.kd.count = i + 1
@@ -137,7 +180,7 @@ class FusedRKMK(RKMK):
         g, v, gd = np.empty_like(g0), np.empty_like(v0), np.empty_like(self._no_driven)
         kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], self._m))
         self._combine(np.ascontiguousarray(weights, dtype=float), float(h), g0, v0, gd0, driven and bool(st.kd),
-                      st.k.buf, st.l.buf, kd, g, v, gd, self.law.params[25], self._chunks)
+                      st.k.buf, st.l.buf, kd, g, v, gd, self.law.params[25])
         return State(g=g, v=v, g_driven=gd if driven and st.kd else state.g_driven)
 
     def advance(self, rhs, times: np.ndarray, state: State) -> State:
