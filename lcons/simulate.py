@@ -403,8 +403,9 @@ def simulate(
     return SimulationResult(datasets=datasets, units=units, status=status, message=message, wall_time_s=wall, attrs=attrs)
 
 
-#: records evaluated together (``_run_chunked``): at most this many, of at most CHUNK_VALUES state values
-CHUNK_RECORDS, CHUNK_VALUES = 512, 1 << 18
+#: records evaluated together (``_run_chunked``): at most this many, of at most CHUNK_VALUES values
+#: (states and per-edge terms), held at most FLUSH_S seconds
+CHUNK_RECORDS, CHUNK_VALUES, FLUSH_S = 512, 1 << 18, 0.5
 
 
 def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None = None,
@@ -477,9 +478,11 @@ def _record(t: float, s: State, ev, constraint, derived: dict) -> dict:
 
 
 def _store(record: dict, sink, summary, on_record, t: float) -> None:
-    sink.append({k: np.asarray(v, dtype=float) for k, v in record.items()})
+    # the summary first: a stop signal is raised at the end of the sink's write (lcons.interrupts),
+    # after which the record is in both
     for key, values in summary.items():
         values.append(float(record[key]))
+    sink.append({k: np.asarray(v, dtype=float) for k, v in record.items()})
     if on_record is not None:
         on_record(t)
 
@@ -492,50 +495,70 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
     alone gives (tested); a record is stored only once every record before it is."""
     G = law.group
     views = bool(G.parts.views)
-    size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // (law.agents.n * (G.matrix_dim ** 2 + G.dim))))
+    # an evaluation holds a few arrays per node and per edge for each record (pair errors, gradients,
+    # transported velocities): the chunk is bounded in all of them, not in the states alone
+    per_record = (law.agents.n + 4 * law.graph.n_edges) * (G.matrix_dim ** 2 + G.dim)
+    size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record))
     times: list[float] = []
     states: list[State] = []
 
     def flush() -> tuple[str, str] | None:
-        """Record the buffered states; the run's end if one of them left the group or is not finite."""
+        """Record the buffered states; the run's end if one of them left the group or is not finite.
+        The buffer is emptied first: an interrupt while storing loses the rest of the chunk, never
+        stores a record twice; the effort takes exactly the records stored."""
         if not states:
             return None
-        g = np.stack([s.g for s in states])
-        v = np.stack([s.v for s in states])
+        chunk_times, chunk = list(times), list(states)
+        times.clear()
+        states.clear()
+        g = np.stack([s.g for s in chunk])
+        v = np.stack([s.v for s in chunk])
         finite = np.isfinite(g).all(axis=(-3, -2, -1)) & np.isfinite(v).all(axis=(-2, -1))
         with np.errstate(invalid="ignore"):
             constraint = np.max(G.constraint_error(g), axis=-1)
         bad = np.flatnonzero(~(finite & (constraint <= CONSTRAINT_LIMIT)))
-        good = int(bad[0]) if bad.size else len(states)
+        good = int(bad[0]) if bad.size else len(chunk)
         if good:
-            ev = law.evaluate(times[0], State(g[:good], v[:good], None))  # reads no time (see above)
-            if effort is not None:
-                effort.add_records(np.asarray(times[:good]), ev.torque, v[:good])
+            ev = law.evaluate(chunk_times[0], State(g[:good], v[:good], None))  # reads no time (see above)
             derived = G.parts.derived(g[:good]) if views else {}
-            for k in range(good):
-                per = _record_slice(ev, k)
-                _store(_record(times[k], states[k], per, constraint[k], {key: x[k] for key, x in derived.items()}),
-                       sink, summary, on_record, times[k])
-        stop = None
-        if bad.size:
-            t = times[good]
-            stop = ("diverged", f"non-finite state at t = {t:.6g} s") if not finite[good] else \
-                ("diverged", f"group constraint error {float(constraint[good]):.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s")
-        times.clear()
-        states.clear()
-        return stop
+            before = len(summary["time"])
+            try:
+                for k in range(good):
+                    per = _record_slice(ev, k)
+                    _store(_record(chunk_times[k], chunk[k], per, constraint[k], {key: x[k] for key, x in derived.items()}),
+                           sink, summary, on_record, chunk_times[k])
+            finally:  # the records stored, an interrupted write's included (_store)
+                stored = len(summary["time"]) - before
+                if effort is not None and stored:
+                    effort.add_records(np.asarray(chunk_times[:stored]), ev.torque[:stored], v[:stored])
+        if not bad.size:
+            return None
+        t = chunk_times[good]
+        if not finite[good]:
+            return "diverged", f"non-finite state at t = {t:.6g} s"
+        return "diverged", f"group constraint error {float(constraint[good]):.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s"
 
     t = float("nan")
+    flushed = _time.perf_counter()
     try:
         for _, t, s in trajectory:
             times.append(t)
             states.append(s)
-            if len(states) >= size:
+            # a state gone non-finite ends the run now (integrating on would be NaNs, up to a chunk of
+            # them); sparse records are stored at least every FLUSH_S (progress, and a trace that grows)
+            if len(states) >= size or not (np.isfinite(s.v).all() and np.isfinite(s.g).all()) \
+                    or _time.perf_counter() - flushed > FLUSH_S:
                 stop = flush()
+                flushed = _time.perf_counter()
                 if stop is not None:
                     return stop
-    except BaseException:  # an interrupt or a failed step: what was reached is recorded first
-        flush()
+    except BaseException as exc:  # an interrupt or a failed step: what was reached is recorded first
+        try:
+            stop = flush()
+        except Exception:  # noqa: BLE001 - the first failure is the one to report
+            stop = None
+        if stop is not None and not isinstance(exc, KeyboardInterrupt):
+            return stop  # a recorded state had diverged before the step failed: that is the run's end
         raise
     stop = flush()
     return stop if stop is not None else ("completed", "reached t = {:g} s".format(t))

@@ -39,7 +39,11 @@ def test_the_compiled_fixed_step_loop_takes_the_steps_of_the_stepper(config):
         assert np.array_equal(fused.g_driven, one.g_driven) and not np.array_equal(fused.g_driven, start.g_driven)
 
 
+#: ten agents on a complete graph: 90 edges, so that sums over the edges are numpy's pairwise ones
+MANY_EDGES = ["agents.count=10", "agents.initial={random: {seed: 3, max_omega_deg_s: 20}}", "graph.kind=complete"]
 CASES = [("obj1", []), ("obj2", []), ("so2-obj1", []), ("se3-obj2", FIXED), ("se3-obj2", ["integrator.t_final=1"]),
+         ("obj1", MANY_EDGES), ("obj1", [*MANY_EDGES, "integrator.backend=numpy", "integrator.dt=0.01", "output.every=1"]),
+         ("obj2", [*MANY_EDGES, "integrator.dt=0.01", "output.every=1"]), ("obj1", [*MANY_EDGES, "controller.law=chordal"]),
          ("obj1", ["controller.law=chordal"]), ("obj2", ["integrator.backend=numpy", "integrator.dt=0.01", "output.every=1"]),
          ("obj1", ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
                    "output.dt=0.05"])]
@@ -145,9 +149,11 @@ def test_records_go_chunked_only_where_no_time_is_read():
         simulate_module._run_chunked = real
 
 
-def test_chunks_are_bounded_in_state_values(monkeypatch):
-    """A chunk holds at most CHUNK_VALUES state values: at 10^4 agents two records, so no more than
-    two states are ever integrated ahead of the records stored."""
+@pytest.mark.parametrize("agents", [100, 10_000])
+def test_chunks_are_bounded_in_the_values_an_evaluation_holds(monkeypatch, agents):
+    """A chunk holds at most CHUNK_VALUES values of states and per-edge terms, (n + 4 E)(d^2 + m) a
+    record: a random tree of 100 agents goes 24 records at a time, one of 10^4 one by one; no more
+    states are ever integrated ahead of the records stored."""
     events = []
     real_chunked, real_store = simulate_module._run_chunked, simulate_module._store
 
@@ -164,10 +170,87 @@ def test_chunks_are_bounded_in_state_values(monkeypatch):
 
     monkeypatch.setattr(simulate_module, "_run_chunked", chunked)
     monkeypatch.setattr(simulate_module, "_store", store)
-    problem = load_scenario(CONFIGS / "obj1.yaml", ["agents.count=10000", "agents.initial={random: {seed: 1}}",
-                                                    "graph.kind=random_tree", "graph.seed=0", "integrator.t_final=0.01",
+    problem = load_scenario(CONFIGS / "obj1.yaml", [f"agents.count={agents}", "agents.initial={random: {seed: 1}}",
+                                                    "graph.kind=random_tree", "graph.seed=0", "integrator.t_final=0.05",
                                                     "output.every=1", "integrator.dt=0.001"]).problem
     assert simulate(problem).status == "completed"
     runs = "".join("s" if e == "step" else "." for e in events).split(".")
-    assert events.count("step") == events.count("store") == 11
-    assert max(len(r) for r in runs) == simulate_module.CHUNK_VALUES // (10_000 * 12) == 2
+    assert events.count("step") == events.count("store") == 51
+    expected = max(1, simulate_module.CHUNK_VALUES // ((agents + 4 * 2 * (agents - 1)) * 12))
+    assert max(len(r) for r in runs) == expected == {100: 24, 10_000: 1}[agents]
+
+
+def test_a_state_gone_non_finite_ends_the_run_at_once(monkeypatch):
+    """No step is taken past the first non-finite record (a chunk would otherwise integrate NaNs)."""
+    steps = []
+    real = simulate_module._run_chunked
+
+    def counted(law, trajectory, *args):
+        def each():
+            for item in trajectory:
+                steps.append(item[1])
+                yield item
+        return real(law, each(), *args)
+
+    monkeypatch.setattr(simulate_module, "_run_chunked", counted)
+    problem = load_scenario(CONFIGS / "obj1.yaml", ["controller.KD=10000", "integrator.dt=0.05", "output.every=1",
+                                                    "integrator.t_final=50"]).problem
+    result = simulate(problem)
+    assert result.status == "diverged" and "non-finite" in result.message
+    assert len(steps) == len(result["time"]) + 1  # the bad record is the last one integrated
+
+
+class _Interrupting:
+    """A memory recorder whose ``n``-th append is interrupted after it stored (a signal raised at the
+    end of a write, as lcons.interrupts.deferred does)."""
+
+    def __init__(self, n):
+        from lcons.simulate import MemoryRecorder
+
+        self.inner, self.n, self.count = MemoryRecorder(), n, 0
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def append(self, record):
+        self.inner.append(record)
+        self.count += 1
+        if self.count == self.n:
+            raise KeyboardInterrupt
+
+
+def test_an_interrupt_while_a_chunk_is_stored_stores_no_record_twice():
+    problem = load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=6"]).problem
+    recorder = _Interrupting(5)
+    result = simulate(problem, recorder=recorder)
+    assert result.status == "interrupted"
+    times = np.asarray(result["time"])
+    assert len(times) == recorder.count == 5 and np.all(np.diff(times) > 0)
+    stored = recorder.inner.arrays()
+    effort = Effort(problem.law.group)
+    effort.add_records(np.asarray(stored["time"]), stored["agents/u"], stored["agents/v"])  # the records kept
+    assert result.attrs["control_effort"] == pytest.approx(float(effort.values()["control_effort"]), rel=1e-12)
+
+
+def test_compiled_steps_go_in_calls_of_bounded_work_with_the_same_numbers(monkeypatch):
+    """A call of the compiled fixed-step loop holds the main thread (where signals are handled), so
+    it is at most ADVANCE_AGENT_STEPS agent-steps; splitting a record interval changes no number."""
+    import lcons.integrators.rkmk as rkmk
+    from lcons.kernels.stepper import FusedRKMK
+
+    problem = load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=0.1", "output.every=50",
+                                                    "integrator.backend=compiled"]).problem
+    whole = simulate(problem)
+    calls = []
+    real = FusedRKMK.advance
+
+    def counted(self, rhs, times, state):
+        calls.append(len(times) - 1)
+        return real(self, rhs, times, state)
+
+    monkeypatch.setattr(FusedRKMK, "advance", counted)
+    monkeypatch.setattr(rkmk, "ADVANCE_AGENT_STEPS", 40)  # 10 steps of 4 agents a call
+    split = simulate(problem)
+    assert [c for c in calls if c > 1] == [10] * 10
+    for key in whole.datasets:
+        assert np.array_equal(whole[key], split[key]), key

@@ -257,3 +257,26 @@ def test_a_stop_signal_while_a_finished_run_is_saved_keeps_the_trace(tmp_path, p
     assert one_line(err) == f"{out / 'trace.h5'}: stopped (SIGTERM) after the trace was written"
     assert read_trace(out / "trace.h5").attrs["status"] == "completed"
     assert sorted(p.name for p in out.iterdir()) == ["trace.h5"]
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+def test_a_stop_signal_is_prompt_between_sparse_records_of_a_compiled_run(tmp_path, procs):
+    """The compiled fixed-step loop runs many steps in one call, which holds the main thread where
+    signals are handled: calls are bounded (~0.1 s), so a run whose next record is hours away still
+    stops within a second, keeping what it recorded."""
+    cfg = tmp_path / "sparse.yaml"
+    cfg.write_text(SCENARIO.replace("T_FINAL", "100000.0").replace("backend: numpy", "backend: compiled")
+                   .replace("output: {every: 10}", "output: {every: 10000000}"))
+    out = tmp_path / "out"
+    procs.append(proc := start(cfg, out))
+    wait_for_partial(proc, out)
+    time.sleep(1.0)  # inside the first record interval (10^7 steps: tens of seconds)
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    code, stdout, err = finish(proc)
+    assert time.monotonic() - sent < 5.0
+    assert code == 128 + signal.SIGTERM, err
+    assert "interrupted (SIGTERM) after t = 0 s" in stdout
+    trace = read_trace(out / "trace.h5")
+    assert trace.attrs["status"] == "interrupted" and len(trace["time"]) == 1

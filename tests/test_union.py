@@ -230,3 +230,32 @@ def test_monte_carlo_members_of_points_that_differ_in_gains_share_a_batch(tmp_pa
         alone = run_member(plan, plan.member(i))
         assert json.dumps([alone[k] for k in ("uid", "seed", "lyapunov_initial", "lyapunov_final", "final_disagreement")]) \
             == json.dumps([rows[i][k] for k in ("uid", "seed", "lyapunov_initial", "lyapunov_final", "final_disagreement")])
+
+
+def test_members_with_many_edges_keep_their_solo_rows(tmp_path):
+    """Ten agents on a path and a star (18 edges each): past 8 terms numpy sums pairwise, so a total
+    summed in another order than the solo run's would show in the last bits."""
+    text = GRID.replace("  agents.alpha: [1, 2]\n", "").replace(
+        "set: {", "set: {agents.count: 10, agents.initial: {random: {seed: 3, max_omega_deg_s: 20}}, ")
+    plan = load_plan(write(tmp_path, text))
+    rows = run_members(plan, list(range(4)))
+    assert [r["batch"] for r in rows] == [4] * 4
+    for row in rows:
+        alone = run_member(plan, plan.member(row["member"]))
+        for key in ("lyapunov_initial", "lyapunov_final", "final_disagreement", "settle_time_s", "certificate_value"):
+            assert row[key] == alone[key] or (row[key] != row[key] and alone[key] != alone[key]), key
+
+
+def test_a_union_of_laws_that_rebuild_their_kernel_keeps_its_members():
+    """The geodesic law with reshaping builds its own edge kernel when configured: a union's must still
+    split totals per member (it once fell back to one member at a time)."""
+    laws = [load_scenario(CONFIGS[1], ["controller.law=geodesic", "controller.reshape={rho_rad: 2.0}",
+                                       f"controller.Kp={kp}"]).problem.law for kp in (1.0, 2.0)]
+    union = ConsensusLaw.union(laws)
+    assert union.kernel.members == 2
+    problems = [load_scenario(CONFIGS[1], [f"controller.Kp={kp}"]).problem for kp in (1.0, 2.0)]
+    lyapunov, disagreement = union.lyapunov_and_disagreement(0.0, state_of(problems))
+    assert lyapunov.shape == disagreement.shape == (2,)
+    for b, law in enumerate(laws):
+        l_b, d_b = law.lyapunov_and_disagreement(0.0, State(problems[b].g0, problems[b].v0))
+        assert lyapunov[b] == l_b and disagreement[b] == d_b

@@ -275,6 +275,10 @@ def step_times(t0: float, t_final: float, dt: float) -> np.ndarray:
     return times
 
 
+#: the most agent-steps of one compiled fixed-step call (``iterate``): ~0.1 s at ~1.5 us an agent-step
+ADVANCE_AGENT_STEPS = 1 << 16
+
+
 def iterate(
     stepper: RKMK,
     rhs: VectorField,
@@ -295,13 +299,17 @@ def iterate(
     yield 0, float(times[0]), state
     advance = getattr(stepper, "advance", None)
     if advance is not None and memory is None:  # the compiled stepper: the steps between records in one call
+        # a call holds the main thread, where signals are handled: at most ADVANCE_AGENT_STEPS agent-steps
+        # (~0.1 s) per call keeps a stop prompt
+        most = max(1, ADVANCE_AGENT_STEPS // max(1, np.shape(state.v)[0]))
         n = 0
         while n < last:
-            k = min((n // record_every + 1) * record_every, last)
+            k = min((n // record_every + 1) * record_every, last, n + most)
             span = times.span(n, k) if isinstance(times, StepGrid) else np.array([times[i] for i in range(n, k + 1)])
             state = advance(rhs, span, state)
             n = k
-            yield n, float(times[n]), state
+            if n % record_every == 0 or n == last:
+                yield n, float(times[n]), state
         return
     for n in range(last):
         state = stepper.step(rhs, float(times[n]), float(times[n + 1] - times[n]), state, driven_velocity)

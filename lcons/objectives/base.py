@@ -295,11 +295,14 @@ class ConsensusLaw(abc.ABC):
         """The sum of ``x`` over its last ``axes`` axes (agents or edges, and components), per member:
         ``(...)`` for one scenario, ``(..., B)`` for a union (each member's block summed as its solo
         run sums it)."""
+        # contiguous first: a per-edge array of many records at once (simulate's chunks) comes out of
+        # fancy indexing with the record axis innermost, and numpy sums a strided axis left to right,
+        # a contiguous one pairwise (the one record's order); a contiguous array is not copied
+        x = np.ascontiguousarray(x)
         if self.members == 1:
             return np.sum(x, axis=tuple(range(-axes, 0)))
-        x = np.asarray(x)
         lead = x.shape[:x.ndim - axes]
-        return np.sum(np.ascontiguousarray(x).reshape(lead + (self.members, -1)), axis=-1)
+        return np.sum(x.reshape(lead + (self.members, -1)), axis=-1)
 
     def sigma(self, pairs: PairErrors) -> tuple[Array, Array]:
         """``(sum_j a_ij grad_ij, sigma_i)`` with ``sigma_i = sum_j a_ij w_ij + Kp I^{-1} sum_j a_ij grad_ij``."""

@@ -138,7 +138,7 @@ class _Geodesic(GradientLaw):
                                  "injectivity radius; on this group |log g| is not bounded by one (it has "
                                  "translations), so there is nothing to reshape towards")
             self.psi = GeodesicError(self.group, Reshaping(float(reshape["rho_rad"]), self.group.injectivity_radius))
-            self.kernel = type(self.kernel)(self.graph, self.psi)
+            self.kernel = type(self.kernel)(self.graph, self.psi, self.members)
 
 
 class GeodesicPosition(_Geodesic, AtRest):

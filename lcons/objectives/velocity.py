@@ -42,8 +42,12 @@ class VelocityConsensus(ConsensusLaw):
         return acc, pairs, {"b": b, "sigma": sigma}
 
     def coupling_residual(self, pairs, acc, b):
-        """``||M v' - b||`` over all agents: ``M v'_i = delta_i v_i' - sum_j a_ij Ad(g_i^{-1} g_j) v_j'``."""
+        """``||M v' - b||`` over all agents (of each member, in a union):
+        ``M v'_i = delta_i v_i' - sum_j a_ij Ad(g_i^{-1} g_j) v_j'``."""
         Mv = self.graph.degree[:, None] * acc - self.kernel.transport(pairs, acc)
+        if self.members > 1:
+            r = Mv - b
+            return np.sqrt(self.member_total(r * r, axes=2))
         return np.linalg.norm(Mv - b, axis=(-2, -1))
 
     def evaluate(self, t, state: State) -> Evaluation:
