@@ -2,7 +2,7 @@
 """One large run on every core: objective I on a random tree of 10^4 agents (10 s, DOP853 at rtol
 1e-8) on the compiled kernels with 1 and 2 threads, against scipy `solve_ivp` (DOP853, rtol 1e-8) on
 the numpy closed loop and on the compiled one, in the same process; then `lcons run` of 10^6 agents
-for 1 s (RK4, 10 ms steps, two records) with 2 threads in a subprocess: its time and peak memory.
+for 1 s (RK4, 50 ms steps, two records) with 2 threads in a subprocess: its time and peak memory.
 
 Integration only, as scripts/bench.py times it (the final state; the errors against a DOP853 run at
 rtol 1e-12 are printed), and through `simulate` with records every 0.1 s (its `wall_time_s`).
@@ -49,8 +49,8 @@ def lcons_run(p, rtol: float, threads: int):
 def big_run(n: int, threads: int) -> tuple[float, float, str]:
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "big.yaml"
-        text = random_tree_scenario(1, n, 1.0).replace("dt: 1.0e-3", f"dt: 1.0e-2, threads: {threads}")
-        cfg.write_text(text + "output: {every: 100}\n")
+        text = random_tree_scenario(1, n, 1.0).replace("dt: 1.0e-3", f"dt: 5.0e-2, threads: {threads}")
+        cfg.write_text(text + "output: {every: 20}\n")
         code = ("import sys, time; from lcons.cli import entry; sys.argv = ['lcons', 'run', sys.argv[1], '-o', sys.argv[2]]\n"
                 "start = time.perf_counter()\ntry:\n entry()\nexcept SystemExit: pass\n"
                 "print('WALL', time.perf_counter() - start)\n"
@@ -93,7 +93,7 @@ def main() -> int:
     print(f"\nsimulate with records every 0.1 s (wall_time_s): 1 thread {walls[1]:.3f} s, 2 threads {walls[2]:.3f} s "
           f"({walls[1] / walls[2]:.2f}x; / scipy numpy law {walls[2] / peer:.2f})")
     wall, integration, rss = big_run(args.big, 2)
-    print(f"\nlcons run, n = {args.big}, 1 s (RK4, 10 ms), 2 threads: {wall:.1f} s in all, {integration:.1f} s integrating, "
+    print(f"\nlcons run, n = {args.big}, 1 s (RK4, 50 ms), 2 threads: {wall:.1f} s in all, {integration:.1f} s integrating, "
           f"peak memory {rss}")
     return 0
 
