@@ -2,13 +2,12 @@
 (``integrator.threads``), and the numbers are the same for any thread count (no sum crosses agents;
 objective II's Laplacian solve and objective III's generations stay sequential)."""
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from lcons.kernels.stepper import THREADED_MIN_AGENTS, threads_for
+from lcons.kernels.stepper import threads_for
 from lcons.scenario.build import load_scenario
 from lcons.simulate import simulate
 
@@ -56,14 +55,13 @@ def test_threads_on_se3_give_identical_traces():
         assert np.array_equal(runs[0][key], runs[1][key]), key
 
 
-def test_the_default_takes_every_core_for_large_runs_only_and_numpy_runs_use_one_thread():
-    assert threads_for(None, THREADED_MIN_AGENTS - 1) == 1
-    assert threads_for(None, THREADED_MIN_AGENTS) == os.cpu_count() and threads_for(3, 10**4) == 3
+def test_the_default_is_one_thread_and_numpy_runs_use_one():
+    assert threads_for(None, 10**6) == 1 and threads_for(3, 10**4) == 3
     assert threads_for(8, 4) == 4  # never more blocks than agents
-    small = simulate(load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=0.01", "integrator.backend=compiled"]).problem)
-    assert small.attrs["threads"] == 1
+    default = simulate(load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=0.01", "integrator.backend=compiled"]).problem)
+    assert default.attrs["threads"] == 1
     numpy = simulate(load_scenario(CONFIGS / "obj1.yaml", [*LARGE[:2], "integrator.t_final=0.01", "integrator.backend=numpy",
-                                                           "integrator.dt=0.01"]).problem)
+                                                           "integrator.dt=0.01", "integrator.threads=2"]).problem)
     assert numpy.attrs["threads"] == 1
 
 

@@ -13,4 +13,4 @@ from numba import njit
 
 kernel = njit(cache=True, error_model="numpy", nogil=True)
 #: small per-element functions, inlined into the loops that call them
-inline_kernel = njit(cache=True, inline="always", error_model="numpy")
+inline_kernel = njit(cache=True, inline="always", error_model="numpy", nogil=True)

@@ -49,7 +49,7 @@ def _driven_combination(c, count, KD, k):
     return s
 
 
-@kernel
+@inline_kernel  # into stage_range and combine (as one loop it was 5-8 % faster); callable alone on threads
 def stage_states(row, i, h, g0, v0, K, L, u, Yg, Yv, dim, lo, hi):
     """Stage ``i``'s states of agents ``lo .. hi - 1``: ``u = h sum_j a_ij k_j``, ``Yg = g0 exp(u)``,
     ``Yv = v0 + h sum_j a_ij l_j`` (``dim``: the law's dimension marker)."""
@@ -65,7 +65,7 @@ def stage_states(row, i, h, g0, v0, K, L, u, Yg, Yv, dim, lo, hi):
             se3_ops.exp_compose(g0[a], u[a], Yg[a])
 
 
-@kernel
+@inline_kernel  # into stage_range and combine (as one loop it was 5-8 % faster); callable alone on threads
 def stage_slopes(u, Yv, acc, Ki, Li, dim, lo, hi):
     """Stage slopes of agents ``lo .. hi - 1``: ``k = dexpinv(u, Yv)``, ``l = acc``."""
     m = len(dim)
@@ -141,7 +141,10 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     Yv = np.empty_like(v0)
     u = np.empty((n, m))
     acc = np.empty((n, m))
-    b, x, y = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+    # objective II's and III's intermediate terms (none otherwise: 3 n m values a call, measured 20 %
+    # of objective I's stage at 10^4 agents)
+    rows_bxy = n if law[0] == 2 or law[0] == 3 else 0
+    b, x, y = np.empty((rows_bxy, m)), np.empty((rows_bxy, m)), np.empty((rows_bxy, m))
     gd = gd0.copy()
     ud = np.zeros(m)
     vr = np.empty(m)
@@ -161,7 +164,7 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     last_v[:] = Yv
 
 
-@kernel
+@inline_kernel  # into stage_range and combine (as one loop it was 5-8 % faster); callable alone on threads
 def combine_block(weights, h, g0, v0, K, L, g_out, v_out, dim, lo, hi):
     """``(g exp(h sum w_i k_i), v + h sum w_i l_i)`` for agents ``lo .. hi - 1``."""
     s = weights.size

@@ -8,7 +8,6 @@ arithmetic of a step runs compiled (``lcons.kernels.stages``).
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -25,17 +24,13 @@ def _slopes(buf: np.ndarray, count: int) -> Slopes:
     return s
 
 
-#: the fewest agents a run takes every core for by default: handing blocks to threads costs ~0.4 ms
-#: a stage phase (argument unboxing under the GIL; measured, 2 threads at 10^4 agents: a DOP853 step
-#: 28 ms against 14 ms on one), so only large runs gain (10^5 agents: 166-250 ms against 249-254 ms)
-THREADED_MIN_AGENTS = 50_000
-
-
 def threads_for(threads: int | None, agents: int) -> int:
-    """The threads a run of ``agents`` agents uses: ``threads`` when given (at most one per agent);
-    by default every core from THREADED_MIN_AGENTS agents, else one."""
+    """The threads a run of ``agents`` agents uses: ``threads`` when given (at most one per agent),
+    else one. Not every core by default: handing blocks to threads costs ~0.4 ms a stage phase
+    (argument unboxing under the GIL), and on the 2-core VM 2 threads made a 10^4-agent DOP853 step
+    28 ms against 14 ms and a 10^5-agent one 166-250 ms against 249-254 ms (docs/decisions.md)."""
     if threads is None:
-        return (os.cpu_count() or 1) if agents >= THREADED_MIN_AGENTS else 1
+        return 1
     return max(1, min(int(threads), agents))
 
 
@@ -97,7 +92,8 @@ class FusedRKMK(RKMK):
         n, m = v0.shape
         dim = law[25]
         Yg, Yv, u, acc = np.empty_like(g0), np.empty_like(v0), np.empty((n, m)), np.empty((n, m))
-        b, x, y = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+        rows_bxy = n if law[0] in (2, 3) else 0  # objective II's and III's intermediate terms
+        b, x, y = np.empty((rows_bxy, m)), np.empty((rows_bxy, m)), np.empty((rows_bxy, m))
         gd, ud, vr = gd0.copy(), np.zeros(m), np.empty(m)
         for q in range(rows.shape[0]):
             i, t = i0 + q, float(times[q])
