@@ -112,6 +112,7 @@ def test_errors_are_one_lcons_error_with_the_commands_line(tmp_path, make, patte
         assert result.exit_code == 2 and result.stderr.strip() == str(caught.value)
 
 
+@pytest.mark.slow  # ~0.7 s: the fast path stays near a minute
 def test_open_trace_takes_a_run_directory_and_refuses_a_foreign_file(tmp_path):
     out = tmp_path / "run"
     lcons.run(OBJ2, set=SHORT, output=out)

@@ -226,6 +226,7 @@ class _MySO3(SO3Group):
     name = "MySO3"
 
 
+@pytest.mark.slow  # ~0.7 s: the fast path stays near a minute
 def test_a_subclass_of_a_compiled_group_runs_on_numpy_with_its_own_error_function():
     from lcons import graphs
     from lcons.mechanics import Agents

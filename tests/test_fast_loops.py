@@ -149,7 +149,7 @@ def test_records_go_chunked_only_where_no_time_is_read():
         simulate_module._run_chunked = real
 
 
-@pytest.mark.parametrize("agents", [100, 10_000])
+@pytest.mark.parametrize("agents", [100, pytest.param(10_000, marks=pytest.mark.slow)])
 def test_chunks_are_bounded_in_the_values_an_evaluation_holds(monkeypatch, agents):
     """A chunk holds at most CHUNK_VALUES values of states and per-edge terms, (n + 4 E)(d^2 + m) a
     record: a random tree of 100 agents goes 24 records at a time, one of 10^4 one by one; no more

@@ -85,6 +85,7 @@ def test_chordal_is_refused_where_it_is_not_symmetric():
         ChordalError(Heisenberg())
 
 
+@pytest.mark.slow  # ~0.7 s: the fast path stays near a minute
 def test_on_so3_with_isotropic_inertia_chordal_objective_i_is_the_papers_law():
     n = 5
     g0, v0 = random_states(SO3, n, seed=4, max_angle_deg=150, max_omega_deg_s=40)

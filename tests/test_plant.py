@@ -376,6 +376,7 @@ def test_noise_is_reproducible_from_its_seed_and_differs_between_seeds():
     assert np.array_equal(first["agents/g"], second["agents/g"])
 
 
+@pytest.mark.slow  # ~0.7 s: the fast path stays near a minute
 def test_saturation_bounds_the_applied_input_at_every_record():
     """SO(3), objective I from 60-120 deg apart with Kp = 4: the commanded torque reaches ~5 N m, the
     applied one never exceeds 0.5 N m (norm) or 0.3 N m per axis; saturated agents are counted."""

@@ -148,6 +148,7 @@ def test_random_states_stay_in_their_boxes(tmp_path, group, keys):
     assert np.all(np.abs(np.rad2deg(omega)) <= 10 + 1e-9)
 
 
+@pytest.mark.slow  # ~0.7 s: the fast path stays near a minute
 def test_a_monte_carlo_sweep_on_se2_runs_in_batches_that_agree_with_solo_runs(tmp_path):
     from lcons.sweep import load_plan
     from lcons.sweep.members import run_member, run_members

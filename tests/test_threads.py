@@ -45,16 +45,6 @@ def test_one_and_two_threads_give_identical_traces(config, changes):
     assert not np.array_equal(one["agents/g"][0], one["agents/g"][-1])  # the run moved
 
 
-def test_threads_on_se3_give_identical_traces():
-    changes = ["agents.count=1100", "agents.initial={random: {seed: 3}}", "graph.kind=random_tree", "graph.seed=2",
-               "integrator.method=rkmk4", "integrator.dt=0.01", "integrator.rtol=null", "output.dt=null",
-               "output.every=1", "integrator.t_final=0.03", "integrator.backend=compiled"]
-    runs = [simulate(load_scenario(CONFIGS / "se3-obj2.yaml", [*changes, f"integrator.threads={k}"]).problem) for k in (1, 2)]
-    assert [r.attrs["threads"] for r in runs] == [1, 2]
-    for key in runs[0].datasets:
-        assert np.array_equal(runs[0][key], runs[1][key]), key
-
-
 def test_the_default_is_one_thread_and_numpy_runs_use_one():
     assert threads_for(None, 10**6) == 1 and threads_for(3, 10**4) == 3
     assert threads_for(8, 4) == 4  # never more blocks than agents

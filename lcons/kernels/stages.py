@@ -183,15 +183,8 @@ def combine_block(weights, h, g0, v0, K, L, g_out, v_out, dim, lo, hi):
 
 @kernel
 def combine_driven(weights, h, gd0, KD, gd_out, dim):
-    s = weights.size
-    m = len(dim)
-    u = np.empty(m)
-    for k in range(m):
-        u[k] = h * _driven_combination(weights, s, KD, k)
-    if m == 3:
-        so3_ops.exp_compose(gd0, u, gd_out)
-    else:
-        se3_ops.exp_compose(gd0, u, gd_out)
+    """The driven element at the step's end: :func:`driven_state` with the step's weights."""
+    driven_state(weights, weights.size, h, gd0, KD, np.empty(len(dim)), gd_out, dim)
 
 
 @kernel
