@@ -130,13 +130,6 @@ def _laplacian_factors(law: ConsensusLaw) -> tuple:
     return (lap.labels.astype(np.int64), 1.0 / lap.sizes, keep, *Lf, *Uf, perm_r, perm_c)
 
 
-def _dissipation(law: ConsensusLaw) -> np.ndarray:
-    """``R_diss`` of each agent, ``(n, m, m)``."""
-    gains, n, m = law.gains, law.agents.n, law.group.dim
-    R = gains._R_agents if gains.per_member else np.broadcast_to(gains.R_diss, (n, m, m))
-    return np.ascontiguousarray(R, dtype=float)
-
-
 class CompiledLaw:
     """``law`` evaluated by the compiled kernels: a :data:`~lcons.integrators.rkmk.VectorField`.
 
@@ -176,7 +169,7 @@ class CompiledLaw:
             # Kp and R_diss per agent: one scenario's repeated, a union's each agent's member's (exact copies)
             np.ascontiguousarray(np.broadcast_to(law.gains.agentwise(law.gains.Kp), (n,)), dtype=float),
             np.ascontiguousarray(getattr(psi, "P", np.ones(3)), dtype=float),  # the baselines' potentials: unused
-            _dissipation(law),
+            np.ascontiguousarray(law.gains.dissipation_per_agent(n), dtype=float),
             np.ascontiguousarray(law.agents.inertia_inv, dtype=float),
             np.ascontiguousarray(law.agents.alpha, dtype=float),
             np.ascontiguousarray(graph.degree, dtype=float),

@@ -77,6 +77,12 @@ class Gains:
     def _R_agents(self) -> Array:
         return np.ascontiguousarray(self._repeat(self.R_diss))
 
+    def dissipation_per_agent(self, n: int) -> Array:
+        """Each of ``n`` agents' ``R_diss``, ``(n, m, m)`` (what the compiled kernels take)."""
+        if self.per_member:
+            return self._R_agents
+        return np.ascontiguousarray(np.broadcast_to(self.R_diss, (n,) + self.R_diss.shape), dtype=float)
+
 
 @dataclass(frozen=True)
 class Evaluation:
