@@ -174,3 +174,23 @@ def test_first_same_as_last_saves_an_evaluation_per_step(tableau):
     attempts = integ.stats.accepted + integ.stats.rejected
     assert tableau.fsal
     assert integ.stats.evaluations == 2 + (tableau.stages - 1) * attempts
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_a_field_too_large_for_any_step_is_a_diverged_run(backend):
+    """``Kp = 1e150``: the field's norm overflows, so the starting-step estimate is 0 (it used to divide
+    by it: ZeroDivisionError out of ``lcons run``); the run ends as diverged, with words. The compiled
+    kernels' warm-up step (h = 1e-9, whatever the law) must not end the run first."""
+    from pathlib import Path
+
+    from lcons.scenario.build import load_scenario
+    from lcons.simulate import simulate
+
+    config = Path(__file__).resolve().parent.parent / "configs" / "obj1.yaml"
+    problem = load_scenario(config, ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8",
+                                     "output.every=null", "output.dt=0.1", f"integrator.backend={backend}",
+                                     "controller.Kp=1e150"]).problem
+    with np.errstate(all="ignore"):
+        result = simulate(problem)
+    assert result.status == "diverged"
+    assert result.message == "no starting step at t = 0 s: the field there is too large to take one"

@@ -254,3 +254,51 @@ def test_compiled_steps_go_in_calls_of_bounded_work_with_the_same_numbers(monkey
     assert [c for c in calls if c > 1] == [10] * 10
     for key in whole.datasets:
         assert np.array_equal(whole[key], split[key]), key
+
+
+ADAPTIVE = ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
+            "output.dt=0.05", "integrator.backend=compiled", "integrator.t_final=6"]
+ADAPTIVE_CASES = [
+    ("obj1", []), ("obj2", []), ("obj3", []), ("se3-obj2", []), ("switching-obj2", []),
+    ("obj1", ["integrator.method=dopri5"]), ("obj3", ["integrator.method=dopri5"]),
+    ("obj1", ["output.dt=null", "output.every=3"]),  # every k-th accepted step
+    ("obj1", ["output.dt=0.002", "integrator.rtol=1e-5"]),  # many records inside one step
+    ("obj1", ["output.dt=1.5", "integrator.max_step=0.01"]),  # many steps between records
+    ("obj1", ["controller.Kp=1e30"]),  # diverges: the same message, at the same step
+]
+
+
+def _python_steps(monkeypatch):
+    """The compiled stepper under AdaptiveRKMK's own Python loop (the definition)."""
+    from lcons.kernels.stepper import FusedRKMK
+
+    monkeypatch.setattr(FusedRKMK, "adaptive_loop", lambda *args, **kwargs: None)
+
+
+@pytest.mark.parametrize("config, changes", ADAPTIVE_CASES)
+def test_the_compiled_adaptive_loop_takes_the_steps_of_the_python_loop(config, changes, monkeypatch):
+    """Step sizes, rejections, dense output at records, breaks at switches, the counters and a
+    divergence's message: all the Python loop's, bit for bit. Small buffers and step budgets put
+    call boundaries everywhere (a full buffer retakes the step that did not fit)."""
+    import lcons.kernels.stepper as stepper_module
+
+    problem = load_scenario(CONFIGS / f"{config}.yaml", [*ADAPTIVE, *changes]).problem
+    with monkeypatch.context() as python:
+        _python_steps(python)
+        alone = simulate(problem)
+    fused = simulate(problem)
+    monkeypatch.setattr(stepper_module, "RECORDS_PER_CALL", 3)
+    monkeypatch.setattr(stepper_module, "ADVANCE_AGENT_STEPS", 1)  # one step a call
+    small = simulate(problem)
+    assert alone.attrs["backend"] == "compiled"
+    if alone.status == "completed":
+        assert alone.attrs["n_records"] > 3 and alone.attrs["steps_rejected"] + alone.attrs["steps_accepted"] > 10
+    else:
+        assert alone.status == "diverged" and "below round-off" in alone.message
+    for result in (fused, small):
+        assert (result.status, result.message) == (alone.status, alone.message)
+        assert sorted(result.datasets) == sorted(alone.datasets)
+        for key in alone.datasets:
+            assert np.array_equal(result[key], alone[key]), key
+        for key in ("steps_accepted", "steps_rejected", "rhs_evaluations", "n_records", "dt"):
+            assert result.attrs[key] == alone.attrs[key], key

@@ -259,15 +259,24 @@ def test_a_stop_signal_while_a_finished_run_is_saved_keeps_the_trace(tmp_path, p
     assert sorted(p.name for p in out.iterdir()) == ["trace.h5"]
 
 
+#: the fixed-step loop with a record every 10^7 steps; the adaptive one with steps of at most 1 ms
+#: and a record every 10^4 s
+SPARSE = {"fixed": ("output: {every: 10}", "output: {every: 10000000}"),
+          "adaptive": ("method: rkmk4, dt: 0.001,", "method: rkmk-dop853, rtol: 1.0e-8, max_step: 0.001,")}
+
+
 @pytest.mark.slow
 @pytest.mark.subprocess
-def test_a_stop_signal_is_prompt_between_sparse_records_of_a_compiled_run(tmp_path, procs):
-    """The compiled fixed-step loop runs many steps in one call, which holds the main thread where
-    signals are handled: calls are bounded (~0.1 s), so a run whose next record is hours away still
-    stops within a second, keeping what it recorded."""
+@pytest.mark.parametrize("loop", sorted(SPARSE))
+def test_a_stop_signal_is_prompt_between_sparse_records_of_a_compiled_run(tmp_path, procs, loop):
+    """The compiled fixed-step and adaptive loops run many steps in one call, which holds the main
+    thread where signals are handled: calls are bounded (~0.1 s), so a run whose next record is hours
+    away still stops within a second, keeping what it recorded."""
     cfg = tmp_path / "sparse.yaml"
-    cfg.write_text(SCENARIO.replace("T_FINAL", "100000.0").replace("backend: numpy", "backend: compiled")
-                   .replace("output: {every: 10}", "output: {every: 10000000}"))
+    text = SCENARIO.replace("T_FINAL", "100000.0").replace("backend: numpy", "backend: compiled")
+    if loop == "adaptive":
+        text = text.replace("output: {every: 10}", "output: {dt: 10000.0}")
+    cfg.write_text(text.replace(*SPARSE[loop]))
     out = tmp_path / "out"
     procs.append(proc := start(cfg, out))
     wait_for_partial(proc, out)

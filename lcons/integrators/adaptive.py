@@ -210,25 +210,10 @@ class AdaptiveRKMK:
 
     def dense_weights(self, s: float) -> np.ndarray:
         """``w(s)`` with ``y(s) - y_n = h sum_i w_i(s) k_i`` over the stages (DOP853: its extra
-        stages included), ``s`` in ``[0, 1]``."""
-        d, q = self.tableau.dense, self.tableau.stages
+        stages included), ``s`` in ``[0, 1]`` (:meth:`ButcherTableau.dense_weights`)."""
         if np.ndim(s):  # many at once (a history lookup): weights along the last axis
             return np.stack([self.dense_weights(float(x)) for x in np.ravel(s)]).reshape(np.shape(s) + (-1,))
-        if d.kind == "polynomial":
-            return d.P @ (s ** np.arange(1, d.P.shape[1] + 1))
-        # Hairer's DOP853 interpolant: y = F0 + s(F1 + (1-s)(F2 + s(F3 + (1-s)(...)))) with
-        # F0 = delta, F1 = h k_1 - delta, F2 = 2 delta - h (k_1 + k_last), F_{3+r} = h D_r . k,
-        # delta = h b . k: each F is h times a weight vector over the (extended) stages.
-        width = q + len(self._extra_rows)
-        b = np.zeros(width)
-        b[:q] = self.tableau.b
-        first, last = np.zeros(width), np.zeros(width)
-        first[0], last[q - 1] = 1.0, 1.0
-        F = [b, first - b, 2 * b - (last + first)] + [np.asarray(row, dtype=float)[:width] for row in d.D]
-        w = np.zeros(width)
-        for i, f in enumerate(reversed(F)):
-            w = (w + f) * (s if i % 2 == 0 else 1.0 - s)
-        return w
+        return self.tableau.dense_weights(s)
 
     # -- driving a whole run -------------------------------------------------------------------
     def initial_step(self, rhs: VectorField, t0: float, state: State, driven_velocity=None, first=None) -> float:
@@ -257,6 +242,8 @@ class AdaptiveRKMK:
         else:
             h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
         h0 = min(h0, self.max_step)
+        if not h0 > 0:  # the field's norm overflowed (or is not finite): no step can follow it
+            raise StepSizeTooSmall(f"no starting step at t = {t0:.6g} s: the field there is too large to take one")
         Y1 = State(
             g=G.compose(state.g, G.exp(h0 * f0[0])),
             v=state.v + h0 * f0[1],
@@ -320,6 +307,17 @@ class AdaptiveRKMK:
         self.stats.evaluations += 1
         h = self.first_step if self.first_step is not None else self.initial_step(rhs, t0, state, driven_velocity, first)
         t, n = float(t0), 0
+        compiled = getattr(self.stepper, "adaptive_loop", None)
+        run = None if compiled is None or memory is not None or watch is not None else \
+            compiled(self, state, first, h, outs, pending, every)
+        if run is not None:  # the same loop, in compiled stretches between breaks (lcons.kernels.stepper)
+            run.start(t)
+            while run.t < t_final:
+                stop = float(cuts[cut]) if cut < cuts.size else t_final
+                yield from run.to(stop, cut < cuts.size, t_final)
+                while cut < cuts.size and cuts[cut] - run.t <= 1e-12 * max(1.0, abs(run.t)):
+                    cut += 1
+            return
         rejected_last = False
         while t < t_final:
             stop = float(cuts[cut]) if cut < cuts.size else t_final

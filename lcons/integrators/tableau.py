@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from fractions import Fraction as F
+from functools import cached_property
 
 import numpy as np
 
@@ -91,6 +92,43 @@ class ButcherTableau:
     def error_vectors(self) -> tuple[np.ndarray, ...]:
         """``b - b_embedded`` for each embedded solution."""
         return tuple(self.b - w for w, _ in self.embedded)
+
+    @cached_property
+    def dense_factors(self) -> np.ndarray:
+        """The rows :meth:`dense_weights` nests, over the stages (DOP853's extra stages included).
+
+        ``"polynomial"``: row ``j`` is ``P[:, j]``, the weights' ``s^(j+1)`` coefficients.
+        ``"dop853"``: Hairer's ``F0 = b``, ``F1 = e_1 - b``, ``F2 = 2 b - (e_1 + e_last)``,
+        ``F_{3+r} = D_r``, of ``y = F0 + s(F1 + (1-s)(F2 + s(F3 + (1-s)(...))))`` with each
+        ``F`` over the extended stages (``delta = h b . k`` is ``F0``'s combination).
+        """
+        d, q = self.dense, self.stages
+        if d is None:
+            raise ValueError(f"{self.name} has no dense output")
+        if d.kind == "polynomial":
+            return np.ascontiguousarray(np.asarray(d.P, dtype=float).T)
+        width = q + len(d.A_extra)
+        b = np.zeros(width)
+        b[:q] = self.b
+        first, last = np.zeros(width), np.zeros(width)
+        first[0], last[q - 1] = 1.0, 1.0
+        rows = [b, first - b, 2 * b - (last + first)] + [np.asarray(row, dtype=float)[:width] for row in d.D]
+        return np.ascontiguousarray(np.stack(rows))
+
+    def dense_weights(self, s: float) -> np.ndarray:
+        """``w(s)`` with ``y(s) - y_n = h sum_i w_i(s) k_i``, ``s`` in ``[0, 1]``: the nesting of
+        :attr:`dense_factors` by elementwise products and sums only, which the compiled loop
+        repeats operation for operation (lcons.kernels.stages.dense_weights)."""
+        rows = self.dense_factors
+        if self.dense.kind == "polynomial":  # Horner: s (P0 + s (P1 + s (P2 + ...)))
+            w = rows[-1].copy()
+            for row in rows[-2::-1]:
+                w = w * s + row
+            return w * s
+        w = np.zeros(rows.shape[1])
+        for i, row in enumerate(rows[::-1]):
+            w = (w + row) * (s if i % 2 == 0 else 1.0 - s)
+        return w
 
 
 def _floats(xs) -> np.ndarray:

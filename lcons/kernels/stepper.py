@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ..integrators.rkmk import RKMK, Slopes, Stages, State
+from ..integrators.rkmk import ADVANCE_AGENT_STEPS, RKMK, Slopes, Stages, State
 from ..integrators.tableau import ButcherTableau
 from . import stages as kernels
 from .law import CompiledLaw
@@ -75,7 +75,13 @@ class FusedRKMK(RKMK):
         end = self.combine(state, h, self.tableau.b, st)
         self.law.rhs(0.0, state)  # the adaptive loop's first slope, and every record's input on a union
         if adaptive:
+            from ..integrators.adaptive import AdaptiveRKMK
+
             self.error_norm(h, state, end, st, 1e-6, 1e-9, 1)
+            integ = AdaptiveRKMK(self.group, self.tableau, stepper=self)
+            loop = CompiledAdaptiveLoop(self, integ, state, self.law.rhs(0.0, state), h, np.array([h]), 0, None)
+            loop.counts[7] = 1  # one attempted step, whatever becomes of it (a stiff law may reject it)
+            loop.call(h, False, h)
         else:
             self.advance(self.law.rhs, np.array([0.0, h]), state)
 
@@ -200,6 +206,13 @@ class FusedRKMK(RKMK):
                         np.ascontiguousarray(times, dtype=float), g, v, gd, driven, K, L, KD, self.law.params)
         return State(g=g, v=v, g_driven=gd if driven else state.g_driven)
 
+    def adaptive_loop(self, integ, state: State, first, h: float, outs, pending: int, every: int | None):
+        """``integ``'s step loop from ``state`` compiled (:class:`CompiledAdaptiveLoop`), or None on
+        threads (their blocks are handed over from Python, step by step)."""
+        if self.threads > 1:
+            return None
+        return CompiledAdaptiveLoop(self, integ, state, first, h, outs, pending, every)
+
     def error_norm(self, h, start: State, end: State, st: Stages, rtol: float, atol: float, members: int = 1) -> float:
         """``AdaptiveRKMK.error_norm``, compiled: the largest over ``members`` equal blocks of agents."""
         if start.v.shape[0] % members:
@@ -209,3 +222,92 @@ class FusedRKMK(RKMK):
         return float(kernels.error_norm(self._E, self.tableau.error_kind == "dop853", float(h),
                                         np.ascontiguousarray(start.v), np.ascontiguousarray(end.v),
                                         st.k.buf, st.l.buf, kd, driven, float(rtol), float(atol), int(members)))
+
+
+#: the most records one compiled adaptive call holds (and at most RECORD_VALUES values of them)
+RECORDS_PER_CALL, RECORD_VALUES = 256, 1 << 18
+
+
+class CompiledAdaptiveLoop:
+    """:meth:`AdaptiveRKMK.iterate`'s loop of steps, records and step-size control run in compiled
+    stretches (``kernels.adaptive_run``): a small problem's step then costs the kernels' microseconds,
+    not Python's tens. Python keeps what happens once a run or once a break (the first step's size,
+    the breaks themselves) and hands each stretch's records on. A call is bounded in steps (a stop
+    signal waits ~0.1 s at most) and in records held."""
+
+    def __init__(self, stepper: FusedRKMK, integ, state: State, first, h: float, outs, pending: int,
+                 every: int | None):
+        tab = stepper.tableau
+        self.stepper, self.integ = stepper, integ
+        self.every = 0 if every is None else int(every)
+        self.outs = np.zeros(0) if outs is None else np.ascontiguousarray(outs, dtype=float)
+        self.driven, gd0 = stepper._driven(state)
+        self.g = np.array(state.g, dtype=float)
+        self.v = np.array(state.v, dtype=float)
+        self.gd = np.array(gd0, dtype=float)
+        n, m, cap = self.v.shape[0], stepper._m, stepper.capacity
+        self.K, self.L, self.KD = np.empty((cap, n, m)), np.empty((cap, n, m)), np.zeros((cap, m))
+        self.first_xi = np.array(first[0], dtype=float)
+        self.first_acc = np.array(first[1], dtype=float)
+        dense = tab.dense
+        self.polynomial = dense is None or dense.kind == "polynomial"
+        self.dense_rows = np.zeros((1, 1)) if dense is None else tab.dense_factors
+        extra = dense is not None and dense.A_extra is not None
+        self.A_extra = np.ascontiguousarray(dense.A_extra, dtype=float) if extra else np.zeros((0, cap))
+        self.c_extra = np.ascontiguousarray(dense.c_extra, dtype=float) if extra else np.zeros(0)
+        s = tab.stages
+        self.tables = (stepper._A[:s, :s].copy(), stepper._c[:s].copy(), np.ascontiguousarray(tab.b, dtype=float),
+                       stepper._E, tab.error_kind == "dop853", tab.fsal)
+        self.control = np.array([integ.rtol, integ.atol, integ.safety, integ.min_factor, integ.max_factor,
+                                 integ.max_step, integ.exponent, 0.0, 0.0, 0.0])
+        self.clock = np.array([0.0, float(h)])
+        stats = integ.stats
+        budget = max(1, 4 * ADVANCE_AGENT_STEPS // (n * s))
+        self.counts = np.array([0, stats.accepted, stats.rejected, stats.evaluations, 0, 1, integ.members, budget,
+                                int(pending), 0], dtype=np.int64)
+        per_record = n * (self.g.shape[-1] ** 2 + m)
+        self._buffers(max(1, min(RECORDS_PER_CALL, RECORD_VALUES // per_record)))
+
+    def _buffers(self, size: int) -> None:
+        n, d, m = self.g.shape[0], self.g.shape[-1], self.v.shape[-1]
+        self.out_g, self.out_v, self.out_gd = np.empty((size, n, d, d)), np.empty((size, n, m)), np.empty((size, d, d))
+        self.out_n, self.out_t = np.empty(size, dtype=np.int64), np.empty(size)
+
+    @property
+    def t(self) -> float:
+        return float(self.clock[0])
+
+    def start(self, t0: float) -> None:
+        self.clock[0] = float(t0)
+
+    def call(self, stop: float, at_break: bool, t_final: float) -> tuple[int, int]:
+        """One compiled call towards ``stop``: ``(records written, status)``; the stats follow."""
+        c = self.control
+        c[7], c[8], c[9] = float(stop), float(t_final), 1.0 if at_break else 0.0
+        written, status = kernels.adaptive_run(
+            *self.tables, self.polynomial, self.dense_rows, self.A_extra, self.c_extra, c, self.clock, self.counts,
+            self.g, self.v, self.gd, self.driven, self.K, self.L, self.KD, self.first_xi, self.first_acc,
+            self.stepper.law.params, self.outs, self.every, self.out_g, self.out_v, self.out_gd, self.out_n, self.out_t)
+        stats = self.integ.stats
+        stats.accepted, stats.rejected, stats.evaluations = (int(x) for x in self.counts[1:4])
+        return written, status
+
+    def to(self, stop: float, at_break: bool, t_final: float):
+        """Steps until ``stop`` (a break when ``at_break``, else ``t_final``), yielding ``(n, t, state)``
+        at each record as ``AdaptiveRKMK.iterate`` does."""
+        from ..integrators.adaptive import StepSizeTooSmall
+
+        while True:
+            written, status = self.call(stop, at_break, t_final)
+            for j in range(written):
+                yield int(self.out_n[j]), float(self.out_t[j]), State(
+                    g=self.out_g[j].copy(), v=self.out_v[j].copy(), g_driven=self.out_gd[j].copy() if self.driven else None)
+            t, h = self.t, float(self.clock[1])
+            if status == kernels.REACHED:
+                return
+            if status == kernels.FULL and int(self.counts[9]) > self.out_v.shape[0]:
+                self._buffers(int(self.counts[9]))  # one step makes more records than the buffer holds
+            elif status == kernels.NON_FINITE:
+                raise FloatingPointError(f"non-finite error estimate at t = {t:.6g} s")
+            elif status == kernels.TOO_SMALL:
+                raise StepSizeTooSmall(f"step size {h:.3g} s at t = {t:.6g} s is below round-off")
