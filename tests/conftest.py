@@ -15,6 +15,14 @@ settings.register_profile(
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (``--dist loadgroup``), every test on the session's Dask cluster runs in one
+    worker, so the run starts one cluster, not one per worker."""
+    for item in items:
+        if "dask_scheduler" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("dask-cluster"))
+
+
 @pytest.fixture
 def rng():
     """A fixed-seed generator, so a failing example is the same on every run."""
