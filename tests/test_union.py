@@ -217,6 +217,25 @@ def test_batch_classes_part_members_that_differ_in_more_than_numbers(tmp_path):
     assert batch_class(switching, 0) is None and batches(switching, [0, 1, 2]) == [[0], [1], [2]]
 
 
+FAILING = "{rate_hz: 0.5, mean_outage_s: 0.2, seed: 1}"
+
+
+@pytest.mark.parametrize("switching", [0, 1])
+def test_a_first_point_that_runs_alone_leaves_the_others_batched(tmp_path, switching):
+    """A grid whose first point switches graphs (link failures: each member alone) still batches the
+    points that do not, whichever comes first."""
+    failures = ["null"] * 3
+    failures[switching] = FAILING
+    text = GRID.replace("  agents.alpha: [1, 2]\n  graph.kind: [path, star]\n", "").replace(
+        "controller.Kp: [1, 4]", f"graph.failures: [{', '.join(failures)}]")
+    text += "monte_carlo: {count: 3, seed: 0, initial: {distribution: haar, max_angle_deg: 90}}\n"
+    plan = load_plan(write(tmp_path, text))
+    assert batch_class(plan, switching) is None
+    got = batches(plan, list(range(9)))
+    assert sorted(map(sorted, got)) == sorted([[3 * switching + k] for k in range(3)] +
+                                              [[3 * p + k for p in range(3) if p != switching for k in range(3)]])
+
+
 def test_monte_carlo_members_of_points_that_differ_in_gains_share_a_batch(tmp_path):
     """Monte Carlo members of two KD values: one batch of both points' members, each drawn as its
     solo run draws it (its point's random spec, its own seed)."""

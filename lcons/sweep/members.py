@@ -73,17 +73,26 @@ def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -
     return [rows[i] for i in indices]
 
 
+#: grid points :func:`batching` looks at (spread over the grid, first and last included)
+BATCHING_PROBES = 9
+
+
 def batching(plan: Plan) -> bool:
     """Whether the plan's members run in batches (what the engine sizes its tasks by): unless every
-    trace is kept (a kept trace is the member's own run), when its first point's members can share
-    a batch (:func:`batch_class`): Monte Carlo members of a point, or the members of different
-    points that differ only in numbers. Which members do share one is decided point by point."""
+    trace is kept (a kept trace is the member's own run), when some point's members can share a batch
+    (:func:`batch_class`): Monte Carlo members of a point, or the members of different points that
+    differ only in numbers. Up to :data:`BATCHING_PROBES` points spread over the grid are looked at,
+    not the first alone (a grid whose first point switches graphs may batch all the others); which
+    members do share one is decided point by point."""
     if plan.spec.keep_traces is True:
         return False
-    kind = batch_class(plan, 0)
-    if plan.spec.monte_carlo is not None:
-        return kind is not None
-    return len(plan.points) > 1 and kind is not None and kind[0] == "shared"
+    count = len(plan.points)
+    probes = sorted({(count - 1) * k // (BATCHING_PROBES - 1) for k in range(BATCHING_PROBES)})
+    for point in probes:
+        kind = batch_class(plan, point)
+        if kind is not None and (plan.spec.monte_carlo is not None or (count > 1 and kind[0] == "shared")):
+            return True
+    return False
 
 
 #: the resolved scenario's keys that members may differ in and still run as one problem, the union of
