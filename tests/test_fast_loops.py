@@ -302,3 +302,66 @@ def test_the_compiled_adaptive_loop_takes_the_steps_of_the_python_loop(config, c
             assert np.array_equal(result[key], alone[key]), key
         for key in ("steps_accepted", "steps_rejected", "rhs_evaluations", "n_records", "dt"):
             assert result.attrs[key] == alone.attrs[key], key
+
+
+@pytest.mark.parametrize("config", ["obj3", "switching-obj2"])
+def test_a_run_stopped_at_a_record_counts_the_steps_the_python_loop_counts(config, monkeypatch):
+    """An interrupt at a record (here raised by the progress callback at the tenth) stops the run
+    there: its step and evaluation counts, and so its mean step, are the Python loop's then, not those
+    of the compiled call's later steps (records are handed on after the call)."""
+    import lcons.kernels.stepper as stepper_module
+
+    def stop_at_tenth():
+        seen = []
+
+        def on_record(t):
+            seen.append(t)
+            if len(seen) == 10:
+                raise KeyboardInterrupt
+
+        return on_record
+
+    problem = load_scenario(CONFIGS / f"{config}.yaml", ADAPTIVE).problem
+    with monkeypatch.context() as python:
+        _python_steps(python)
+        alone = simulate(problem, on_record=stop_at_tenth())
+    monkeypatch.setattr(stepper_module, "RECORDS_PER_CALL", 64)
+    fused = simulate(problem, on_record=stop_at_tenth())
+    assert alone.status == fused.status == "interrupted" and alone.attrs["n_records"] == 10
+    for key in ("steps_accepted", "steps_rejected", "rhs_evaluations", "n_records", "dt"):
+        assert fused.attrs[key] == alone.attrs[key], key
+
+
+def test_the_compiled_adaptive_loop_reads_its_arguments_as_the_python_loop(monkeypatch):
+    """Called directly: output times win over ``every``; a tableau without dense output refuses
+    records inside steps; a vector field other than the compiled law's is refused."""
+    import dataclasses
+
+    from lcons.integrators import AdaptiveRKMK
+    from lcons.integrators.tableau import DOPRI5
+    from lcons.kernels.law import CompiledLaw
+    from lcons.kernels.stepper import FusedRKMK
+
+    problem = load_scenario(CONFIGS / "obj1.yaml").problem
+    law = CompiledLaw(problem.law)
+    start = State(problem.g0, problem.v0)
+    outs = np.linspace(0.0, 2.0, 41)
+
+    def records(tableau, python: bool, **kwargs):
+        with monkeypatch.context() as m:
+            if python:
+                _python_steps(m)
+            integ = AdaptiveRKMK(law.group, tableau, rtol=1e-8, atol=1e-11, stepper=FusedRKMK(law, tableau))
+            return [(n, t, s.g, s.v) for n, t, s in integ.iterate(law.rhs, start, 0.0, 2.0, **kwargs)]
+
+    both = [records(DOPRI5, python, output_times=outs, every=4) for python in (True, False)]
+    assert len(both[0]) == 41 and len(both[1]) == 41
+    for (n, t, g, v), (n2, t2, g2, v2) in zip(*both):
+        assert (n, t) == (n2, t2) and np.array_equal(g, g2) and np.array_equal(v, v2)
+    no_dense = dataclasses.replace(DOPRI5, dense=None)
+    for python in (True, False):
+        with pytest.raises(ValueError, match="no dense output"):
+            records(no_dense, python, output_times=outs)
+    numpy_field = problem.law.rhs
+    with pytest.raises(TypeError, match="its own compiled law"):
+        list(AdaptiveRKMK(law.group, DOPRI5, stepper=FusedRKMK(law, DOPRI5)).iterate(numpy_field, start, 0.0, 1.0, outs[:5]))

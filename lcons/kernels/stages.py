@@ -292,14 +292,15 @@ REACHED, BUDGET, FULL, NON_FINITE, TOO_SMALL = 0, 1, 2, 3, 4
 @kernel
 def adaptive_run(A, c, b, E, dop853, fsal, polynomial, dense_rows, A_extra, c_extra, control, clock, counts,
                  g, v, gd, driven, K, L, KD, first_xi, first_acc, law, outs, every,
-                 out_g, out_v, out_gd, out_n, out_t):
+                 out_g, out_v, out_gd, out_n, out_t, out_counts):
     """``AdaptiveRKMK.iterate``'s loop from ``clock = [t, h]`` to ``control[7]`` (the next break or
     ``t_final``), compiled: the same steps, error norms, step-size factors and dense output, operation
     for operation (tested bit for bit). The state ``(g, v, gd)``, the clock and the counters
     ``counts = [n, accepted, rejected, evaluations, rejected_last, have_first, members, budget,
     pending, needed]`` are updated in place; ``first_*`` hold the field at the current state when
     ``have_first``. Records go to ``out_*``: at ``outs[pending:]`` (dense output), or with ``every``
-    at every ``every``-th accepted step and the end. Returns ``(records written, status)``; on
+    at every ``every``-th accepted step and the end; ``out_counts`` holds the accepted, rejected and
+    evaluation counts at each record. Returns ``(records written, status)``; on
     FULL the step that did not fit is not taken (its evaluations uncounted) and ``needed`` says how
     many records it makes, so the caller empties the buffer and calls again, which takes the same step.
     """
@@ -386,6 +387,8 @@ def adaptive_run(A, c, b, E, dop853, fsal, polynomial, dense_rows, A_extra, c_ex
                 out_gd[written] = gd1 if driven else gd
             out_t[written] = x
             out_n[written] = counts[0]
+            for k in range(3):  # the counters as the Python loop has them when it yields this record
+                out_counts[written, k] = counts[1 + k]
             written += 1
         if every == 0:
             counts[8] = pending + made

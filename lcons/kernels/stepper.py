@@ -78,6 +78,8 @@ class FusedRKMK(RKMK):
             from ..integrators.adaptive import AdaptiveRKMK
 
             self.error_norm(h, state, end, st, 1e-6, 1e-9, 1)
+            if self.threads > 1:  # the compiled loop is not used on threads: not loaded (nor compiled)
+                return
             integ = AdaptiveRKMK(self.group, self.tableau, stepper=self)
             loop = CompiledAdaptiveLoop(self, integ, state, self.law.rhs(0.0, state), h, np.array([h]), 0, None)
             loop.counts[7] = 1  # one attempted step, whatever becomes of it (a stiff law may reject it)
@@ -206,10 +208,12 @@ class FusedRKMK(RKMK):
                         np.ascontiguousarray(times, dtype=float), g, v, gd, driven, K, L, KD, self.law.params)
         return State(g=g, v=v, g_driven=gd if driven else state.g_driven)
 
-    def adaptive_loop(self, integ, state: State, first, h: float, outs, pending: int, every: int | None):
+    def adaptive_loop(self, integ, rhs, state: State, first, h: float, outs, pending: int, every: int | None):
         """``integ``'s step loop from ``state`` compiled (:class:`CompiledAdaptiveLoop`), or None on
-        threads (their blocks are handed over from Python, step by step)."""
-        if self.threads > 1:
+        threads (their blocks are handed over from Python, step by step) and for records between
+        steps of a tableau without dense output (the Python loop says what is wrong)."""
+        self._field(rhs)
+        if self.threads > 1 or (outs is not None and self.tableau.dense is None):
             return None
         return CompiledAdaptiveLoop(self, integ, state, first, h, outs, pending, every)
 
@@ -239,10 +243,12 @@ class CompiledAdaptiveLoop:
                  every: int | None):
         tab = stepper.tableau
         self.stepper, self.integ = stepper, integ
-        self.every = 0 if every is None else int(every)
+        self.every = 0 if every is None or outs is not None else int(every)  # output times first, as iterate
         self.outs = np.zeros(0) if outs is None else np.ascontiguousarray(outs, dtype=float)
         self.driven, gd0 = stepper._driven(state)
         self.g = np.array(state.g, dtype=float)
+        if self.g.ndim != 3:
+            raise ValueError("compiled kernels take one scenario at a time: g must be (n, d, d)")
         self.v = np.array(state.v, dtype=float)
         self.gd = np.array(gd0, dtype=float)
         n, m, cap = self.v.shape[0], stepper._m, stepper.capacity
@@ -272,6 +278,7 @@ class CompiledAdaptiveLoop:
         n, d, m = self.g.shape[0], self.g.shape[-1], self.v.shape[-1]
         self.out_g, self.out_v, self.out_gd = np.empty((size, n, d, d)), np.empty((size, n, m)), np.empty((size, d, d))
         self.out_n, self.out_t = np.empty(size, dtype=np.int64), np.empty(size)
+        self.out_counts = np.empty((size, 3), dtype=np.int64)
 
     @property
     def t(self) -> float:
@@ -287,10 +294,14 @@ class CompiledAdaptiveLoop:
         written, status = kernels.adaptive_run(
             *self.tables, self.polynomial, self.dense_rows, self.A_extra, self.c_extra, c, self.clock, self.counts,
             self.g, self.v, self.gd, self.driven, self.K, self.L, self.KD, self.first_xi, self.first_acc,
-            self.stepper.law.params, self.outs, self.every, self.out_g, self.out_v, self.out_gd, self.out_n, self.out_t)
-        stats = self.integ.stats
-        stats.accepted, stats.rejected, stats.evaluations = (int(x) for x in self.counts[1:4])
+            self.stepper.law.params, self.outs, self.every, self.out_g, self.out_v, self.out_gd, self.out_n, self.out_t,
+            self.out_counts)
+        self._count(self.counts[1:4])
         return written, status
+
+    def _count(self, counts) -> None:
+        stats = self.integ.stats
+        stats.accepted, stats.rejected, stats.evaluations = (int(x) for x in counts)
 
     def to(self, stop: float, at_break: bool, t_final: float):
         """Steps until ``stop`` (a break when ``at_break``, else ``t_final``), yielding ``(n, t, state)``
@@ -299,9 +310,14 @@ class CompiledAdaptiveLoop:
 
         while True:
             written, status = self.call(stop, at_break, t_final)
+            final = self.counts[1:4].copy()
             for j in range(written):
+                # a caller that stops at this record (an interrupt, a diverged state) sees the counts
+                # the Python loop would have then, not the call's last step's
+                self._count(self.out_counts[j])
                 yield int(self.out_n[j]), float(self.out_t[j]), State(
                     g=self.out_g[j].copy(), v=self.out_v[j].copy(), g_driven=self.out_gd[j].copy() if self.driven else None)
+            self._count(final)
             t, h = self.t, float(self.clock[1])
             if status == kernels.REACHED:
                 return
