@@ -12,6 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall
 from ..integrators.rkmk import ADVANCE_AGENT_STEPS, RKMK, Slopes, Stages, State
 from ..integrators.tableau import ButcherTableau
 from . import stages as kernels
@@ -73,15 +74,13 @@ class FusedRKMK(RKMK):
         h = 1e-9
         st = self.stages(self.law.rhs, 0.0, h, state)
         end = self.combine(state, h, self.tableau.b, st)
-        self.law.rhs(0.0, state)  # the adaptive loop's first slope, and every record's input on a union
+        first = self.law.rhs(0.0, state)  # the adaptive loop's first slope, and every record's input on a union
         if adaptive:
-            from ..integrators.adaptive import AdaptiveRKMK
-
             self.error_norm(h, state, end, st, 1e-6, 1e-9, 1)
             if self.threads > 1:  # the compiled loop is not used on threads: not loaded (nor compiled)
                 return
             integ = AdaptiveRKMK(self.group, self.tableau, stepper=self)
-            loop = CompiledAdaptiveLoop(self, integ, state, self.law.rhs(0.0, state), h, np.array([h]), 0, None)
+            loop = CompiledAdaptiveLoop(self, integ, state, first, h, np.array([h]), 0, None)
             loop.counts[7] = 1  # one attempted step, whatever becomes of it (a stiff law may reject it)
             loop.call(h, False, h)
         else:
@@ -306,8 +305,6 @@ class CompiledAdaptiveLoop:
     def to(self, stop: float, at_break: bool, t_final: float):
         """Steps until ``stop`` (a break when ``at_break``, else ``t_final``), yielding ``(n, t, state)``
         at each record as ``AdaptiveRKMK.iterate`` does."""
-        from ..integrators.adaptive import StepSizeTooSmall
-
         while True:
             written, status = self.call(stop, at_break, t_final)
             final = self.counts[1:4].copy()
