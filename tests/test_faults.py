@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from lcons.scenario.build import load_scenario
+from lcons.simulate import simulate
 from lcons.trace import read_trace
 
 #: objective I, three rigid bodies, numpy backend: ~0.4 ms per RK4 step here, so t_final = 1000 s
@@ -277,6 +279,9 @@ def test_a_stop_signal_is_prompt_between_sparse_records_of_a_compiled_run(tmp_pa
     if loop == "adaptive":
         text = text.replace("output: {every: 10}", "output: {dt: 10000.0}")
     cfg.write_text(text.replace(*SPARSE[loop]))
+    # the kernels compiled (into numba's cache) first: the signal must land in the integration
+    short = ["integrator.t_final=0.01", "output.dt=0.005" if loop == "adaptive" else "output.every=5"]
+    assert simulate(load_scenario(cfg, short).problem).status == "completed"
     out = tmp_path / "out"
     procs.append(proc := start(cfg, out))
     wait_for_partial(proc, out)
