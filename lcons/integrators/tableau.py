@@ -118,7 +118,7 @@ class ButcherTableau:
     def dense_weights(self, s: float) -> np.ndarray:
         """``w(s)`` with ``y(s) - y_n = h sum_i w_i(s) k_i``, ``s`` in ``[0, 1]``: the nesting of
         :attr:`dense_factors` by elementwise products and sums only, which the compiled loop
-        repeats operation for operation (lcons.kernels.stages.dense_weights)."""
+        repeats operation for operation (lcons.kernels.loops.dense_weights)."""
         rows = self.dense_factors
         if self.dense.kind == "polynomial":  # Horner: s (P0 + s (P1 + s (P2 + ...)))
             w = rows[-1].copy()

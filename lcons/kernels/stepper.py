@@ -15,6 +15,7 @@ import numpy as np
 from ..integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall
 from ..integrators.rkmk import ADVANCE_AGENT_STEPS, RKMK, Slopes, Stages, State
 from ..integrators.tableau import ButcherTableau
+from . import loops
 from . import stages as kernels
 from .law import CompiledLaw
 
@@ -203,7 +204,7 @@ class FusedRKMK(RKMK):
         cap, n = self.capacity, v.shape[0]
         K, L, KD = np.empty((cap, n, self._m)), np.empty((cap, n, self._m)), np.zeros((cap, self._m))
         s = self.tableau.stages
-        kernels.advance(self._A[:s, :s].copy(), self._c[:s].copy(), np.ascontiguousarray(self.tableau.b, dtype=float),
+        loops.advance(self._A[:s, :s].copy(), self._c[:s].copy(), np.ascontiguousarray(self.tableau.b, dtype=float),
                         np.ascontiguousarray(times, dtype=float), g, v, gd, driven, K, L, KD, self.law.params)
         return State(g=g, v=v, g_driven=gd if driven else state.g_driven)
 
@@ -233,7 +234,7 @@ RECORDS_PER_CALL, RECORD_VALUES = 256, 1 << 18
 
 class CompiledAdaptiveLoop:
     """:meth:`AdaptiveRKMK.iterate`'s loop of steps, records and step-size control run in compiled
-    stretches (``kernels.adaptive_run``): a small problem's step then costs the kernels' microseconds,
+    stretches (``loops.adaptive_run``): a small problem's step then costs the kernels' microseconds,
     not Python's tens. Python keeps what happens once a run or once a break (the first step's size,
     the breaks themselves) and hands each stretch's records on. A call is bounded in steps (a stop
     signal waits ~0.1 s at most) and in records held."""
@@ -290,7 +291,7 @@ class CompiledAdaptiveLoop:
         """One compiled call towards ``stop``: ``(records written, status)``; the stats follow."""
         c = self.control
         c[7], c[8], c[9] = float(stop), float(t_final), 1.0 if at_break else 0.0
-        written, status = kernels.adaptive_run(
+        written, status = loops.adaptive_run(
             *self.tables, self.polynomial, self.dense_rows, self.A_extra, self.c_extra, c, self.clock, self.counts,
             self.g, self.v, self.gd, self.driven, self.K, self.L, self.KD, self.first_xi, self.first_acc,
             self.stepper.law.params, self.outs, self.every, self.out_g, self.out_v, self.out_gd, self.out_n, self.out_t,
@@ -316,11 +317,11 @@ class CompiledAdaptiveLoop:
                     g=self.out_g[j].copy(), v=self.out_v[j].copy(), g_driven=self.out_gd[j].copy() if self.driven else None)
             self._count(final)
             t, h = self.t, float(self.clock[1])
-            if status == kernels.REACHED:
+            if status == loops.REACHED:
                 return
-            if status == kernels.FULL and int(self.counts[9]) > self.out_v.shape[0]:
+            if status == loops.FULL and int(self.counts[9]) > self.out_v.shape[0]:
                 self._buffers(int(self.counts[9]))  # one step makes more records than the buffer holds
-            elif status == kernels.NON_FINITE:
+            elif status == loops.NON_FINITE:
                 raise FloatingPointError(f"non-finite error estimate at t = {t:.6g} s")
-            elif status == kernels.TOO_SMALL:
+            elif status == loops.TOO_SMALL:
                 raise StepSizeTooSmall(f"step size {h:.3g} s at t = {t:.6g} s is below round-off")

@@ -1,0 +1,194 @@
+"""The fixed-step and adaptive loops over the fused stages, compiled: the steps between two records
+(or two breaks) run in one call, without Python per step.
+
+``advance`` takes what ``FusedRKMK.step`` takes, step after step; ``adaptive_run`` repeats
+``AdaptiveRKMK.iterate`` (lcons/integrators/adaptive.py) operation for operation -- step-size
+control, error norm, FSAL, dense output -- over the one-step kernels of ``lcons.kernels.stages``.
+``lcons.kernels.stepper`` drives both (``FusedRKMK.advance``, ``CompiledAdaptiveLoop``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .closed_loops import acceleration, reference_velocity
+from .jit import inline_kernel, kernel
+from .stages import combine, error_norm, stage_range
+
+
+@kernel
+def advance(A, c, b, times, g, v, gd, driven, K, L, KD, law):
+    """Fixed steps along ``times`` from ``(g, v, gd)``, in place: each step what ``FusedRKMK.step`` does
+    (``stage_range`` at ``t + c h``, then ``combine`` with ``b``), with no Python between the steps.
+    ``K``, ``L``, ``KD`` are the stages' buffers (``KD`` zero when nothing is driven)."""
+    s = b.size
+    g1, v1, gd1 = np.empty_like(g), np.empty_like(v), np.empty_like(gd)
+    last_v = np.empty_like(v)
+    stage_times = np.empty(s)
+    for q in range(times.size - 1):
+        t = times[q]
+        h = times[q + 1] - times[q]
+        for i in range(s):
+            stage_times[i] = t + c[i] * h
+        stage_range(A, stage_times, 0, h, g, v, gd, driven, K, L, KD, law, last_v)
+        combine(b, h, g, v, gd, driven, K, L, KD, g1, v1, gd1, law[25])
+        g[:] = g1
+        v[:] = v1
+        if driven:
+            gd[:] = gd1
+
+
+
+@inline_kernel
+def dense_weights(polynomial, rows, s, w):
+    """``ButcherTableau.dense_weights``, operation for operation (``rows``: its ``dense_factors``)."""
+    count, width = rows.shape
+    if polynomial:
+        for i in range(width):
+            acc = rows[count - 1, i]
+            for j in range(count - 2, -1, -1):
+                acc = acc * s + rows[j, i]
+            w[i] = acc * s
+        return
+    w[:] = 0.0
+    for r in range(count):
+        factor = s if r % 2 == 0 else 1.0 - s
+        for i in range(width):
+            w[i] = (w[i] + rows[count - 1 - r, i]) * factor
+
+
+@inline_kernel
+def _vector_field(t, g, v, gd, law, xi, acc):
+    """The field ``(xi, v')`` at ``(t, state)``, as ``CompiledLaw.rhs`` gives it."""
+    xi[:] = v
+    acceleration(t, g, v, gd, law, acc)
+
+
+#: what ``adaptive_run`` returns: the stop reached, the step budget spent, a full record buffer,
+#: a non-finite error estimate, a step below round-off
+REACHED, BUDGET, FULL, NON_FINITE, TOO_SMALL = 0, 1, 2, 3, 4
+
+
+@kernel
+def adaptive_run(A, c, b, E, dop853, fsal, polynomial, dense_rows, A_extra, c_extra, control, clock, counts,
+                 g, v, gd, driven, K, L, KD, first_xi, first_acc, law, outs, every,
+                 out_g, out_v, out_gd, out_n, out_t, out_counts):
+    """``AdaptiveRKMK.iterate``'s loop from ``clock = [t, h]`` to ``control[7]`` (the next break or
+    ``t_final``), compiled: the same steps, error norms, step-size factors and dense output, operation
+    for operation (tested bit for bit). The state ``(g, v, gd)``, the clock and the counters
+    ``counts = [n, accepted, rejected, evaluations, rejected_last, have_first, members, budget,
+    pending, needed]`` are updated in place; ``first_*`` hold the field at the current state when
+    ``have_first``. Records go to ``out_*``: at ``outs[pending:]`` (dense output), or with ``every``
+    at every ``every``-th accepted step and the end; ``out_counts`` holds the accepted, rejected and
+    evaluation counts at each record. Returns ``(records written, status)``; on
+    FULL the step that did not fit is not taken (its evaluations uncounted) and ``needed`` says how
+    many records it makes, so the caller empties the buffer and calls again, which takes the same step.
+    """
+    rtol, atol, safety, min_factor, max_factor, max_step, exponent, stop, t_final, at_break = (
+        control[0], control[1], control[2], control[3], control[4], control[5], control[6], control[7],
+        control[8], control[9] != 0.0)
+    t, h = clock[0], clock[1]
+    members, budget = counts[6], counts[7]
+    s = b.size
+    dim = law[25]
+    cap = out_v.shape[0]
+    g1, v1, gd1 = np.empty_like(g), np.empty_like(v), np.empty_like(gd)
+    last_v, extra_v = np.empty_like(v), np.empty_like(v)  # the last stage's xi (FSAL); the extra stages'
+    stage_times = np.empty(s)
+    w = np.empty(K.shape[0])
+    one_time = np.empty(1)
+    written, attempts, status = 0, 0, REACHED
+    eps = 2.220446049250313e-16
+    while t < stop:
+        if attempts >= budget:
+            status = BUDGET
+            break
+        h = min(h, max_step, stop - t)
+        if t + h >= stop or (stop - (t + h)) < 1e-12 * max(1.0, abs(stop)):
+            h = stop - t  # land exactly on t_final or the next break
+        if h <= 16 * eps * max(1.0, abs(t)):
+            status = TOO_SMALL
+            break
+        if counts[5] == 0:  # a run's start (the caller's first call)
+            _vector_field(t, g, v, gd, law, first_xi, first_acc)
+            counts[3] += 1
+            counts[5] = 1
+        K[0] = first_xi
+        L[0] = first_acc
+        if driven:  # FusedRKMK.stages: the driven velocity at t, afresh
+            reference_velocity(law[10], t, KD[0])
+        for i in range(1, s):
+            stage_times[i] = t + c[i] * h
+        stage_range(A[1:], stage_times[1:], 1, h, g, v, gd, driven, K, L, KD, law, last_v)
+        combine(b, h, g, v, gd, driven, K, L, KD, g1, v1, gd1, dim)
+        err = error_norm(E, dop853, h, v, v1, K, L, KD, driven, rtol, atol, members)
+        attempts += 1
+        if not math.isfinite(err):
+            counts[3] += s - 1
+            status = NON_FINITE
+            break
+        if err > 1.0:
+            counts[3] += s - 1
+            counts[2] += 1
+            h *= max(min_factor, safety * err ** exponent)
+            counts[4] = 1
+            continue
+        t_new = stop if h == stop - t else t + h
+        pending = counts[8]
+        if every == 0:
+            made = 0
+            while pending + made < outs.size and outs[pending + made] <= t_new:
+                made += 1
+        else:
+            made = 1 if (counts[0] + 1) % every == 0 or t_new >= t_final else 0
+        if written + made > cap:
+            counts[9] = made
+            status = FULL
+            break
+        counts[3] += s - 1
+        counts[1] += 1
+        counts[0] += 1
+        extended = False
+        for q in range(made):
+            x = t_new if every != 0 else outs[pending + q]
+            if x < t_new:  # inside the step: the continuous extension
+                if not polynomial and not extended:
+                    for r in range(A_extra.shape[0]):
+                        one_time[0] = t + c_extra[r] * h
+                        stage_range(A_extra[r:r + 1], one_time, s + r, h, g, v, gd, driven, K, L, KD, law, extra_v)
+                    counts[3] += A_extra.shape[0]
+                    extended = True
+                dense_weights(polynomial, dense_rows, (x - t) / h, w)
+                combine(w[:dense_rows.shape[1]], h, g, v, gd, driven, K, L, KD, out_g[written], out_v[written],
+                        out_gd[written], dim)
+            else:
+                out_g[written] = g1
+                out_v[written] = v1
+                out_gd[written] = gd1 if driven else gd
+            out_t[written] = x
+            out_n[written] = counts[0]
+            for k in range(3):  # the counters as the Python loop has them when it yields this record
+                out_counts[written, k] = counts[1 + k]
+            written += 1
+        if every == 0:
+            counts[8] = pending + made
+        factor = max_factor if err == 0 else min(max_factor, safety * err ** exponent)
+        if counts[4] != 0:
+            factor = min(1.0, factor)
+        counts[4] = 0
+        g[:] = g1
+        v[:] = v1
+        if driven:
+            gd[:] = gd1
+        t = t_new
+        if fsal and not (at_break and t_new == stop):  # the last stage is the next step's first
+            first_xi[:] = last_v
+            first_acc[:] = L[s - 1]
+        else:  # past a break the field is evaluated afresh (and every step without FSAL)
+            _vector_field(t, g, v, gd, law, first_xi, first_acc)
+            counts[3] += 1
+        h *= factor
+    clock[0], clock[1] = t, h
+    return written, status
