@@ -309,9 +309,8 @@ class AdaptiveRKMK:
         t, n = float(t0), 0
         compiled = getattr(self.stepper, "adaptive_loop", None)
         run = None if compiled is None or memory is not None or watch is not None else \
-            compiled(self, rhs, state, first, h, outs, pending, every)
+            compiled(self, rhs, t, state, first, h, outs, pending, every)
         if run is not None:  # the same loop, in compiled stretches between breaks (lcons.kernels.stepper)
-            run.start(t)
             while run.t < t_final:
                 stop = float(cuts[cut]) if cut < cuts.size else t_final
                 yield from run.to(stop, cut < cuts.size, t_final)

@@ -81,7 +81,7 @@ class FusedRKMK(RKMK):
             if self.threads > 1:  # the compiled loop is not used on threads: not loaded (nor compiled)
                 return
             integ = AdaptiveRKMK(self.group, self.tableau, stepper=self)
-            loop = CompiledAdaptiveLoop(self, integ, state, first, h, np.array([h]), 0, None)
+            loop = CompiledAdaptiveLoop(self, integ, 0.0, state, first, h, np.array([h]), 0, None)
             loop.counts[7] = 1  # one attempted step, whatever becomes of it (a stiff law may reject it)
             loop.call(h, False, h)
         else:
@@ -208,14 +208,15 @@ class FusedRKMK(RKMK):
                         np.ascontiguousarray(times, dtype=float), g, v, gd, driven, K, L, KD, self.law.params)
         return State(g=g, v=v, g_driven=gd if driven else state.g_driven)
 
-    def adaptive_loop(self, integ, rhs, state: State, first, h: float, outs, pending: int, every: int | None):
+    def adaptive_loop(self, integ, rhs, t0: float, state: State, first, h: float, outs, pending: int,
+                      every: int | None):
         """``integ``'s step loop from ``state`` compiled (:class:`CompiledAdaptiveLoop`), or None on
         threads (their blocks are handed over from Python, step by step) and for records between
         steps of a tableau without dense output (the Python loop says what is wrong)."""
         self._field(rhs)
         if self.threads > 1 or (outs is not None and self.tableau.dense is None):
             return None
-        return CompiledAdaptiveLoop(self, integ, state, first, h, outs, pending, every)
+        return CompiledAdaptiveLoop(self, integ, t0, state, first, h, outs, pending, every)
 
     def error_norm(self, h, start: State, end: State, st: Stages, rtol: float, atol: float, members: int = 1) -> float:
         """``AdaptiveRKMK.error_norm``, compiled: the largest over ``members`` equal blocks of agents."""
@@ -239,7 +240,7 @@ class CompiledAdaptiveLoop:
     the breaks themselves) and hands each stretch's records on. A call is bounded in steps (a stop
     signal waits ~0.1 s at most) and in records held."""
 
-    def __init__(self, stepper: FusedRKMK, integ, state: State, first, h: float, outs, pending: int,
+    def __init__(self, stepper: FusedRKMK, integ, t0: float, state: State, first, h: float, outs, pending: int,
                  every: int | None):
         tab = stepper.tableau
         self.stepper, self.integ = stepper, integ
@@ -266,7 +267,7 @@ class CompiledAdaptiveLoop:
                        stepper._E, tab.error_kind == "dop853", tab.fsal)
         self.control = np.array([integ.rtol, integ.atol, integ.safety, integ.min_factor, integ.max_factor,
                                  integ.max_step, integ.exponent, 0.0, 0.0, 0.0])
-        self.clock = np.array([0.0, float(h)])
+        self.clock = np.array([float(t0), float(h)])
         stats = integ.stats
         budget = max(1, 4 * ADVANCE_AGENT_STEPS // (n * s))
         self.counts = np.array([0, stats.accepted, stats.rejected, stats.evaluations, 0, 1, integ.members, budget,
@@ -283,9 +284,6 @@ class CompiledAdaptiveLoop:
     @property
     def t(self) -> float:
         return float(self.clock[0])
-
-    def start(self, t0: float) -> None:
-        self.clock[0] = float(t0)
 
     def call(self, stop: float, at_break: bool, t_final: float) -> tuple[int, int]:
         """One compiled call towards ``stop``: ``(records written, status)``; the stats follow."""
