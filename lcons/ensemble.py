@@ -25,7 +25,7 @@ from .integrators.adaptive import StepSizeTooSmall
 from .integrators.rkmk import State
 from .integrators.tableau import get_tableau
 from .objectives.base import ConsensusLaw
-from .simulate import CONSTRAINT_LIMIT, Problem, load_stepper, trajectory
+from .simulate import CHUNK_RECORDS, CHUNK_VALUES, CONSTRAINT_LIMIT, Problem, chunkable, load_stepper, trajectory
 from .trace.variables import MEMBER_METRICS
 
 #: the per-member metrics of every record, ``(records, members)`` (rows of lcons.trace.variables)
@@ -115,48 +115,26 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
         run_problem = problem
     stats: dict = {}
     stepper, rhs = load_stepper(run_problem, state, backend)
-    records: dict[str, list] = {k: [] for k in METRICS}
-    effort = Effort(G, (B,))
-    times: list[float] = []
-    status, message, last, at_fault = "completed", "", 0, np.zeros(0, dtype=np.int64)
+    records = _Records(law, batched_law if union else None, B, flattened, rhs, run_loop)
     start = _time.perf_counter()
     try:
         with np.errstate(over="ignore", invalid="ignore"):
-            for last, t, s in trajectory(run_problem, state, stats, stepper, rhs, members=B, loop=run_loop):  # noqa: B007 - last is read after the loop
-                view = _views(law, s, B, flattened)
-                finite = np.isfinite(view.g).all(axis=(-3, -2, -1)) & np.isfinite(view.v).all(axis=(-2, -1))
-                if not finite.all():
-                    at_fault = np.flatnonzero(~finite)
-                    status, message = "diverged", f"non-finite state at t = {t:.6g} s (members {_few(at_fault)})"
-                    break
-                constraint = np.max(G.constraint_error(view.g), axis=-1)
-                if not np.all(constraint <= CONSTRAINT_LIMIT):
-                    at_fault = np.flatnonzero(~(constraint <= CONSTRAINT_LIMIT))
-                    status, message = "diverged", (f"group constraint error above {CONSTRAINT_LIMIT:g} at t = {t:.6g} s "
-                                                   f"(members {_few(at_fault)})")
-                    break
-                # a union's members differ: their own law (the union) evaluates them, per member
-                lyapunov, disagreement = batched_law.lyapunov_and_disagreement(t, s) if union else \
-                    law.lyapunov_and_disagreement(t, view)
-                if run_loop is not None:  # the applied inputs, as simulate records a loop's
-                    u = run_loop.applied(t, s).reshape(view.v.shape)
-                elif union:
-                    _, acc = rhs(t, s)
-                    u = batched_law.agents.torque(s.v, acc).reshape(view.v.shape)
-                else:  # the inputs that realise the accelerations, as simulate records them
-                    _, acc = rhs(t, s)
-                    u = law.agents.torque(view.v, acc.reshape(view.v.shape))
-                effort.add(t, u, view.v)
-                times.append(round(t, 12))  # as simulate records it
-                records["lyapunov"].append(np.asarray(lyapunov, dtype=float))
-                records["disagreement"].append(np.asarray(disagreement, dtype=float))
-                records["constraint"].append(constraint)
+            for step, t, s in trajectory(run_problem, state, stats, stepper, rhs, members=B, loop=run_loop):
+                # a state gone non-finite ends the run now: integrating on would be NaNs, a chunk of them
+                if records.add(step, t, s) or not (np.isfinite(s.v).all() and np.isfinite(s.g).all()):
+                    if records.flush():
+                        break
             else:
-                message = f"reached t = {times[-1]:g} s"
-    except (StepSizeTooSmall, FloatingPointError) as exc:
-        status, message = "diverged", str(exc)
-    except OverflowError as exc:
-        status, message = "diverged", f"numerical overflow ({exc.args[-1] if exc.args else exc})"
+                records.flush()
+    except (StepSizeTooSmall, FloatingPointError, OverflowError) as exc:
+        # what was reached is recorded first: a recorded state that diverged is the run's end
+        if not records.flush():
+            records.status, records.message = "diverged", str(exc) if not isinstance(exc, OverflowError) else \
+                f"numerical overflow ({exc.args[-1] if exc.args else exc})"
+    status, message, last, at_fault, times, effort = (records.status, records.message, records.last, records.at_fault,
+                                                       records.times, records.effort)
+    if status == "completed":
+        message = f"reached t = {times[-1]:g} s"
     wall = _time.perf_counter() - start
     integ = stats.get("integrator")
     if integ is not None:
@@ -164,12 +142,103 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
                                                        "steps_rejected": integ.stats.rejected}
     else:  # fixed steps: stages x the steps taken
         evaluations, extra = get_tableau(problem.method).stages * last, {"steps_accepted": last}
-    metrics = {k: np.array(v, dtype=float).reshape(len(times), B) for k, v in records.items()}
+    metrics = {k: np.concatenate(v).reshape(len(times), B) if v else np.zeros((0, B)) for k, v in records.metrics.items()}
     return EnsembleResult(time=np.array(times, dtype=float), metrics=metrics, effort=effort.values(), status=status,
                           message=message,
                           wall_time_s=wall,
                           attrs={"backend": backend, "members": B, "rhs_evaluations": int(evaluations), **extra},
                           at_fault=at_fault)
+
+
+class _Records:
+    """A batch's records: buffered, then checked and evaluated a chunk at a time along a leading axis
+    where the law reads no time (simulate.chunkable: a small problem's records then cost a few numpy
+    calls per chunk, not a hundred per record), one at a time otherwise. Either way each member's
+    numbers are the ones its solo run records at the same state (tested); the run ends at the first
+    record where a member is non-finite or off the group, naming the members at fault there."""
+
+    def __init__(self, law: ConsensusLaw, union: ConsensusLaw | None, members: int, flattened: bool, rhs, loop):
+        self.law, self.union, self.members, self.flattened, self.rhs, self.loop = law, union, members, flattened, rhs, loop
+        self.chunked = chunkable(law, None, loop)
+        G = law.group
+        # as simulate's chunks: an evaluation holds a few arrays per node and per edge for each record
+        per_record = members * (law.agents.n + 4 * law.graph.n_edges) * (G.matrix_dim ** 2 + G.dim)
+        self.size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record)) if self.chunked else 1
+        self.buffer: list[tuple[int, float, State]] = []
+        self.times: list[float] = []
+        self.metrics: dict[str, list] = {k: [] for k in METRICS}
+        self.effort = Effort(G, (members,))
+        self.status, self.message, self.last = "completed", "", 0
+        self.at_fault = np.zeros(0, dtype=np.int64)
+
+    def add(self, step: int, t: float, s: State) -> bool:
+        """Buffer a record; True when the buffer is full."""
+        self.buffer.append((step, t, s))
+        return len(self.buffer) >= self.size
+
+    def flush(self) -> bool:
+        """Check and evaluate the buffered records; True when one of them diverged (the run's end)."""
+        if not self.buffer:
+            return False
+        chunk, self.buffer = self.buffer, []
+        law, G, B = self.law, self.law.group, self.members
+        n, d = law.agents.n, G.matrix_dim
+        g = np.stack([s.g for _, _, s in chunk]).reshape(len(chunk), B, n, d, d)
+        v = np.stack([s.v for _, _, s in chunk]).reshape(len(chunk), B, n, G.dim)
+        finite = np.isfinite(g).all(axis=(-3, -2, -1)) & np.isfinite(v).all(axis=(-2, -1))
+        constraint = np.max(G.constraint_error(g), axis=-1)
+        ok = finite & (constraint <= CONSTRAINT_LIMIT)
+        bad = np.flatnonzero(~ok.all(axis=1))
+        good = int(bad[0]) if bad.size else len(chunk)
+        if good:
+            self._evaluate(chunk[:good], g[:good], v[:good], constraint[:good])
+        if not bad.size:
+            self.last = chunk[-1][0]
+            return False
+        step, t, _ = chunk[good]
+        self.last, self.status = step, "diverged"
+        if not finite[good].all():
+            self.at_fault = np.flatnonzero(~finite[good])
+            self.message = f"non-finite state at t = {t:.6g} s (members {_few(self.at_fault)})"
+        else:
+            self.at_fault = np.flatnonzero(~ok[good])
+            self.message = (f"group constraint error above {CONSTRAINT_LIMIT:g} at t = {t:.6g} s "
+                            f"(members {_few(self.at_fault)})")
+        return True
+
+    def _evaluate(self, chunk: list, g: np.ndarray, v: np.ndarray, constraint: np.ndarray) -> None:
+        law, union, B = self.law, self.union, self.members
+        times = [t for _, t, _ in chunk]
+        if self.chunked:  # the law reads no time: every record at once, the union on its flat agents
+            if union is not None:
+                N = B * law.agents.n
+                lyapunov, disagreement = union.lyapunov_and_disagreement(
+                    times[0], State(g.reshape(len(chunk), N, *g.shape[-2:]), v.reshape(len(chunk), N, v.shape[-1])))
+            else:
+                lyapunov, disagreement = law.lyapunov_and_disagreement(times[0], State(g, v))
+        else:
+            pairs = [union.lyapunov_and_disagreement(t, s) if union is not None else
+                     law.lyapunov_and_disagreement(t, _views(law, s, B, self.flattened)) for _, t, s in chunk]
+            lyapunov, disagreement = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+        if self.chunked and not self.flattened:  # the inputs that realise the accelerations, as simulate records them
+            u = law.agents.torque(v, law.acceleration(times[0], State(g, v)))
+        else:  # one call a record: the compiled kernels take no leading axis, a loop its own inputs
+            u = np.stack([self._inputs(t, s, v[k]) for k, (_, t, s) in enumerate(chunk)])
+        self.effort.add_records(np.asarray(times), u, v)
+        self.times.extend(round(t, 12) for t in times)  # as simulate records it
+        self.metrics["lyapunov"].append(np.asarray(lyapunov, dtype=float).reshape(-1))
+        self.metrics["disagreement"].append(np.asarray(disagreement, dtype=float).reshape(-1))
+        self.metrics["constraint"].append(constraint.reshape(-1))
+
+    def _inputs(self, t: float, s: State, v: np.ndarray) -> np.ndarray:
+        """The inputs at one record, ``(B, n, m)``: a loop's applied ones, else those that realise the
+        accelerations (the union's agents on its flat layout)."""
+        if self.loop is not None:
+            return self.loop.applied(t, s).reshape(v.shape)
+        _, acc = self.rhs(t, s)
+        if self.union is not None:
+            return self.union.agents.torque(s.v, acc).reshape(v.shape)
+        return self.law.agents.torque(v, acc.reshape(v.shape))
 
 
 def _few(indices: np.ndarray) -> str:

@@ -403,7 +403,7 @@ def simulate(
     return SimulationResult(datasets=datasets, units=units, status=status, message=message, wall_time_s=wall, attrs=attrs)
 
 
-#: records evaluated together (``_run_chunked``): at most this many, of at most CHUNK_VALUES values
+#: records evaluated together (``_run_chunked``, and a batch's in lcons.ensemble): at most this many, of at most CHUNK_VALUES values
 #: (states and per-edge terms), held at most FLUSH_S seconds
 CHUNK_RECORDS, CHUNK_VALUES, FLUSH_S = 512, 1 << 18, 0.5
 
@@ -412,7 +412,7 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
          effort: Effort | None = None, loop: Loop | None = None) -> tuple[str, str]:
     """Evaluate and record each state of ``trajectory`` (by the law holding at its time when the
     graph switches); return ``(status, message)``."""
-    if _chunkable(law, switched, loop):
+    if chunkable(law, switched, loop):
         return _run_chunked(law, trajectory, sink, summary, on_record, effort)
     G, ref = law.group, law.reference
     parts = G.parts
@@ -447,7 +447,7 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
     return "completed", "reached t = {:g} s".format(t)
 
 
-def _chunkable(law, switched, loop) -> bool:
+def chunkable(law, switched, loop) -> bool:
     """Whether records may be evaluated many at once: the law's evaluation reads no time (no
     reference, switching graph, loop, memory or user code)."""
     return switched is None and loop is None and law.reference is None and not (law.user or law.hybrid)

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lcons import ensemble as ensemble_module
 from lcons import graphs
-from lcons.ensemble import settle_times, simulate_ensemble
+from lcons.ensemble import METRICS, settle_times, simulate_ensemble
 from lcons.error_functions import default_error_function
 from lcons.groups import Rn
 from lcons.integrators.adaptive import AdaptiveRKMK
@@ -17,6 +18,7 @@ from lcons.integrators.rkmk import State
 from lcons.integrators.tableau import get_tableau
 from lcons.mechanics import Agents
 from lcons.objectives import LAWS, Gains
+from lcons.objectives.base import ConsensusLaw
 from lcons.runner import certificate, certificate_terms, settle_time
 from lcons.sampling import random_states
 from lcons.scenario.build import load_scenario
@@ -238,3 +240,51 @@ def test_a_non_finite_member_makes_the_error_norm_non_finite(backend, method):
     for members_ in (1, B):
         integ = AdaptiveRKMK(law.group, tableau, rtol=1e-8, atol=1e-11, stepper=stepper, members=members_)
         assert np.isnan(integ.attempt(rhs, 0.0, 0.1, state).error), members_
+
+
+def _ensemble(objective, backend, union, extra=(), kd=(1.0, 2.0, 4.0)):
+    """Three members of objective ``objective``: Monte Carlo members of one scenario, or the union of
+    three scenarios that differ in ``Kp`` and ``KD``."""
+    problems = [dataclasses.replace(load_scenario(CONFIGS[objective], [*FIXED, *extra, f"controller.KD={k}",
+                                                                        f"controller.Kp={1 + b}"]).problem,
+                                    backend=backend) for b, k in enumerate(kd)]
+    g0, v0 = members(problems[0], 3, seed=7 + objective)
+    law = ConsensusLaw.union([p.law for p in problems]) if union else None
+    return simulate_ensemble(problems[0], g0, v0, backend, law)
+
+
+@pytest.mark.parametrize("objective, backend, union", [
+    (1, "numpy", False), (2, "numpy", False), (1, "compiled", False), (2, "compiled", False), (1, "numpy", True),
+    (1, "compiled", True), (2, "compiled", True)])
+def test_records_evaluated_in_chunks_equal_records_evaluated_one_by_one(monkeypatch, objective, backend, union):
+    """A batch's records evaluated many at once along a leading axis (chunks of 4 here, so that the 26
+    records end inside a chunk) give every metric and input total of the records evaluated one at a
+    time, bit for bit: the laws, the constraint and the effort are batched over leading axes."""
+    extra = ["output.every=4"]
+    monkeypatch.setattr(ensemble_module, "CHUNK_RECORDS", 4)
+    chunked = _ensemble(objective, backend, union, extra)
+    monkeypatch.setattr(ensemble_module, "chunkable", lambda *args: False)
+    one_by_one = _ensemble(objective, backend, union, extra)
+    assert chunked.status == one_by_one.status == "completed" and len(chunked.time) == 26
+    assert np.array_equal(chunked.time, one_by_one.time) and chunked.attrs == one_by_one.attrs
+    for key in METRICS:
+        assert np.array_equal(chunked.metrics[key], one_by_one.metrics[key]), key
+    for key in chunked.effort:
+        assert np.array_equal(chunked.effort[key], one_by_one.effort[key], equal_nan=True), key
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_a_member_diverging_inside_a_chunk_ends_the_batch_at_its_record(monkeypatch, backend):
+    """Member 1's damping (KD = 200 at 10 ms steps) makes RK4 unstable: its state overflows at
+    t = 0.21 s, inside a chunk of 8 records. The batch ends there, names it and counts the steps to
+    that record, as records evaluated one by one do."""
+    extra = ["output.every=1", "integrator.t_final=2"]
+    monkeypatch.setattr(ensemble_module, "CHUNK_RECORDS", 8)
+    chunked = _ensemble(1, backend, True, extra, kd=(2.0, 200.0, 3.0))
+    monkeypatch.setattr(ensemble_module, "chunkable", lambda *args: False)
+    one_by_one = _ensemble(1, backend, True, extra, kd=(2.0, 200.0, 3.0))
+    for batch in (chunked, one_by_one):
+        assert batch.status == "diverged" and batch.message == "non-finite state at t = 0.21 s (members 1)"
+        assert batch.at_fault.tolist() == [1] and len(batch.time) == 21 and batch.attrs["rhs_evaluations"] == 4 * 21
+    for key in METRICS:
+        assert np.array_equal(chunked.metrics[key], one_by_one.metrics[key]), key

@@ -55,7 +55,7 @@ def test_records_evaluated_together_equal_records_evaluated_one_by_one(config, c
     are evaluated together equals the record-by-record run's (the definition), bit for bit; small
     chunks (7 records) put chunk edges everywhere."""
     problem = load_scenario(CONFIGS / f"{config}.yaml", ["integrator.t_final=2", *changes]).problem
-    monkeypatch.setattr(simulate_module, "_chunkable", lambda *args: False)
+    monkeypatch.setattr(simulate_module, "chunkable", lambda *args: False)
     alone = simulate(problem)
     monkeypatch.undo()
     monkeypatch.setattr(simulate_module, "CHUNK_RECORDS", 7)
