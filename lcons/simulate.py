@@ -403,8 +403,8 @@ def simulate(
     return SimulationResult(datasets=datasets, units=units, status=status, message=message, wall_time_s=wall, attrs=attrs)
 
 
-#: records evaluated together (``_run_chunked``, and a batch's in lcons.ensemble): at most this many, of at most CHUNK_VALUES values
-#: (states and per-edge terms), held at most FLUSH_S seconds
+#: records evaluated together (``_run_chunked``, and a batch's in lcons.ensemble): at most this many, of
+#: at most CHUNK_VALUES values (states and per-edge terms), held at most FLUSH_S seconds
 CHUNK_RECORDS, CHUNK_VALUES, FLUSH_S = 512, 1 << 18, 0.5
 
 
