@@ -155,6 +155,8 @@ def _is_sweep(config: Path) -> bool:
     return is_sweep_file(source)
 
 
+_WORKERS_HELP = ("A local cluster of N worker processes [default: start in this process; one worker per core "
+                 "once the rest is estimated at more than 4 s].")
 _MAX_MEMBERS_HELP = "Refuse a sweep of more members [default: 10^7, lcons.sweep.spec.MAX_MEMBERS]."
 
 
@@ -204,7 +206,7 @@ def validate(
 def sweep(
     config: Path = typer.Argument(..., help="Sweep file (YAML)."),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Directory [default: results/sweeps/<name>/]."),
-    workers: Optional[int] = typer.Option(None, "--workers", min=1, help="Local worker processes [default: the cores]."),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1, help=_WORKERS_HELP),
     scheduler: Optional[str] = typer.Option(
         None, "--scheduler", help="A Dask scheduler (tcp://host:8786) [default: $DASK_SCHEDULER_ADDRESS, else a local cluster]."),
     resume: bool = typer.Option(False, "--resume", help="Run only the members without a result row."),
@@ -263,6 +265,8 @@ def _sweep(config, output, workers, scheduler, resume, overwrite, overrides, dry
     if counts.worker_peak_mb:
         peaks = sorted(counts.worker_peak_mb.values())
         typer.echo(f"peak memory per worker {peaks[0]:.0f}-{peaks[-1]:.0f} MiB")
+    if counts.here_peak_mb is not None:
+        typer.echo(f"peak memory of this process {counts.here_peak_mb:.0f} MiB")
     if counts.interrupted:
         typer.echo("interrupted: finished members are kept; lcons sweep --resume runs the rest", err=True)
         raise typer.Exit(128 + (counts.signal or signal.SIGINT))
@@ -277,10 +281,18 @@ class _SweepBar:
         self.total = total
         self.progress = None
         self.task = None
+        self.workers = 0
 
     def start(self, counts) -> None:
-        typer.echo(f"lcons: {counts.total - counts.already} members on {counts.workers} workers; dashboard {counts.dashboard}",
-                   err=True)
+        self.workers = counts.workers
+        if counts.workers:
+            typer.echo(f"lcons: {counts.total - counts.already} members on {counts.workers} workers; "
+                       f"dashboard {counts.dashboard}", err=True)
+        else:
+            from .sweep.engine import HERE_SECONDS
+
+            typer.echo(f"lcons: {counts.total - counts.already} members, starting in this process (a local cluster "
+                       f"starts if the rest is estimated at more than {HERE_SECONDS:g} s)", err=True)
         if sys.stderr.isatty():
             from rich.console import Console
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -291,6 +303,14 @@ class _SweepBar:
             self.task = self.progress.add_task("", total=counts.total, completed=counts.already)
 
     def update(self, counts) -> None:
+        if counts.workers != self.workers:  # the rest on a local cluster
+            self.workers = counts.workers
+            line = (f"lcons: the other {counts.total - counts.done} members on {counts.workers} workers; "
+                    f"dashboard {counts.dashboard}")
+            if self.progress is not None:
+                self.progress.console.print(line, highlight=False, markup=False)
+            else:
+                typer.echo(line, err=True)
         if self.progress is not None:
             self.progress.update(self.task, completed=counts.done,
                                  description=f"{counts.completed} completed, {counts.diverged} diverged, {counts.failed} failed")

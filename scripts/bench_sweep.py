@@ -14,8 +14,9 @@ and after the sweeps and averaged, and each sweep is run `--repeat` times (media
 objective I, the paper's agents and Table I states, DOP853 at rtol 1e-8, 40 s, records every 0.1 s),
 whose members differ in their gains and run as unions of their laws; the scipy loop is timed on
 `--scipy-members` members spread evenly over the grid (cost varies with the gains).
-`--study configs`: `lcons sweep` of configs/sweeps/gains-obj2.yaml and link-failures-obj1.yaml, here
-and with the lcons of `--peer CHECKOUT` (another revision's source tree) in the same session.
+`--study configs`: `lcons sweep` of configs/sweeps/gains-obj2.yaml and link-failures-obj1.yaml as the
+command runs them by default (no `--workers`), here and with the lcons of `--peer CHECKOUT` (another
+revision's source tree) in the same session.
 
 Usage: python scripts/bench_sweep.py [--members 10000] [--scipy-members 200] [--repeat 3]
        python scripts/bench_sweep.py --study gains [--grid 100] [--scipy-members 40] [--repeat 1]
@@ -60,13 +61,16 @@ grid:
 """
 
 
-def lcons_sweep(path: Path, out: Path, workers: int, source: Path = ROOT) -> tuple[float, str, float]:
+def lcons_sweep(path: Path, out: Path, workers: int | None, source: Path = ROOT) -> tuple[float, str, float]:
+    """``lcons sweep`` in a fresh process: on ``workers`` local workers, or as the command starts by
+    default (None: in its own process, then a local cluster of one worker per core if the rest is long)."""
     code = ("import sys; from lcons.cli import entry; sys.argv = ['lcons'] + sys.argv[1:]\n"
             "try:\n entry()\nexcept SystemExit: pass\n"
             "print('MAXRSS', [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM:')][0])")
     start = time.perf_counter()
     env = {**os.environ, "PYTHONPATH": str(source)}  # the lcons of another checkout, for --peer
-    done = subprocess.run([sys.executable, "-c", code, "sweep", str(path), "-o", str(out), "--workers", str(workers)],
+    flags = [] if workers is None else ["--workers", str(workers)]
+    done = subprocess.run([sys.executable, "-c", code, "sweep", str(path), "-o", str(out), *flags],
                           capture_output=True, text=True, cwd=source, env=env)
     wall = time.perf_counter() - start
     if "members have rows" not in done.stdout:
@@ -140,9 +144,11 @@ def main() -> int:
 
 
 def configs(peer: Path | None, repeat: int) -> int:
-    """``lcons sweep`` of the shipped gains and link-failure studies on 2 workers, here and in ``peer``."""
+    """``lcons sweep`` of the shipped gains and link-failure studies as the command runs them by default
+    (a peer before the sweep could start in its own process: a local cluster of one worker per core),
+    here and in ``peer``."""
     trees = {"this checkout": ROOT, **({f"peer {peer}": peer.resolve()} if peer is not None else {})}
-    print(f"machine: {os.cpu_count()} cores; lcons sweep on 2 workers, start-up included, median of {repeat}\n")
+    print(f"machine: {os.cpu_count()} cores; lcons sweep as it runs by default, start-up included, median of {repeat}\n")
     print("| study | " + " | ".join(f"{name} [s]" for name in trees) + (" | peer / this |" if peer else " |"))
     print("| --- |" + " --- |" * (len(trees) + (1 if peer else 0)))
     with tempfile.TemporaryDirectory() as tmp:
@@ -152,8 +158,8 @@ def configs(peer: Path | None, repeat: int) -> int:
         for study in ("gains-obj2", "link-failures-obj1"):
             walls = []
             for t, tree in enumerate(trees.values()):
-                times = sorted(lcons_sweep(ROOT / "configs" / "sweeps" / f"{study}.yaml", Path(tmp) / f"{study}-{t}-{r}", 2,
-                                           tree)[0] for r in range(repeat))
+                times = sorted(lcons_sweep(ROOT / "configs" / "sweeps" / f"{study}.yaml", Path(tmp) / f"{study}-{t}-{r}",
+                                           None, tree)[0] for r in range(repeat))
                 walls.append(times[len(times) // 2])
             ratio = f" {walls[1] / walls[0]:.1f} |" if peer else ""
             print(f"| {study} | " + " | ".join(f"{w:.1f}" for w in walls) + " |" + ratio)

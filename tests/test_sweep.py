@@ -209,6 +209,73 @@ def test_a_non_empty_directory_needs_resume_or_overwrite_and_a_changed_sweep_is_
     assert pd.read_parquet(out / "results")["controller.Kp"].max() == 5
 
 
+def _no_cluster(*args):
+    raise AssertionError("a cluster was started")
+
+
+def test_a_short_sweep_runs_in_its_own_process_with_the_rows_of_its_members(tmp_path, monkeypatch):
+    """Without --workers or --scheduler, a sweep estimated at less than HERE_SECONDS of work runs in
+    the sweep's own process (no cluster to start and stop): every row once, each the row its
+    members' own run gives, and the process's peak memory reported."""
+    from lcons.sweep import engine
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.setattr(engine, "connect", _no_cluster)
+    path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
+    result = invoke("sweep", path, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    assert "60 members, starting in this process" in result.stderr and "peak memory of this process" in result.stdout
+    table = pd.read_parquet(out / "results").sort_values("member")
+    assert table["member"].tolist() == list(range(60)) and set(table["status"]) == {"completed"}
+    # a first batch of FIRST_BATCH_MEMBERS (its cost unknown), then the rest in one (fixed steps: the rows
+    # of any batch are the members' solo rows)
+    assert sorted(len(pd.read_parquet(p)) for p in (out / "results").glob("part-*.parquet")) == [28, 32]
+    expected = run_members(load_plan(path), list(range(60)))
+    for column in ("uid", "final_disagreement_deg", "lyapunov_final", "settle_time_s", "certified"):
+        pd.testing.assert_series_equal(table[column].reset_index(drop=True),
+                                       pd.Series([row[column] for row in expected], name=column), check_dtype=False,
+                                       check_exact=True)
+
+
+@pytest.mark.slow
+@pytest.mark.dask
+def test_a_sweep_estimated_longer_moves_to_a_cluster_after_its_first_task(tmp_path, monkeypatch, dask_scheduler):
+    """Once what is left is estimated above HERE_SECONDS (0 here), the rest runs on a cluster
+    (``connect(None, None)``: the local cluster of one worker per core, the session's here) and the
+    user is told; the first task's rows, written in this process, are not run again."""
+    from distributed import Client
+
+    from lcons.sweep import engine
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
+    asked = []
+
+    def session_cluster(workers, scheduler):
+        asked.append((workers, scheduler))
+        return Client(dask_scheduler, timeout="30s"), None
+
+    monkeypatch.setattr(engine, "connect", session_cluster)
+    path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
+    result = invoke("sweep", path, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    assert asked == [(None, None)]
+    assert "starting in this process" in result.stderr and "the other 28 members on 2 workers" in result.stderr
+    table = pd.read_parquet(out / "results")
+    assert sorted(table["member"]) == list(range(60)) and set(table["status"]) == {"completed"}
+    first = pd.read_parquet(sorted((out / "results").glob("part-*.parquet"))[0])
+    assert first["member"].tolist() == list(range(32))  # the first batch, in this process
+
+
+def test_given_workers_a_sweep_starts_its_cluster_at_once(tmp_path, monkeypatch):
+    from lcons.sweep import engine
+
+    monkeypatch.setattr(engine, "connect", _no_cluster)
+    result = invoke("sweep", write(tmp_path, SWEEP), "-o", tmp_path / "out", "--workers", "1")
+    assert isinstance(result.exception, AssertionError) and "a cluster was started" in str(result.exception)
+    assert not list((tmp_path / "out" / "results").glob("part-*.parquet"))
+
+
 def _start_sweep(path, out, *extra):
     return subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out), "--workers", "1", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -251,6 +318,32 @@ def test_sigterm_stops_a_sweep_with_143_keeping_its_rows_and_leaving_no_process(
             break
         assert time.monotonic() < deadline, "processes of the sweep's session outlived it"
         time.sleep(0.1)
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+def test_sigterm_stops_a_sweep_running_in_its_own_process_with_143_and_no_debris(tmp_path):
+    """The same stop while the first task runs in the sweep's own process (no --workers: it starts
+    there): 143, the one line, no part half-written, no lock, no process left."""
+    path, out = write(tmp_path, LONG.replace("integrator.t_final: 2.0", "integrator.t_final: 200.0")), tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
+    proc = subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
+    try:
+        line = proc.stderr.readline()  # printed as the first task starts
+        assert "starting in this process" in line, (line, proc.communicate())
+        time.sleep(1.0)  # into the first batch (32 members for 200 s: many seconds)
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 128 + signal.SIGTERM, (stdout, stderr)
+    assert "interrupted" in (stdout + stderr) and "Traceback" not in stderr
+    assert "0 of 120 members have rows" in stdout
+    assert not list((out / "results").glob("*")) and not (out / ".sweep.lock").exists()
+    with pytest.raises(ProcessLookupError):
+        os.killpg(proc.pid, 0)
 
 
 #: a plan past FULL_VALIDATION_POINTS (checked by shape, uids without building points), of cheap members

@@ -1,4 +1,5 @@
-"""Mapping a sweep's members over a Dask cluster: an embedded ``LocalCluster`` or a scheduler's address.
+"""Where a sweep's tasks run: in the sweep's own process while what is left is short, then on a Dask
+cluster (an embedded ``LocalCluster`` or a scheduler's address).
 
 The science is :func:`lcons.sweep.members.run_members`, a plain function of (plan, member ids);
 this module only packs members into tasks of about ``TASK_SECONDS`` (Dask costs ~1 ms a task),
@@ -11,6 +12,7 @@ from __future__ import annotations
 import logging
 import os
 import secrets
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
@@ -41,6 +43,7 @@ class SweepCounts:
     workers: int = 0
     parts: list = field(default_factory=list)
     worker_peak_mb: dict = field(default_factory=dict)  #: worker address -> peak resident memory (MiB)
+    here_peak_mb: float | None = None  #: this process's peak resident memory (MiB), when tasks ran in it
 
     @property
     def done(self) -> int:
@@ -80,14 +83,115 @@ def task_size(per_member: float | None, first: int, floor: int, remaining: int, 
 def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None, scheduler: str | None = None,
               on_start: Callable[[SweepCounts], None] | None = None,
               on_progress: Callable[[SweepCounts], None] | None = None) -> SweepCounts:
-    """Run every member of ``plan`` without a row in ``directory``; rows are written as tasks finish."""
+    """Run every member of ``plan`` without a row in ``directory``; rows are written as tasks finish.
+
+    With ``workers`` or a scheduler (``scheduler`` or ``DASK_SCHEDULER_ADDRESS``) the members run on
+    that cluster. Otherwise the first tasks run in this process, and a local cluster of one worker
+    per core starts only once the rest is estimated at more than :data:`HERE_SECONDS` of work: a
+    short sweep does not pay for a cluster's start and stop (:func:`run_here`)."""
     done = directory.check_resumable(plan, lambda m: plan.uid(plan.member(m)))
     todo = deque(i for i in range(len(plan)) if i not in done)
     counts = SweepCounts(total=len(plan), already=len(done))
     if not todo:
         return counts
+    tasks = _Tasks(plan, directory, todo, counts, on_progress)
+    try:
+        if workers is None and not (scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")):
+            if on_start is not None:
+                on_start(counts)  # counts.workers == 0: in this process
+            on_start = None
+            run_here(tasks)
+        if todo:
+            _run_on_cluster(tasks, workers, scheduler, on_start)
+    except KeyboardInterrupt as exc:
+        counts.interrupted = True
+        counts.signal = signal_of(exc)
+    return counts
+
+
+class _Tasks:
+    """What the two places a task runs share: the members left (``todo``, handed out in order), the
+    next task's size, and each finished task's rows written as a Parquet part and counted."""
+
+    def __init__(self, plan: Plan, directory: SweepDirectory, todo: deque, counts: SweepCounts,
+                 on_progress: Callable[[SweepCounts], None] | None):
+        self.plan, self.directory, self.todo, self.counts, self.on_progress = plan, directory, todo, counts, on_progress
+        self.traces = str(directory.traces) if plan.spec.keep_traces else None
+        self.batched = batching(plan)
+        #: seconds per member in the last task of members in batches (True) and alone (False): batches
+        #: get cheaper per member as they grow, and one kind's cost says nothing of the other's (a
+        #: link-failure study batches its static point's members and runs the others alone)
+        self.per_member: dict[bool, float] = {}
+
+    def together(self) -> bool:
+        """Whether the next member runs in a batch."""
+        return self.batched and batch_class(self.plan, self.todo[0] // self.plan.count) is not None
+
+    def take(self, workers: int, first_alone: int = FIRST_TASK_MEMBERS) -> tuple[list[int], bool]:
+        """The next task's member ids, and whether they run in batches."""
+        together = self.together()
+        # a first task of a few members alone (their cost is unknown), or one small batch
+        first = max(FIRST_TASK_MEMBERS, min(FIRST_BATCH_MEMBERS, batch_size(self.plan, self.todo[0] // self.plan.count))) \
+            if together else first_alone
+        # batched members cost less each the more of them run together: a task of batches never shrinks
+        # below the first batch, or a slow law's cost measured alone would keep its tasks alone (one
+        # member at a time, measured: 4 s each against 0.2-0.5 s in a batch of 26)
+        size = task_size(self.per_member.get(together), first, first if together else 1, len(self.todo), workers, together)
+        return [self.todo.popleft() for _ in range(min(size, len(self.todo)))], together
+
+    def finished(self, rows: list[dict], together: bool) -> None:
+        counts = self.counts
+        counts.parts.append(self.directory.write_part(rows))
+        timed = [row["wall_time_s"] for row in rows if row.get("wall_time_s")]
+        for row in rows:
+            status = row["status"] if row["status"] in ("completed", "diverged") else "failed"
+            setattr(counts, status, getattr(counts, status) + 1)
+        if timed:  # a failed task's rows have no times: keep the last estimate, do not size the next at 4096
+            self.per_member[together] = sum(timed) / len(timed)
+        if self.on_progress is not None:
+            self.on_progress(counts)
+
+
+#: seconds of work (one core's, estimated) below which a sweep's remaining members run in its own
+#: process rather than on a new local cluster, which costs about this much to start and stop (2
+#: workers with their preload: 3.0 s to start, 0.8 s to close, measured); with W workers the cluster
+#: would finish R seconds of work in about HERE_SECONDS + R / W, so below it this process is sooner
+HERE_SECONDS = 4.0
+
+
+def run_here(tasks: _Tasks) -> None:
+    """Run tasks in this process while the members left are estimated at :data:`HERE_SECONDS` or less
+    (from what the tasks run here cost: kernel loading and point building included, so the estimate
+    errs towards a cluster). The first task is one member alone or one first batch, so that a sweep of
+    long members does not run two of them on one core before its cluster starts."""
+    _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
+    started, ran = time.perf_counter(), 0
+    while tasks.todo:
+        ids, together = tasks.take(1, first_alone=1)
+        rows = run_members(tasks.plan, ids, tasks.traces)
+        tasks.counts.here_peak_mb = peak_memory_mb()
+        tasks.finished(rows, together)
+        ran += len(ids)
+        if (time.perf_counter() - started) / ran * len(tasks.todo) > HERE_SECONDS:
+            return
+
+
+def _load_kernels(plan: Plan, point: int) -> None:
+    """Load the compiled kernels as a worker's preload does (lcons.sweep.worker), when the first
+    member runs on them, so that the estimate of what is left does not count their loading (0.6 s)."""
+    try:
+        compiled = plan.backend(plan.build_point(point)) == "compiled"
+    except Exception:  # noqa: BLE001 - a bad point: its member's row will say so
+        return
+    if compiled:
+        from . import worker  # noqa: F401 - loads them as it is imported (once a process)
+
+
+def _run_on_cluster(tasks: _Tasks, workers: int | None, scheduler: str | None,
+                    on_start: Callable[[SweepCounts], None] | None) -> None:
     from distributed import as_completed
 
+    plan, todo, counts = tasks.plan, tasks.todo, tasks.counts
     client, cluster = connect(workers, scheduler)
     pending: dict = {}
     quiet = _QuietOnceStopping()
@@ -98,28 +202,16 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
         counts.workers = len(client.scheduler_info().get("workers", {})) or 1
         if on_start is not None:
             on_start(counts)
+        elif tasks.on_progress is not None:
+            tasks.on_progress(counts)  # the cluster the rest runs on
         plan_future = client.scatter(plan, broadcast=True, hash=False)
-        traces = str(directory.traces) if plan.spec.keep_traces else None
         token = secrets.token_hex(4)
-        batched = batching(plan)
-        #: seconds per member in the last task of members in batches (True) and alone (False): batches
-        #: get cheaper per member as they grow, and one kind's cost says nothing of the other's (a
-        #: link-failure study batches its static point's members and runs the others alone)
-        per_member: dict[bool, float] = {}
         queue = as_completed()
 
         def submit(workers: int) -> None:
-            together = batched and batch_class(plan, todo[0] // plan.count) is not None
-            # a first task of a few members alone (their cost is unknown), or one small batch
-            first = max(FIRST_TASK_MEMBERS, min(FIRST_BATCH_MEMBERS, batch_size(plan, todo[0] // plan.count))) \
-                if together else FIRST_TASK_MEMBERS
-            # batched members cost less each the more of them run together: a task of batches never shrinks
-            # below the first batch, or a slow law's cost measured alone would keep its tasks alone (one
-            # member at a time, measured: 4 s each against 0.2-0.5 s in a batch of 26)
-            size = task_size(per_member.get(together), first, first if together else 1, len(todo), workers, together)
-            ids = [todo.popleft() for _ in range(min(size, len(todo)))]
+            ids, together = tasks.take(workers)
             # pure=False and the member ids in the key: identical-looking tasks must not be merged
-            future = client.submit(run_task, plan_future, ids, traces, key=f"lcons-members-{ids[0]}-{ids[-1]}-{token}",
+            future = client.submit(run_task, plan_future, ids, tasks.traces, key=f"lcons-members-{ids[0]}-{ids[-1]}-{token}",
                                    pure=False)
             pending[future.key] = (future, ids, together)
             queue.add(future)
@@ -137,27 +229,17 @@ def run_sweep(plan: Plan, directory: SweepDirectory, workers: int | None = None,
                 counts.worker_peak_mb[worker] = max(peak, counts.worker_peak_mb.get(worker, 0.0))
             except Exception as exc:  # noqa: BLE001 - e.g. a worker killed twice: its members are failure rows
                 rows = [failure_row(plan, i, f"task failed: {type(exc).__name__}: {exc}") for i in ids]
-            counts.parts.append(directory.write_part(rows))
-            timed = [row["wall_time_s"] for row in rows if row.get("wall_time_s")]
-            for row in rows:
-                status = row["status"] if row["status"] in ("completed", "diverged") else "failed"
-                setattr(counts, status, getattr(counts, status) + 1)
-            if timed:  # a failed task's rows have no times: keep the last estimate, do not size the next at 4096
-                per_member[together] = sum(timed) / len(timed)
-            if on_progress is not None:
-                on_progress(counts)
+            tasks.finished(rows, together)
             fill()
-    except KeyboardInterrupt as exc:
-        counts.interrupted = True
-        counts.signal = signal_of(exc)
+    except KeyboardInterrupt:
         client.cancel([f for f, *_ in pending.values()], force=True)
+        raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
         for name in _TEARDOWN_LOGGERS:
             logging.getLogger(name).removeFilter(quiet)
-    return counts
 
 
 #: the loggers whose records a stop signal's teardown may trigger in distributed's and tornado's
