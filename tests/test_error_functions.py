@@ -122,3 +122,45 @@ def test_trace_error_is_insensitive_to_round_off_off_the_group():
     # potential of 1e-13: the error enters at second order.
     R = np.eye(3) * (1 + 1e-13)
     assert TraceErrorSO3().value(R) == 0.0
+
+
+# -- weights per edge: a union of members (ConsensusLaw.union) ------------------------------------
+
+
+def _weighted_pairs():
+    from lcons.error_functions import CosineErrorSO2, PoseErrorSE2, PoseErrorSE3
+    from lcons.groups import SE2, SE3, SO2
+
+    return [
+        (SO3, TraceErrorSO3((1.0, 1.0, 1.0)), TraceErrorSO3((0.5, 1.5, 3.0))),
+        (SO2, CosineErrorSO2(1.0), CosineErrorSO2(2.5)),
+        (Rn(3), QuadraticErrorRn(Rn(3), 1.0), QuadraticErrorRn(Rn(3), (1.0, 2.0, 3.0))),
+        (SE3, PoseErrorSE3((1.0, 1.0, 1.0), 1.0), PoseErrorSE3((0.5, 1.5, 3.0), 2.5)),
+        (SE2, PoseErrorSE2(1.0, 1.0), PoseErrorSE2(2.0, 0.25)),
+    ]
+
+
+@pytest.mark.parametrize("group, first, second", _weighted_pairs(), ids=lambda x: repr(x)[:30])
+def test_weights_per_edge_give_each_edge_its_members_function_bit_for_bit(group, first, second, rng):
+    """Two members of 3 edges each, over a leading axis of 5 records: each block of edges is its
+    member's function, value, gradient and hessvec, to the last bit (the union's runs equal the
+    members' solo runs only so); tau_L is the smaller member's."""
+    united = first.on_edges([first, second], 3)
+    g = group.exp(rng.normal(size=(5, 6, group.dim)))
+    w = rng.normal(size=(5, 6, group.dim))
+    for name, args in (("value", (g,)), ("grad", (g,)), ("hessvec", (g, w))):
+        both = getattr(united, name)(*args)
+        alone = np.concatenate([getattr(first, name)(*(a[:, :3] for a in args)),
+                                getattr(second, name)(*(a[:, 3:] for a in args))], axis=1)
+        assert np.array_equal(both, alone), name
+    assert united.tau_L == min(first.tau_L, second.tau_L)
+
+
+def test_weights_per_edge_only_for_a_class_that_declares_them():
+    class Mine(TraceErrorSO3):  # a user's subclass: its own formulas may read P as one row
+        pass
+
+    plain = TraceErrorSO3()
+    assert Mine((1.0, 2.0, 3.0)).on_edges([Mine(), Mine((1.0, 2.0, 3.0))], 2) is None
+    assert plain.on_edges([plain, Mine((1.0, 2.0, 3.0))], 2) is None
+    assert plain.on_edges([plain, QuadraticErrorRn(Rn(3), 1.0)], 2) is None

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from lcons.ensemble import simulate_ensemble
+from lcons.error_functions import TraceErrorSO3
 from lcons.integrators.rkmk import State
 from lcons.kernels.law import CompiledLaw
 from lcons.objectives.base import ConsensusLaw
@@ -27,11 +28,11 @@ FIXED = ["integrator.method=rkmk4", "integrator.dt=0.01", "integrator.t_final=1"
 NON_DIAGONAL_INERTIA = "agents.inertia=[[0.5, 0.02, 0.0], [0.02, 0.6, -0.01], [0.0, -0.01, 0.9]]"
 VARIANTS = {
     1: [[], ["controller.Kp=2.5", "controller.KD=0.7"], [NON_DIAGONAL_INERTIA, "agents.alpha=[1, 2, 0.5, 1.5]"],
-        ["graph.kind=star"]],
+        ["graph.kind=star", "controller.P=[0.5, 1.5, 3]"]],
     2: [[], ["controller.Kp=2.5", "controller.KD=0.7"], [NON_DIAGONAL_INERTIA, "agents.alpha=[1, 2, 0.5, 1.5]"],
-        ["graph.kind=star"]],
+        ["graph.kind=star", "controller.P=[0.5, 1.5, 3]"]],
     3: [[], ["controller.Kp=2.5", "controller.KD=0.7"], [NON_DIAGONAL_INERTIA, "agents.alpha=[1, 2, 0.5, 1.5]"],
-        ["graph.edges=[[r, 1], [1, 2], [2, 3], [3, 4]]"]],
+        ["graph.edges=[[r, 1], [1, 2], [2, 3], [3, 4]]", "controller.P=[0.5, 1.5, 3]"]],
 }
 #: a different start for each member: its Table I attitudes turned by its own amount about x
 TURNS = ("agents.initial=[{{euler_deg: [{a}, 20, 20]}}, {{euler_deg: [30, {a}, 30]}}, {{euler_deg: [50, 50, {a}]}}, "
@@ -41,8 +42,8 @@ TURNS = ("agents.initial=[{{euler_deg: [{a}, 20, 20]}}, {{euler_deg: [30, {a}, 3
 def built_members(objective, extra=(), law="paper"):
     out = []
     for b, changes in enumerate(VARIANTS[objective]):
-        if law != "paper":  # the baselines have no Lyapunov weights alpha
-            changes = [c for c in changes if not c.startswith("agents.alpha")]
+        if law != "paper":  # the baselines have no Lyapunov weights alpha, nor error-function weights
+            changes = [c for c in changes if not c.startswith(("agents.alpha", "controller.P"))]
         out.append(load_scenario(CONFIGS[objective], [*extra, *changes, f"controller.law={law}",
                                                      TURNS.format(a=10 + 17 * b)]))
     return out
@@ -150,8 +151,14 @@ def test_a_union_refuses_members_that_differ_in_more_than_numbers():
     one = built_members(1)[0].problem.law
     with pytest.raises(ValueError, match="share their law"):
         ConsensusLaw.union([one, load_scenario(CONFIGS[1], ["controller.law=chordal"]).problem.law])
-    with pytest.raises(ValueError, match="share their law"):  # another error function: P is not a union key
-        ConsensusLaw.union([one, load_scenario(CONFIGS[1], ["controller.P=[1, 2, 3]"]).problem.law])
+    class Mine(TraceErrorSO3):  # a user's subclass: its formulas may read P as one row, so no weights per edge
+        pass
+
+    theirs = type(one)(one.agents, one.graph, Mine([1, 2, 3]), one.gains, one.reference, options=one.options)
+    with pytest.raises(ValueError, match="share their law"):
+        ConsensusLaw.union([one, theirs])
+    other_P = load_scenario(CONFIGS[1], ["controller.P=[1, 2, 3]"]).problem.law  # the group's own: weights per edge
+    assert ConsensusLaw.union([one, other_P]).psi.P.tolist() == [[1.0] * 3] * 6 + [[1.0, 2.0, 3.0]] * 6  # 6 arcs each
     with pytest.raises(ValueError, match="4 agents and 6 edges each"):
         ConsensusLaw.union([one, load_scenario(CONFIGS[1], ["graph.kind=complete"]).problem.law])
     assert ConsensusLaw.union([one]) is one
@@ -178,12 +185,14 @@ def write(tmp_path, text):
 
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
 def test_grid_points_that_differ_in_numbers_run_as_one_batch_with_their_solo_rows(tmp_path, backend):
-    """Eight points that differ in Kp, alpha and the graph (the same agent and edge counts) are one
-    batch; each row is the member's solo row, number for number (the inputs within ulps)."""
-    plan = load_plan(write(tmp_path, GRID), [f"set.integrator.backend={backend}"])
-    assert batches(plan, list(range(8))) == [list(range(8))]
-    rows = run_members(plan, list(range(8)))
-    assert {r["batch"] for r in rows} == {8}
+    """Sixteen points that differ in Kp, alpha, the graph (the same agent and edge counts) and the
+    error function's weights are one batch; each row is the member's solo row, number for number
+    (the inputs within ulps), tau_L its own weights'."""
+    plan = load_plan(write(tmp_path, GRID + "  controller.P: [[1, 1, 1], [1, 2, 3]]\n"),
+                     [f"set.integrator.backend={backend}"])
+    assert batches(plan, list(range(16))) == [list(range(16))]
+    rows = run_members(plan, list(range(16)))
+    assert {r["batch"] for r in rows} == {16} and sorted({r["tau_L"] for r in rows}) == [2.0, 3.0]  # 1 + 1, 1 + 2
     for row in rows:
         alone = run_member(plan, plan.member(row["member"]))
         assert alone["batch"] == 1 and alone["backend"] == row["backend"] == backend
@@ -194,12 +203,13 @@ def test_grid_points_that_differ_in_numbers_run_as_one_batch_with_their_solo_row
                 assert row[key] == pytest.approx(value, rel=1e-13), key
             else:
                 assert row[key] == value or (value != value and row[key] != row[key]), (key, row[key], value)
-    assert len({r["lyapunov_final"] for r in rows}) == 8
+    assert len({r["lyapunov_final"] for r in rows}) == 16
 
 
 def test_batch_classes_part_members_that_differ_in_more_than_numbers(tmp_path):
-    """Points part where their problems differ in more than the union's numbers: the error function
-    (P), the step size, the law, the edge count (a complete graph); a switching graph runs alone."""
+    """Points part where their problems differ in more than the union's numbers: the step size, the
+    law, the edge count (a complete graph); a switching graph runs alone. The error function's
+    weights (P) are numbers of the union (one per edge)."""
     text = GRID.replace("  graph.kind: [path, star]\n", "  graph.kind: [path, star, complete]\n")
     plan = load_plan(write(tmp_path, text))
     kinds = [batch_class(plan, p) for p in range(len(plan.points))]
@@ -209,7 +219,9 @@ def test_batch_classes_part_members_that_differ_in_more_than_numbers(tmp_path):
     assert [len(b) for b in batches(plan, list(range(len(plan))))] == [8, 4]
     same_numbers = load_plan(write(tmp_path, GRID.replace("  agents.alpha: [1, 2]\n", "")))
     assert batch_class(same_numbers, 0) == batch_class(plan, 0)
-    for change in ("controller.P=[1, 1, 2]", "integrator.dt=0.005", "controller.law=chordal"):
+    weighted = load_plan(write(tmp_path, GRID.replace("  agents.alpha: [1, 2]\n", "")), ["set.controller.P=[1, 1, 2]"])
+    assert batch_class(weighted, 0) == batch_class(plan, 0)
+    for change in ("integrator.dt=0.005", "controller.law=chordal"):
         other = load_plan(write(tmp_path, GRID.replace("  agents.alpha: [1, 2]\n", "")), [f"set.{change}"])
         assert batch_class(other, 0)[0] == "shared" and batch_class(other, 0) != batch_class(plan, 0), change
     switching = load_plan(write(tmp_path, GRID.replace(
@@ -278,3 +290,37 @@ def test_a_union_of_laws_that_rebuild_their_kernel_keeps_its_members():
     for b, law in enumerate(laws):
         l_b, d_b = law.lyapunov_and_disagreement(0.0, State(problems[b].g0, problems[b].v0))
         assert lyapunov[b] == l_b and disagreement[b] == d_b
+
+
+@pytest.mark.parametrize("config, changes, backend", [
+    pytest.param("se3-obj2.yaml", ["controller.position_weight=2.5", "controller.P=[0.5, 1.5, 3]"], "compiled",
+                 id="se3-compiled"),
+    pytest.param("se3-obj2.yaml", ["controller.position_weight=2.5", "controller.P=[0.5, 1.5, 3]"], "numpy",
+                 id="se3-numpy", marks=pytest.mark.slow),
+    pytest.param("se2-obj3.yaml", ["controller.position_weight=0.25", "controller.P=[2]"], "numpy", id="se2"),
+    pytest.param("so2-obj1.yaml", ["controller.P=[3]"], "numpy", id="so2"),
+])
+def test_members_that_differ_in_error_function_weights_equal_their_solo_runs(config, changes, backend):
+    """Members whose error functions differ in their weights (P, and SE(n)'s position weight) are one
+    union, each edge with its member's weights: each member's records are its solo run's (objective
+    II within the Laplacian's ulps). On numpy, SO(2)'s one-component states put a member's slopes
+    at an offset the stage combination's BLAS product rounds differently (its tail elements: seen
+    3.6e-15 on V ~ 10); that is a few ulp, and it is the numpy RKMK's, not the weights'."""
+    path = ROOT / "configs" / config
+    problems = [dataclasses.replace(load_scenario(path, [*FIXED, "output.dt=null", "integrator.rtol=null", *c]).problem,
+                                    backend=backend)
+                for c in ([], changes, [*changes[:1], "controller.Kp=1.7"])]
+    union = ConsensusLaw.union([p.law for p in problems])
+    assert union.psi.on_edges is not None and np.ndim(union.psi.P) == 2
+    g0, v0 = np.stack([p.g0 for p in problems]), np.stack([p.v0 for p in problems])
+    batch = simulate_ensemble(problems[0], g0, v0, backend, union)
+    assert batch.status == "completed"
+    objective = problems[0].law.objective
+    for b, p in enumerate(problems):
+        alone = simulate(p)
+        for key in ("lyapunov", "disagreement", "constraint"):
+            if config.startswith("so2"):
+                np.testing.assert_allclose(batch.metrics[key][:, b], alone[f"metrics/{key}"], rtol=1e-15, atol=1e-15)
+            else:
+                same(batch.metrics[key][:, b], alone[f"metrics/{key}"], objective, key)
+    assert len({float(batch.metrics["lyapunov"][-1, b]) for b in range(3)}) == 3

@@ -10,6 +10,7 @@ objective II/III controllers need.
 from __future__ import annotations
 
 import abc
+import copy
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -30,6 +31,29 @@ class ErrorFunction(abc.ABC):
     """A proper, non-negative ``Psi_G`` with ``Psi(e) = 0`` and a positive-definite Hessian at ``e``."""
 
     group: MatrixLieGroup
+    #: the names of the weights (attributes) that may be one per edge (:meth:`on_edges`), declared by the
+    #: class itself: a subclass (a user's) inherits none, since its formulas may read them as one number
+    edge_weights: tuple[str, ...] = ()
+
+    def on_edges(self, functions: "list[ErrorFunction]", edges: int) -> "ErrorFunction | None":
+        """One function for the disjoint union of members' graphs (``ConsensusLaw.union``): member
+        ``b``'s weights on the ``b``-th block of ``edges`` edges, each edge's terms computed as its
+        member's function computes them; None unless every function is of this very class on this
+        group and the class declares :attr:`edge_weights` (then the members run apart)."""
+        names = type(self).__dict__.get("edge_weights", ())
+        if not names or any(type(f) is not type(self) or f.group != self.group for f in functions):
+            return None
+        united = copy.copy(self)
+        for name in names:
+            values = [getattr(f, name) for f in functions]
+            if isinstance(values[0], ErrorFunction):  # a part of the function (a pose's rotation)
+                part = values[0].on_edges(values, edges)
+                if part is None:
+                    return None
+                setattr(united, name, part)
+            else:
+                setattr(united, name, np.repeat(np.stack([np.asarray(v, dtype=float) for v in values]), edges, axis=0))
+        return united
 
     @abc.abstractmethod
     def value(self, g: ArrayLike) -> Array:

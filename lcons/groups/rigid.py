@@ -68,6 +68,10 @@ class PoseError(ErrorFunction):
         """``omega_w x R^T p`` in the plane or in space."""
         raise NotImplementedError
 
+    def _k_column(self):
+        """``k`` against a vector per edge: the number, or ``(E, 1)`` for one weight per edge."""
+        return self.k if np.ndim(self.k) == 0 else self.k[:, None]
+
     def value(self, g: ArrayLike) -> Array:
         R, p = self._parts(g)
         return self.rotation.value(R) + 0.5 * self.k * np.sum(p * p, axis=-1)
@@ -75,19 +79,26 @@ class PoseError(ErrorFunction):
     def grad(self, g: ArrayLike) -> Array:
         R, p = self._parts(g)
         body_p = np.einsum("...ji,...j->...i", R, p)  # R^T p
-        return np.concatenate([self.k * body_p, self.rotation.grad(R)], axis=-1)
+        return np.concatenate([self._k_column() * body_p, self.rotation.grad(R)], axis=-1)
 
     def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
         R, p = self._parts(g)
         w = np.asarray(w, dtype=float)
         k = self.k_dim
         body_p = np.einsum("...ji,...j->...i", R, p)
-        top = self.k * (w[..., :k] - self._turn(w[..., k:], body_p))
+        top = self._k_column() * (w[..., :k] - self._turn(w[..., k:], body_p))
         return np.concatenate([top, self.rotation.hessvec(R, w[..., k:])], axis=-1)
+
+    def on_edges(self, functions: "list[ErrorFunction]", edges: int) -> "ErrorFunction | None":
+        united = super().on_edges(functions, edges)
+        if united is not None:
+            united.P = united.rotation.P
+        return united
 
     @property
     def tau_L(self) -> float:
         return self.rotation.tau_L
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(P={self.P.tolist()}, k={self.k:g})"
+        k = f"{self.k:g}" if np.ndim(self.k) == 0 else str(self.k.tolist())
+        return f"{type(self).__name__}(P={self.P.tolist()}, k={k})"

@@ -107,6 +107,8 @@ class QuadraticErrorRn(ErrorFunction):
     Its only critical point is 0, so ``tau_L = inf`` (every initial condition is certified).
     """
 
+    edge_weights = ("P",)  #: ``P`` may be ``(E, n)``, one row per edge (a union of members)
+
     def __init__(self, group: RnGroup, P: ArrayLike = 1.0):
         if not isinstance(group, RnGroup):
             raise TypeError(f"QuadraticErrorRn needs an RnGroup, got {group!r}")

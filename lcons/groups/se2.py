@@ -167,6 +167,7 @@ class PoseErrorSE2(PoseError):
 
     group = SE2
     k_dim = 2
+    edge_weights = ("rotation", "k")  #: one rotation weight and position weight per edge (a union of members)
 
     def __init__(self, P: ArrayLike = 1.0, k: ArrayLike = 1.0, group: SE2Group | None = None):
         super().__init__(CosineErrorSO2(P), k, group)

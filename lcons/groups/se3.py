@@ -188,6 +188,7 @@ class PoseErrorSE3(PoseError):
 
     group = SE3
     k_dim = 3
+    edge_weights = ("rotation", "k")  #: one rotation weight and position weight per edge (a union of members)
 
     def __init__(self, P: ArrayLike = (1.0, 1.0, 1.0), k: ArrayLike = 1.0, group: SE3Group | None = None):
         super().__init__(TraceErrorSO3(P), k, group)

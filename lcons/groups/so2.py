@@ -106,6 +106,7 @@ class CosineErrorSO2(ErrorFunction):
     """
 
     group = SO2
+    edge_weights = ("P",)  #: ``P`` may be ``(E, 1)``, one row per edge (a union of members)
 
     def __init__(self, P: ArrayLike = 1.0, group: SO2Group | None = None):
         self.P = positive_weights(P, 1, "the SO(2) cosine error function")
@@ -117,7 +118,7 @@ class CosineErrorSO2(ErrorFunction):
         g = np.asarray(g, dtype=float)
         c, s = g[..., 0, 0], g[..., 1, 0]
         near = c > 0.0
-        return self.P[0] * np.where(near, s * s / np.where(near, 1.0 + c, 1.0), 1.0 - c)
+        return self.P[..., 0] * np.where(near, s * s / np.where(near, 1.0 + c, 1.0), 1.0 - c)
 
     def grad(self, g: ArrayLike) -> Array:
         return self.P * np.asarray(g, dtype=float)[..., 1, 0][..., None]
@@ -127,7 +128,7 @@ class CosineErrorSO2(ErrorFunction):
 
     @property
     def tau_L(self) -> float:
-        return float(2 * self.P[0])
+        return float(2 * np.min(self.P[..., 0]))  # per edge: the smallest
 
     def __repr__(self) -> str:
         return f"CosineErrorSO2(P={self.P.tolist()})"

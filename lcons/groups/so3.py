@@ -250,6 +250,7 @@ class TraceErrorSO3(ErrorFunction):
     """
 
     group = SO3
+    edge_weights = ("P",)  #: ``P`` may be ``(E, 3)``, one row per edge (a union of members)
 
     def __init__(self, P: ArrayLike = (1.0, 1.0, 1.0), group: SO3Group | None = None):
         self.P = positive_weights(P, 3, "the SO(3) trace error function")
@@ -269,19 +270,19 @@ class TraceErrorSO3(ErrorFunction):
 
     def grad(self, g: ArrayLike) -> Array:
         g = np.asarray(g, dtype=float)
-        return SO3.vee(self.P[:, None] * g)
+        return SO3.vee(self.P[..., :, None] * g)
 
     def hessvec(self, g: ArrayLike, w: ArrayLike) -> Array:
         g = np.asarray(g, dtype=float)
         w = np.asarray(w, dtype=float)
-        A = self.P[:, None] * g  # P R
+        A = self.P[..., :, None] * g  # P R
         trace = np.trace(A, axis1=-2, axis2=-1)[..., None]
         # vee(skew(A hat(w))) = 1/2 (tr(A) I - A^T) w, with A = P R
         return 0.5 * (trace * w - np.einsum("...ji,...j->...i", A, w))
 
     @property
     def tau_L(self) -> float:
-        return float(np.sum(self.P) - np.max(self.P))
+        return float(np.min(np.sum(self.P, axis=-1) - np.max(self.P, axis=-1)))  # per edge: the smallest
 
     def critical_points(self) -> Array:
         """The four critical points ``I, exp(pi e_1), exp(pi e_2), exp(pi e_3)``, ``(4, 3, 3)``."""

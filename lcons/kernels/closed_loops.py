@@ -60,10 +60,10 @@ def position_consensus(g, v, law, acc, lo, hi):
         for e in range(offsets[i], offsets[i + 1]):
             if m == 3:  # g_ij = g_j^{-1} g_i and its gradient
                 so3_ops.transpose_times(g[sender[e]], g[i], rel)
-                so3_ops.trace_grad_add(P, rel, grad)
+                so3_ops.trace_grad_add(P[e], rel, grad)
             else:
                 se3_ops.between(g[sender[e]], g[i], rel)
-                se3_ops.pose_grad_add(P, k_pos, rel, grad)
+                se3_ops.pose_grad_add(P[e], k_pos[e], rel, grad)
         _apply(m, R_diss[i], v[i], damp)
         for k in range(m):
             force[k] = Kp[i] * grad[k] + damp[k]
@@ -101,12 +101,12 @@ def gradient_law(g, v, law, acc, lo, hi):
                 elif potential == 2:
                     so3_ops.quaternion_grad_add(rel, grad)
                 else:
-                    so3_ops.trace_grad_add(P, rel, grad)
+                    so3_ops.trace_grad_add(P[e], rel, grad)
                 if relative:
                     so3_ops.act_inverse(rel, v[j], moved)
             else:
                 se3_ops.between(g[j], g[i], rel)
-                se3_ops.pose_grad_add(P, k_pos, rel, grad)
+                se3_ops.pose_grad_add(P[e], k_pos[e], rel, grad)
                 if relative:
                     se3_ops.act_inverse(rel, v[j], moved)
             if relative:
@@ -146,20 +146,20 @@ def sigma_rhs(t, g, v, gd, law, b, lo, hi):
             vj = v_ref if j == n else v[j]
             if m == 3:  # g_ij = g_j^{-1} g_i, its gradient, Ad(g_i^{-1} g_j) v_j = Ad(g_ij^{-1}) v_j
                 so3_ops.transpose_times(gj, g[i], rel)
-                so3_ops.trace_grad_add(P, rel, grad)
+                so3_ops.trace_grad_add(P[e], rel, grad)
                 so3_ops.act_inverse(rel, vj, moved)
             else:
                 se3_ops.between(gj, g[i], rel)
-                se3_ops.pose_grad_add(P, k_pos, rel, grad)
+                se3_ops.pose_grad_add(P[e], k_pos[e], rel, grad)
                 se3_ops.act_inverse(rel, vj, moved)
             for k in range(m):
                 w[k] = v[i, k] - moved[k]
                 wsum[k] += w[k]
                 moved_sum[k] += moved[k]
             if m == 3:
-                so3_ops.trace_hessvec_add(P, rel, w, hess)
+                so3_ops.trace_hessvec_add(P[e], rel, w, hess)
             else:
-                se3_ops.pose_hessvec_add(P, k_pos, rel, w, hess)
+                se3_ops.pose_hessvec_add(P[e], k_pos[e], rel, w, hess)
         # sigma_i = sum w_ij + Kp I^{-1} sum grad_ij
         _apply(m, Iinv[i], grad, tmp)
         for k in range(m):

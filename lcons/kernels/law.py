@@ -130,16 +130,26 @@ def _laplacian_factors(law: ConsensusLaw) -> tuple:
     return (lap.labels.astype(np.int64), 1.0 / lap.sizes, keep, *Lf, *Uf, perm_r, perm_c)
 
 
+def _per_edge(weights, shape: tuple, order: np.ndarray) -> np.ndarray:
+    """An error function's weights per edge in the kernels' (receiver-sorted) order: one scenario's
+    repeated, a union's (``ErrorFunction.on_edges``: one per edge already) reordered."""
+    weights = np.asarray(weights, dtype=float)
+    if weights.shape == shape:
+        return np.ascontiguousarray(weights[order])
+    return np.ascontiguousarray(np.broadcast_to(weights, shape))
+
+
 class CompiledLaw:
     """``law`` evaluated by the compiled kernels: a :data:`~lcons.integrators.rkmk.VectorField`.
 
-    The parameter tuple ``params`` holds, in order: the loop (:data:`LOOPS`), ``Kp`` (n,), ``P`` (3,) (the trace
-    weights of the rotation), ``R_diss`` (n, m, m), ``I^{-1}`` (n, m, m), ``alpha`` (n,), in-degree
+    The parameter tuple ``params`` holds, in order: the loop (:data:`LOOPS`), ``Kp`` (n,), ``P`` (E, 3)
+    (the trace weights of the rotation, per receiver-sorted edge: one scenario's repeated, a union's
+    each edge's member's), ``R_diss`` (n, m, m), ``I^{-1}`` (n, m, m), ``alpha`` (n,), in-degree
     (n,), receiver offsets (n + 1,) and senders (E,) of the receiver-sorted edge list, the solve
     order of the agents (n,), the reference velocity (4, m); then, for objective II, component
     labels, inverse component sizes, grounded nodes and the grounded Laplacian's LU factors (CSC
     without diagonal, diagonal, for L and U) and permutations; last, the pose error's position
-    weight ``k`` (SE(3); 0 on SO(3)) and the dimension marker ``(0,) * m``, ``m`` = 3 on SO(3), 6 on
+    weight ``k`` per sorted edge (E,) (SE(3); 0 on SO(3)) and the dimension marker ``(0,) * m``, ``m`` = 3 on SO(3), 6 on
     SE(3): its length is a compile-time constant to numba, so every group gets its own compiled
     loops with ``m`` known (unrolled, the other group's branches removed) from one source, and
     the marker's type selects them at each call; after it, the inertia ``I`` (n, m, m) (the
@@ -168,7 +178,7 @@ class CompiledLaw:
             LOOPS[type(law)],
             # Kp and R_diss per agent: one scenario's repeated, a union's each agent's member's (exact copies)
             np.ascontiguousarray(np.broadcast_to(law.gains.agentwise(law.gains.Kp), (n,)), dtype=float),
-            np.ascontiguousarray(getattr(psi, "P", np.ones(3)), dtype=float),  # the baselines' potentials: unused
+            _per_edge(getattr(psi, "P", np.ones(3)), (graph.n_edges, 3), order),  # the baselines' potentials: unused
             np.ascontiguousarray(law.gains.dissipation_per_agent(n), dtype=float),
             np.ascontiguousarray(law.agents.inertia_inv, dtype=float),
             np.ascontiguousarray(law.agents.alpha, dtype=float),
@@ -178,7 +188,7 @@ class CompiledLaw:
             solve_order,
             _reference_parameters(law),
             *_laplacian_factors(law),
-            float(getattr(psi, "k", 0.0)),
+            _per_edge(getattr(psi, "k", 0.0), (graph.n_edges,), order),
             (0,) * law.group.dim,
             np.ascontiguousarray(law.agents.inertia, dtype=float),
             *_potential(law),

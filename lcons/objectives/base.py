@@ -212,15 +212,16 @@ class ConsensusLaw(abc.ABC):
     @classmethod
     def union(cls, laws: "list[ConsensusLaw]") -> "ConsensusLaw":
         """Members that differ only in numbers side by side: the same law on the disjoint union of their
-        agents and graphs (each graph its own edges, the same count), with their own gains, inertias
-        and weights, sharing the reference (lcons.ensemble). What else they share (law, error function,
+        agents and graphs (each graph its own edges, the same count), with their own gains, inertias,
+        weights and error-function weights (``P``, ``position_weight``: one per edge, ErrorFunction.on_edges),
+        sharing the reference (lcons.ensemble). What else they share (law, error function,
         reference, options) must be equal: the caller groups them so (lcons.sweep.members)."""
         first = laws[0]
         if len(laws) == 1:
             return first
         n, E = first.agents.n, first.graph.n_edges
         for law in laws[1:]:
-            if type(law) is not type(first) or law.options != first.options or repr(law.psi) != repr(first.psi):
+            if type(law) is not type(first) or law.options != first.options:
                 raise ValueError("members of a union share their law, its options and its error function")
             if law.agents.n != n or law.graph.n_edges != E or law.graph.directed != first.graph.directed:
                 raise ValueError(f"members of a union have {n} agents and {E} edges each")
@@ -228,8 +229,13 @@ class ConsensusLaw(abc.ABC):
                 raise ValueError("members of a union share their reference")
         if first.hybrid or first.user:  # a memory per link, or a user's code that may read gains as numbers
             raise ValueError(f"law {first.law_name} runs each member on its own")
+        psi = first.psi
+        if any(repr(m.psi) != repr(psi) for m in laws[1:]):  # weights per member (P, position_weight): per edge
+            psi = psi.on_edges([m.psi for m in laws], E)
+            if psi is None:
+                raise ValueError("members of a union share their law, its options and its error function")
         law = type(first)(Agents.union([m.agents for m in laws]), CommunicationGraph.union([m.graph for m in laws]),
-                          first.psi, Gains.union([m.gains for m in laws], n), first.reference, segment=True,
+                          psi, Gains.union([m.gains for m in laws], n), first.reference, segment=True,
                           options=first.options, members=len(laws))
         law.law_name = first.law_name
         return law

@@ -99,6 +99,8 @@ def batching(plan: Plan) -> bool:
 #: theirs (ConsensusLaw.union): per-agent numbers, gains and edge lists (of one count: checked apart)
 UNION_KEYS = (("name",), ("description",), ("agents", "inertia"), ("agents", "alpha"), ("agents", "initial"),
               ("graph",), ("controller", "Kp"), ("controller", "KD"), ("controller", "R_diss"))
+#: and the error function's weights, where the function takes one per edge (ErrorFunction.edge_weights)
+WEIGHT_KEYS = (("controller", "P"), ("controller", "position_weight"))
 
 
 def batch_class(plan: Plan, point: int) -> tuple | None:
@@ -121,8 +123,12 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
     law = problem.law
     if problem.loop is not None or law.hybrid or law.user:
         return ("point", point) if mc else None
-    data = _without(plan.point_dump(point), UNION_KEYS)
-    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built)], sort_keys=True, default=str)
+    # an error function with weights per edge is described by its class (members' weights differ), any
+    # other by itself (its weights included: members with other weights run apart)
+    per_edge = bool(type(law.psi).__dict__.get("edge_weights"))
+    data = _without(plan.point_dump(point), UNION_KEYS + WEIGHT_KEYS if per_edge else UNION_KEYS)
+    psi = f"{type(law.psi).__module__}.{type(law.psi).__qualname__}" if per_edge else repr(law.psi)
+    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi], sort_keys=True, default=str)
     return ("shared", hashlib.sha256(text.encode()).hexdigest())
 
 
@@ -266,7 +272,7 @@ def _batch_rows(plan: Plan, members: list[Member], built: dict | None = None) ->
             row.update(rhs_evaluations=result.attrs["rhs_evaluations"], wall_time_s=share, backend=result.attrs["backend"],
                        batch=len(members), certified=bool(cert[b] <= bound[b]) and problem.loop is None,
                        certificate_value=float(cert[b]),
-                       tau_L=float(law.psi.tau_L))
+                       tau_L=float(built[member.point].problem.law.psi.tau_L))  # the member's own weights
             rows[member.index] = {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}
     except Exception:  # noqa: BLE001 - members alone then, where a failure is one member's row
         return set(range(len(members)))
