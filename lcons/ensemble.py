@@ -17,6 +17,7 @@ import dataclasses
 import math
 import time as _time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -115,7 +116,12 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
         run_problem = problem
     stats: dict = {}
     stepper, rhs = load_stepper(run_problem, state, backend)
-    records = _Records(law, batched_law if union else None, B, flattened, rhs, run_loop)
+    def counts() -> tuple[int, int, int] | None:
+        """The adaptive integrator's evaluations and steps so far (None on fixed steps)."""
+        integ = stats.get("integrator")
+        return None if integ is None else (integ.stats.evaluations, integ.stats.accepted, integ.stats.rejected)
+
+    records = _Records(law, batched_law if union else None, B, flattened, rhs, run_loop, counts)
     start = _time.perf_counter()
     try:
         with np.errstate(over="ignore", invalid="ignore"):
@@ -138,8 +144,9 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
     wall = _time.perf_counter() - start
     integ = stats.get("integrator")
     if integ is not None:
-        evaluations, extra = integ.stats.evaluations, {"steps_accepted": integ.stats.accepted,
-                                                       "steps_rejected": integ.stats.rejected}
+        # a run that ended at a buffered record counts the work up to it, not the rest of its chunk
+        evaluations, accepted, rejected = records.counts_at_end or counts()
+        extra = {"steps_accepted": accepted, "steps_rejected": rejected}
     else:  # fixed steps: stages x the steps taken
         evaluations, extra = get_tableau(problem.method).stages * last, {"steps_accepted": last}
     metrics = {k: np.concatenate(v).reshape(len(times), B) if v else np.zeros((0, B)) for k, v in records.metrics.items()}
@@ -157,14 +164,17 @@ class _Records:
     numbers are the ones its solo run records at the same state (tested); the run ends at the first
     record where a member is non-finite or off the group, naming the members at fault there."""
 
-    def __init__(self, law: ConsensusLaw, union: ConsensusLaw | None, members: int, flattened: bool, rhs, loop):
+    def __init__(self, law: ConsensusLaw, union: ConsensusLaw | None, members: int, flattened: bool, rhs, loop,
+                 counts: Callable[[], tuple[int, int, int] | None]):
         self.law, self.union, self.members, self.flattened, self.rhs, self.loop = law, union, members, flattened, rhs, loop
+        self.counts = counts  #: the integrator's work so far, read as each record is buffered
+        self.counts_at_end: tuple[int, int, int] | None = None  #: the work up to the record the run ended at
         self.chunked = chunkable(law, None, loop)
         G = law.group
         # as simulate's chunks: an evaluation holds a few arrays per node and per edge for each record
         per_record = members * (law.agents.n + 4 * law.graph.n_edges) * (G.matrix_dim ** 2 + G.dim)
         self.size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record)) if self.chunked else 1
-        self.buffer: list[tuple[int, float, State]] = []
+        self.buffer: list[tuple[int, float, State, tuple | None]] = []
         self.times: list[float] = []
         self.metrics: dict[str, list] = {k: [] for k in METRICS}
         self.effort = Effort(G, (members,))
@@ -173,7 +183,7 @@ class _Records:
 
     def add(self, step: int, t: float, s: State) -> bool:
         """Buffer a record; True when the buffer is full."""
-        self.buffer.append((step, t, s))
+        self.buffer.append((step, t, s, self.counts()))
         return len(self.buffer) >= self.size
 
     def flush(self) -> bool:
@@ -183,8 +193,8 @@ class _Records:
         chunk, self.buffer = self.buffer, []
         law, G, B = self.law, self.law.group, self.members
         n, d = law.agents.n, G.matrix_dim
-        g = np.stack([s.g for _, _, s in chunk]).reshape(len(chunk), B, n, d, d)
-        v = np.stack([s.v for _, _, s in chunk]).reshape(len(chunk), B, n, G.dim)
+        g = np.stack([s.g for _, _, s, _ in chunk]).reshape(len(chunk), B, n, d, d)
+        v = np.stack([s.v for _, _, s, _ in chunk]).reshape(len(chunk), B, n, G.dim)
         finite = np.isfinite(g).all(axis=(-3, -2, -1)) & np.isfinite(v).all(axis=(-2, -1))
         constraint = np.max(G.constraint_error(g), axis=-1)
         ok = finite & (constraint <= CONSTRAINT_LIMIT)
@@ -195,7 +205,7 @@ class _Records:
         if not bad.size:
             self.last = chunk[-1][0]
             return False
-        step, t, _ = chunk[good]
+        step, t, _, self.counts_at_end = chunk[good]
         self.last, self.status = step, "diverged"
         if not finite[good].all():
             self.at_fault = np.flatnonzero(~finite[good])
@@ -208,7 +218,7 @@ class _Records:
 
     def _evaluate(self, chunk: list, g: np.ndarray, v: np.ndarray, constraint: np.ndarray) -> None:
         law, union, B = self.law, self.union, self.members
-        times = [t for _, t, _ in chunk]
+        times = [t for _, t, _, _ in chunk]
         if self.chunked:  # the law reads no time: every record at once, the union on its flat agents
             if union is not None:
                 N = B * law.agents.n
@@ -218,12 +228,12 @@ class _Records:
                 lyapunov, disagreement = law.lyapunov_and_disagreement(times[0], State(g, v))
         else:
             pairs = [union.lyapunov_and_disagreement(t, s) if union is not None else
-                     law.lyapunov_and_disagreement(t, _views(law, s, B, self.flattened)) for _, t, s in chunk]
+                     law.lyapunov_and_disagreement(t, _views(law, s, B, self.flattened)) for _, t, s, _ in chunk]
             lyapunov, disagreement = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
         if self.chunked and not self.flattened:  # the inputs that realise the accelerations, as simulate records them
             u = law.agents.torque(v, law.acceleration(times[0], State(g, v)))
         else:  # one call a record: the compiled kernels take no leading axis, a loop its own inputs
-            u = np.stack([self._inputs(t, s, v[k]) for k, (_, t, s) in enumerate(chunk)])
+            u = np.stack([self._inputs(t, s, v[k]) for k, (_, t, s, _) in enumerate(chunk)])
         self.effort.add_records(np.asarray(times), u, v)
         self.times.extend(round(t, 12) for t in times)  # as simulate records it
         self.metrics["lyapunov"].append(np.asarray(lyapunov, dtype=float).reshape(-1))

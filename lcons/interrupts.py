@@ -28,6 +28,13 @@ class Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
+def interrupt_for(name: str | None) -> KeyboardInterrupt:
+    """The interrupt a stop signal raises, from its name (``"SIGTERM"``; None: SIGINT's)."""
+    if name is None or name == "SIGINT":
+        return KeyboardInterrupt()
+    return Terminated(signal.Signals[name])
+
+
 def signal_of(exc: BaseException) -> int:
     """The signal behind an interrupt: SIGINT for a plain KeyboardInterrupt."""
     return exc.signum if isinstance(exc, Terminated) else signal.SIGINT

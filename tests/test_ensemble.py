@@ -288,3 +288,21 @@ def test_a_member_diverging_inside_a_chunk_ends_the_batch_at_its_record(monkeypa
         assert batch.at_fault.tolist() == [1] and len(batch.time) == 21 and batch.attrs["rhs_evaluations"] == 4 * 21
     for key in METRICS:
         assert np.array_equal(chunked.metrics[key], one_by_one.metrics[key]), key
+
+
+def test_an_adaptive_member_leaving_the_group_inside_a_chunk_counts_the_work_up_to_its_record(monkeypatch):
+    """A finite state off the group (the constraint limit lowered to 1.35e-15 stands in for drift off
+    SO(3)) does not end a chunk early: integration goes on to the chunk's end. The batch still ends at
+    that record, naming the members there, with the evaluations and steps taken up to it, as records
+    one by one count them (adaptive steps: the integrator's counters, read as each record is buffered)."""
+    extra = ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=1",
+             "integrator.t_final=3"]
+    monkeypatch.setattr(ensemble_module, "CONSTRAINT_LIMIT", 1.35e-15)
+    chunked = _ensemble(1, "numpy", True, extra)
+    monkeypatch.setattr(ensemble_module, "chunkable", lambda *args: False)
+    one_by_one = _ensemble(1, "numpy", True, extra)
+    assert chunked.status == one_by_one.status == "diverged" and "group constraint error" in chunked.message
+    assert 1 < len(chunked.time) < 40 and chunked.message == one_by_one.message
+    assert chunked.at_fault.tolist() == one_by_one.at_fault.tolist() and chunked.attrs == one_by_one.attrs
+    for key in METRICS:
+        assert np.array_equal(chunked.metrics[key], one_by_one.metrics[key]), key

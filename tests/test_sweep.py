@@ -214,13 +214,14 @@ def _no_cluster(*args):
 
 
 def test_a_short_sweep_runs_in_its_own_process_with_the_rows_of_its_members(tmp_path, monkeypatch):
-    """Without --workers or --scheduler, a sweep estimated at less than HERE_SECONDS of work runs in
+    """Without --workers or --scheduler, a sweep estimated at HERE_SECONDS of work or less runs in
     the sweep's own process (no cluster to start and stop): every row once, each the row its
     members' own run gives, and the process's peak memory reported."""
     from lcons.sweep import engine
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "connect", _no_cluster)
+    monkeypatch.setattr(engine, "HERE_SECONDS", 1e9)  # however slow the machine: the estimate is tested apart
     path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
     result = invoke("sweep", path, "-o", out)
     assert result.exit_code == 0, result.stderr
@@ -265,6 +266,29 @@ def test_a_sweep_estimated_longer_moves_to_a_cluster_after_its_first_task(tmp_pa
     assert sorted(table["member"]) == list(range(60)) and set(table["status"]) == {"completed"}
     first = pd.read_parquet(sorted((out / "results").glob("part-*.parquet"))[0])
     assert first["member"].tolist() == list(range(32))  # the first batch, in this process
+
+
+@pytest.mark.slow
+@pytest.mark.dask
+def test_after_the_hand_off_members_alone_start_in_tasks_of_a_few(tmp_path, monkeypatch, dask_scheduler):
+    """The first member ran in this process; a row's time is its integration only, so the cluster's
+    tasks do not size themselves from it (a member that ended at once would put every other member
+    in one task on one worker): they start from FIRST_TASK_MEMBERS, as with no estimate."""
+    from distributed import Client
+
+    from lcons.sweep import engine
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
+    monkeypatch.setattr(engine, "connect", lambda workers, scheduler: (Client(dask_scheduler, timeout="30s"), None))
+    text = SWEEP.replace("count: 2", "count: 1") + "keep_traces: true\n"  # 6 members, each alone
+    path, out = write(tmp_path, text), tmp_path / "out"
+    result = invoke("sweep", path, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    parts = sorted((out / "results").glob("part-*.parquet"))
+    sizes = [len(pd.read_parquet(p)) for p in parts]
+    assert pd.read_parquet(parts[0])["member"].tolist() == [0] and max(sizes[1:]) <= engine.FIRST_TASK_MEMBERS, sizes
+    assert sum(sizes) == 6
 
 
 def test_given_workers_a_sweep_starts_its_cluster_at_once(tmp_path, monkeypatch):
@@ -344,6 +368,69 @@ def test_sigterm_stops_a_sweep_running_in_its_own_process_with_143_and_no_debris
     assert not list((out / "results").glob("*")) and not (out / ".sweep.lock").exists()
     with pytest.raises(ProcessLookupError):
         os.killpg(proc.pid, 0)
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_stop_inside_a_member_run_alone_in_the_sweeps_process_stops_the_sweep_without_its_row(tmp_path, sig):
+    """A member alone (kept traces: each member's own run) keeps what its run reached when a stop
+    signal lands, as lcons run does; in a sweep that is no row: the sweep stops there, with 128 + the
+    signal, no cluster started after it, no row of an interrupted member (--resume reruns it), no
+    trace left of it."""
+    text = LONG.replace("count: 20", "count: 1").replace("integrator.t_final: 2.0", "integrator.t_final: 400.0") \
+        + "keep_traces: true\n"
+    path, out = write(tmp_path, text), tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
+    proc = subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
+    try:
+        line = proc.stderr.readline()
+        assert "starting in this process" in line, (line, proc.communicate())
+        time.sleep(2.0)  # into the first member's run (400 s of 1 ms steps: many seconds)
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 128 + sig, (stdout, stderr)
+    assert "interrupted" in stderr and "Traceback" not in stderr and "workers" not in stderr.split("\n", 1)[1]
+    assert "0 of 6 members have rows" in stdout
+    assert not list(out.glob("results/*")) and not list(out.glob("traces/*/*")) and not (out / ".sweep.lock").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.dask
+@pytest.mark.subprocess
+def test_a_stop_while_the_local_cluster_starts_mid_sweep_is_clean(tmp_path):
+    """After the first member ran in the sweep's process, the local cluster starts (~3 s); a SIGTERM
+    then is held until it has started and is closed: 143, the first row kept, no traceback from the
+    cluster's half-started processes, none of them left."""
+    text = LONG.replace("count: 20", "count: 1").replace("integrator.t_final: 2.0", "integrator.t_final: 60.0") \
+        + "keep_traces: true\n"
+    path, out = write(tmp_path, text), tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
+    proc = subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
+    try:
+        _wait_for_a_part(proc, out)  # the first member's, in this process: the cluster starts now
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 128 + signal.SIGTERM, (stdout, stderr)
+    assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr
+    assert len(pd.read_parquet(out / "results")) >= 1 and not (out / ".sweep.lock").exists()
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        assert time.monotonic() < deadline, "processes of the sweep's session outlived it"
+        time.sleep(0.1)
 
 
 #: a plan past FULL_VALIDATION_POINTS (checked by shape, uids without building points), of cheap members

@@ -311,7 +311,7 @@ def test_members_that_differ_in_error_function_weights_equal_their_solo_runs(con
                                     backend=backend)
                 for c in ([], changes, [*changes[:1], "controller.Kp=1.7"])]
     union = ConsensusLaw.union([p.law for p in problems])
-    assert union.psi.on_edges is not None and np.ndim(union.psi.P) == 2
+    assert np.ndim(union.psi.P) == 2 and len(union.psi.P) == union.graph.n_edges  # a row of weights per edge
     g0, v0 = np.stack([p.g0 for p in problems]), np.stack([p.v0 for p in problems])
     batch = simulate_ensemble(problems[0], g0, v0, backend, union)
     assert batch.status == "completed"

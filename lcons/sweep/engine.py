@@ -17,7 +17,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
-from ..interrupts import signal_of, stopping
+from ..interrupts import deferred, signal_of, stopping
 from .members import COLUMNS, base_row, batch_class, batch_size, batching, run_members
 from .plan import Plan
 from .results import SweepDirectory
@@ -173,6 +173,9 @@ def run_here(tasks: _Tasks) -> None:
         tasks.finished(rows, together)
         ran += len(ids)
         if (time.perf_counter() - started) / ran * len(tasks.todo) > HERE_SECONDS:
+            # the cluster's tasks start from a few members, as with no estimate: a row's time is its
+            # integration only, and a member that ended at once (diverged) would size them all at once
+            tasks.per_member.clear()
             return
 
 
@@ -192,12 +195,16 @@ def _run_on_cluster(tasks: _Tasks, workers: int | None, scheduler: str | None,
     from distributed import as_completed
 
     plan, todo, counts = tasks.plan, tasks.todo, tasks.counts
-    client, cluster = connect(workers, scheduler)
+    client = cluster = None
     pending: dict = {}
     quiet = _QuietOnceStopping()
     for name in _TEARDOWN_LOGGERS:
         logging.getLogger(name).addFilter(quiet)
     try:
+        # a stop while a local cluster starts (~3 s) is raised once it has: then it closes cleanly (stopped
+        # half-way, its processes' exit handlers print tracebacks)
+        with deferred():
+            client, cluster = connect(workers, scheduler)
         counts.dashboard = client.dashboard_link
         counts.workers = len(client.scheduler_info().get("workers", {})) or 1
         if on_start is not None:
@@ -232,10 +239,12 @@ def _run_on_cluster(tasks: _Tasks, workers: int | None, scheduler: str | None,
             tasks.finished(rows, together)
             fill()
     except KeyboardInterrupt:
-        client.cancel([f for f, *_ in pending.values()], force=True)
+        if client is not None:
+            client.cancel([f for f, *_ in pending.values()], force=True)
         raise
     finally:
-        client.close()
+        if client is not None:
+            client.close()
         if cluster is not None:
             cluster.close()
         for name in _TEARDOWN_LOGGERS:

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..ensemble import settle_times, simulate_ensemble
 from ..integrators.tableau import get_tableau
+from ..interrupts import interrupt_for
 from ..objectives.base import ConsensusLaw
 from ..objectives.certificates import certificate, certificate_terms
 from ..runner import run_record, settle_time, utc_now
@@ -317,6 +318,8 @@ def run_member(plan: Plan, member: Member, traces_dir: str | None = None) -> dic
             with np.errstate(all="ignore"):
                 started = utc_now()
                 result = simulate(problem, recorder=writer)
+            if result.status == "interrupted":  # a stop signal (simulate keeps what a run reached): the sweep
+                raise interrupt_for(result.attrs.get("interrupt_signal"))  # stops, this member gets no row
         except BaseException:
             if writer is not None:
                 writer.abort()
