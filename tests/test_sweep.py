@@ -300,9 +300,25 @@ def test_given_workers_a_sweep_starts_its_cluster_at_once(tmp_path, monkeypatch)
     assert not list((tmp_path / "out" / "results").glob("part-*.parquet"))
 
 
-def _start_sweep(path, out, *extra):
-    return subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out), "--workers", "1", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+def _start_sweep(path, out, *extra, default=False):
+    """``lcons sweep`` in a session of its own: on a local cluster of one worker, or (``default``) as it
+    starts without --workers, in its own process first."""
+    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}  # a local cluster, if any
+    flags = [] if default else ["--workers", "1"]
+    return subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out), *flags, *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
+
+
+def _wait_for_the_session_to_end(proc):
+    """The sweep's worker and nanny processes are gone with it (its session is empty)."""
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            return
+        assert time.monotonic() < deadline, "processes of the sweep's session outlived it"
+        time.sleep(0.1)
 
 
 def _wait_for_a_part(proc, out):
@@ -314,6 +330,12 @@ def _wait_for_a_part(proc, out):
 
 #: enough work that a sweep is still running when its first rows are written (batches are fast)
 LONG = SWEEP.replace("count: 2", "count: 20").replace("integrator.t_final: 0.5", "integrator.t_final: 2.0")
+
+
+def alone(t_final: float) -> str:
+    """Six members of ``t_final`` seconds, each run alone (its trace kept: the member's own run)."""
+    return SWEEP.replace("count: 2", "count: 1").replace("integrator.t_final: 0.5", f"integrator.t_final: {t_final}") \
+        + "keep_traces: true\n"
 
 
 @pytest.mark.slow
@@ -334,14 +356,7 @@ def test_sigterm_stops_a_sweep_with_143_keeping_its_rows_and_leaving_no_process(
     rows = pd.read_parquet(out / "results")
     assert 0 < len(rows) < 120 and rows["member"].is_unique
     assert not list((out / "results").glob(".*")) and not (out / ".sweep.lock").exists()
-    deadline = time.monotonic() + 10
-    while True:  # the local cluster's worker and nanny processes are gone with it
-        try:
-            os.killpg(proc.pid, 0)
-        except ProcessLookupError:
-            break
-        assert time.monotonic() < deadline, "processes of the sweep's session outlived it"
-        time.sleep(0.1)
+    _wait_for_the_session_to_end(proc)
 
 
 @pytest.mark.slow
@@ -350,9 +365,7 @@ def test_sigterm_stops_a_sweep_running_in_its_own_process_with_143_and_no_debris
     """The same stop while the first task runs in the sweep's own process (no --workers: it starts
     there): 143, the one line, no part half-written, no lock, no process left."""
     path, out = write(tmp_path, LONG.replace("integrator.t_final: 2.0", "integrator.t_final: 200.0")), tmp_path / "out"
-    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
-    proc = subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
+    proc = _start_sweep(path, out, default=True)
     try:
         line = proc.stderr.readline()  # printed as the first task starts
         assert "starting in this process" in line, (line, proc.communicate())
@@ -378,12 +391,8 @@ def test_a_stop_inside_a_member_run_alone_in_the_sweeps_process_stops_the_sweep_
     signal lands, as lcons run does; in a sweep that is no row: the sweep stops there, with 128 + the
     signal, no cluster started after it, no row of an interrupted member (--resume reruns it), no
     trace left of it."""
-    text = LONG.replace("count: 20", "count: 1").replace("integrator.t_final: 2.0", "integrator.t_final: 400.0") \
-        + "keep_traces: true\n"
-    path, out = write(tmp_path, text), tmp_path / "out"
-    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
-    proc = subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
+    path, out = write(tmp_path, alone(400.0)), tmp_path / "out"
+    proc = _start_sweep(path, out, default=True)
     try:
         line = proc.stderr.readline()
         assert "starting in this process" in line, (line, proc.communicate())
@@ -406,12 +415,8 @@ def test_a_stop_while_the_local_cluster_starts_mid_sweep_is_clean(tmp_path):
     """After the first member ran in the sweep's process, the local cluster starts (~3 s); a SIGTERM
     then is held until it has started and is closed: 143, the first row kept, no traceback from the
     cluster's half-started processes, none of them left."""
-    text = LONG.replace("count: 20", "count: 1").replace("integrator.t_final: 2.0", "integrator.t_final: 60.0") \
-        + "keep_traces: true\n"
-    path, out = write(tmp_path, text), tmp_path / "out"
-    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
-    proc = subprocess.Popen([sys.executable, "-m", "lcons", "sweep", str(path), "-o", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
+    path, out = write(tmp_path, alone(60.0)), tmp_path / "out"
+    proc = _start_sweep(path, out, default=True)
     try:
         _wait_for_a_part(proc, out)  # the first member's, in this process: the cluster starts now
         time.sleep(0.5)
@@ -423,14 +428,7 @@ def test_a_stop_while_the_local_cluster_starts_mid_sweep_is_clean(tmp_path):
     assert proc.returncode == 128 + signal.SIGTERM, (stdout, stderr)
     assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr
     assert len(pd.read_parquet(out / "results")) >= 1 and not (out / ".sweep.lock").exists()
-    deadline = time.monotonic() + 10
-    while True:
-        try:
-            os.killpg(proc.pid, 0)
-        except ProcessLookupError:
-            break
-        assert time.monotonic() < deadline, "processes of the sweep's session outlived it"
-        time.sleep(0.1)
+    _wait_for_the_session_to_end(proc)
 
 
 #: a plan past FULL_VALIDATION_POINTS (checked by shape, uids without building points), of cheap members
