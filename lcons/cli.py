@@ -26,6 +26,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # help as written: rich's markup (typer's default) reads "[default: ...]" as a tag and drops it
+    rich_markup_mode=None,
 )
 
 
@@ -217,7 +219,7 @@ def sweep(
     every: bool = typer.Option(False, "--all", help="With --dry-run: list every member."),
     max_members: Optional[int] = typer.Option(None, "--max-members", min=1, help=_MAX_MEMBERS_HELP),
 ) -> None:
-    """Run every member of a sweep on Dask; one Parquet row per member in DIR/results/."""
+    """Run every member of a sweep (in this process, then on Dask); one Parquet row per member in DIR/results/."""
     from .interrupts import stop_handlers
 
     if every and not dry_run:

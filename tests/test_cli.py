@@ -74,6 +74,9 @@ def test_version_and_help():
     assert result.exit_code == 0
     for command in ("run", "plot", "validate", "check"):
         assert command in result.stdout
+    # the defaults the help states are shown (rich's markup read "[default: ...]" as a tag and dropped it)
+    assert "[default: results/<name>/]" in " ".join(invoke("run", "--help").stdout.split())
+    assert "[default: $DASK_SCHEDULER_ADDRESS, else a local cluster]" in " ".join(invoke("sweep", "--help").stdout.split())
 
 
 @pytest.mark.subprocess
