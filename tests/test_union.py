@@ -297,7 +297,8 @@ def test_a_union_of_laws_that_rebuild_their_kernel_keeps_its_members():
                  id="se3-compiled"),
     pytest.param("se3-obj2.yaml", ["controller.position_weight=2.5", "controller.P=[0.5, 1.5, 3]"], "numpy",
                  id="se3-numpy", marks=pytest.mark.slow),
-    pytest.param("se2-obj3.yaml", ["controller.position_weight=0.25", "controller.P=[2]"], "numpy", id="se2"),
+    pytest.param("se2-obj3.yaml", ["controller.position_weight=0.25", "controller.P=[2]"], "numpy", id="se2",
+                 marks=pytest.mark.slow),
     pytest.param("so2-obj1.yaml", ["controller.P=[3]"], "numpy", id="so2"),
 ])
 def test_members_that_differ_in_error_function_weights_equal_their_solo_runs(config, changes, backend):
