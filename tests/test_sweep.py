@@ -1,6 +1,7 @@
 """Sweeps: expansion, validation with file:line, rows that equal solo runs, resume after a kill,
 failure rows, and the distributed path over TCP with a real scheduler and two worker processes."""
 
+import contextlib
 import dataclasses
 import os
 import signal
@@ -309,6 +310,24 @@ def _start_sweep(path, out, *extra, default=False):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
 
 
+@contextlib.contextmanager
+def _sweep_process(path, out, default=False):
+    """:func:`_start_sweep`, its session killed on the way out if it is still running (a failing
+    test leaves nothing behind)."""
+    proc = _start_sweep(path, out, default=default)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def _stop(proc, sig=signal.SIGTERM):
+    """Send ``sig`` to the sweep process alone (it must stop its workers itself); its output."""
+    proc.send_signal(sig)
+    return proc.communicate(timeout=60)
+
+
 def _wait_for_the_session_to_end(proc):
     """The sweep's worker and nanny processes are gone with it (its session is empty)."""
     deadline = time.monotonic() + 10
@@ -343,14 +362,9 @@ def alone(t_final: float) -> str:
 @pytest.mark.subprocess
 def test_sigterm_stops_a_sweep_with_143_keeping_its_rows_and_leaving_no_process(tmp_path):
     path, out = write(tmp_path, LONG), tmp_path / "out"
-    proc = _start_sweep(path, out)
-    try:
+    with _sweep_process(path, out) as proc:
         _wait_for_a_part(proc, out)
-        proc.send_signal(signal.SIGTERM)  # the sweep process only: it must stop its workers itself
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = _stop(proc, signal.SIGTERM)
     assert proc.returncode == 128 + signal.SIGTERM, (stdout, stderr)
     assert "interrupted" in (stdout + stderr) and "Traceback" not in stderr
     rows = pd.read_parquet(out / "results")
@@ -365,16 +379,11 @@ def test_sigterm_stops_a_sweep_running_in_its_own_process_with_143_and_no_debris
     """The same stop while the first task runs in the sweep's own process (no --workers: it starts
     there): 143, the one line, no part half-written, no lock, no process left."""
     path, out = write(tmp_path, LONG.replace("integrator.t_final: 2.0", "integrator.t_final: 200.0")), tmp_path / "out"
-    proc = _start_sweep(path, out, default=True)
-    try:
+    with _sweep_process(path, out, default=True) as proc:
         line = proc.stderr.readline()  # printed as the first task starts
-        assert "starting in this process" in line, (line, proc.communicate())
+        assert "starting in this process" in line, line
         time.sleep(1.0)  # into the first batch (32 members for 200 s: many seconds)
-        proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = _stop(proc, signal.SIGTERM)
     assert proc.returncode == 128 + signal.SIGTERM, (stdout, stderr)
     assert "interrupted" in (stdout + stderr) and "Traceback" not in stderr
     assert "0 of 120 members have rows" in stdout
@@ -392,16 +401,11 @@ def test_a_stop_inside_a_member_run_alone_in_the_sweeps_process_stops_the_sweep_
     signal, no cluster started after it, no row of an interrupted member (--resume reruns it), no
     trace left of it."""
     path, out = write(tmp_path, alone(400.0)), tmp_path / "out"
-    proc = _start_sweep(path, out, default=True)
-    try:
+    with _sweep_process(path, out, default=True) as proc:
         line = proc.stderr.readline()
-        assert "starting in this process" in line, (line, proc.communicate())
+        assert "starting in this process" in line, line
         time.sleep(2.0)  # into the first member's run (400 s of 1 ms steps: many seconds)
-        proc.send_signal(sig)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = _stop(proc, sig)
     assert proc.returncode == 128 + sig, (stdout, stderr)
     assert "interrupted" in stderr and "Traceback" not in stderr and "workers" not in stderr.split("\n", 1)[1]
     assert "0 of 6 members have rows" in stdout
@@ -416,15 +420,10 @@ def test_a_stop_while_the_local_cluster_starts_mid_sweep_is_clean(tmp_path):
     then is held until it has started and is closed: 143, the first row kept, no traceback from the
     cluster's half-started processes, none of them left."""
     path, out = write(tmp_path, alone(60.0)), tmp_path / "out"
-    proc = _start_sweep(path, out, default=True)
-    try:
+    with _sweep_process(path, out, default=True) as proc:
         _wait_for_a_part(proc, out)  # the first member's, in this process: the cluster starts now
         time.sleep(0.5)
-        proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = _stop(proc, signal.SIGTERM)
     assert proc.returncode == 128 + signal.SIGTERM, (stdout, stderr)
     assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr
     assert len(pd.read_parquet(out / "results")) >= 1 and not (out / ".sweep.lock").exists()
