@@ -35,12 +35,17 @@ class ErrorFunction(abc.ABC):
     #: class itself: a subclass (a user's) inherits none, since its formulas may read them as one number
     edge_weights: tuple[str, ...] = ()
 
+    @classmethod
+    def weights_per_edge(cls) -> tuple[str, ...]:
+        """The weights this very class takes one per edge (its own :attr:`edge_weights`, not inherited)."""
+        return cls.__dict__.get("edge_weights", ())
+
     def on_edges(self, functions: "list[ErrorFunction]", edges: int) -> "ErrorFunction | None":
         """One function for the disjoint union of members' graphs (``ConsensusLaw.union``): member
         ``b``'s weights on the ``b``-th block of ``edges`` edges, each edge's terms computed as its
         member's function computes them; None unless every function is of this very class on this
         group and the class declares :attr:`edge_weights` (then the members run apart)."""
-        names = type(self).__dict__.get("edge_weights", ())
+        names = self.weights_per_edge()
         if not names or any(type(f) is not type(self) or f.group != self.group for f in functions):
             return None
         united = copy.copy(self)

@@ -126,7 +126,7 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
         return ("point", point) if mc else None
     # an error function with weights per edge is described by its class (members' weights differ), any
     # other by itself (its weights included: members with other weights run apart)
-    per_edge = bool(type(law.psi).__dict__.get("edge_weights"))
+    per_edge = bool(law.psi.weights_per_edge())
     data = _without(plan.point_dump(point), UNION_KEYS + WEIGHT_KEYS if per_edge else UNION_KEYS)
     psi = f"{type(law.psi).__module__}.{type(law.psi).__qualname__}" if per_edge else repr(law.psi)
     text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi], sort_keys=True, default=str)
