@@ -29,7 +29,7 @@ from .interrupts import signal_of
 from .objectives.base import ConsensusLaw
 from .plant import Loop, adaptive_steps, fixed_steps
 from .schedule import GraphSchedule
-from .switching import SwitchedLaw, switched_adaptive, switched_fixed
+from .switching import KEPT_LAWS, SwitchedLaw, switched_adaptive, switched_fixed
 from .trace.variables import SUMMARY_KEYS, schedule_datasets, trace_coordinates, trace_units
 
 __all__ = ["Problem", "SimulationResult", "simulate", "trace_units", "trace_coordinates", "schedule_datasets"]
@@ -413,7 +413,7 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
     """Evaluate and record each state of ``trajectory`` (by the law holding at its time when the
     graph switches); return ``(status, message)``."""
     if chunkable(law, switched, loop):
-        return _run_chunked(law, trajectory, sink, summary, on_record, effort)
+        return _run_chunked(law, trajectory, sink, summary, on_record, effort, switched)
     G, ref = law.group, law.reference
     parts = G.parts
     views = bool(parts.views)  # Euler angles or heading, and positions on SE(n)
@@ -449,8 +449,9 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
 
 def chunkable(law, switched, loop) -> bool:
     """Whether records may be evaluated many at once: the law's evaluation reads no time (no
-    reference, switching graph, loop, memory or user code)."""
-    return switched is None and loop is None and law.reference is None and not (law.user or law.hybrid)
+    reference, loop, memory or user code) but through its graph, when the graph switches (the
+    records of each topology are then evaluated together, by its law)."""
+    return loop is None and law.reference is None and not (law.user or law.hybrid)
 
 
 def _record(t: float, s: State, ev, constraint, derived: dict) -> dict:
@@ -487,12 +488,14 @@ def _store(record: dict, sink, summary, on_record, t: float) -> None:
         on_record(t)
 
 
-def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | None) -> tuple[str, str]:
-    """:func:`_run` for a law of relative states alone (no reference, loop, switching, memory or user
-    code: its evaluation reads no time), evaluating up to CHUNK_RECORDS records at once along a
-    leading axis: a small problem's records then cost microseconds each, not a hundred numpy calls.
-    The laws are batched over leading axes, so each record's numbers are the ones evaluating it
-    alone gives (tested); a record is stored only once every record before it is."""
+def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | None,
+                 switched: SwitchedLaw | None = None) -> tuple[str, str]:
+    """:func:`_run` for a law of relative states alone (no reference, loop, memory or user code: its
+    evaluation reads no time but through a switching graph), evaluating up to CHUNK_RECORDS records
+    at once along a leading axis, those of one topology together: a small problem's records then cost
+    microseconds each, not a hundred numpy calls. The laws are batched over leading axes, so each
+    record's numbers are the ones evaluating it alone gives (tested); a record is stored only once
+    every record before it is."""
     G = law.group
     views = bool(G.parts.views)
     # an evaluation holds a few arrays per node and per edge for each record (pair errors, gradients,
@@ -501,6 +504,8 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
     size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record))
     times: list[float] = []
     states: list[State] = []
+    record_laws: list = []  # a switching graph's: the law holding at each record
+    laws: dict = {}  # the distinct ones, in order
 
     def flush() -> tuple[str, str] | None:
         """Record the buffered states; the run's end if one of them left the group or is not finite.
@@ -508,9 +513,11 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         stores a record twice; the effort takes exactly the records stored."""
         if not states:
             return None
-        chunk_times, chunk = list(times), list(states)
+        chunk_times, chunk, chunk_laws = list(times), list(states), list(record_laws)
         times.clear()
         states.clear()
+        record_laws.clear()
+        laws.clear()
         g = np.stack([s.g for s in chunk])
         v = np.stack([s.v for s in chunk])
         finite = np.isfinite(g).all(axis=(-3, -2, -1)) & np.isfinite(v).all(axis=(-2, -1))
@@ -519,18 +526,22 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         bad = np.flatnonzero(~(finite & (constraint <= CONSTRAINT_LIMIT)))
         good = int(bad[0]) if bad.size else len(chunk)
         if good:
-            ev = law.evaluate(chunk_times[0], State(g[:good], v[:good], None))  # reads no time (see above)
+            evaluations, torque = _evaluate_chunk(law, chunk_laws[:good] if switched is not None else None,
+                                                  chunk_times[:good], g[:good], v[:good])
             derived = G.parts.derived(g[:good]) if views else {}
+            extra = _switched_extras(law, switched, chunk_times[:good], g[:good]) if switched is not None else None
             before = len(summary["time"])
             try:
                 for k in range(good):
-                    per = _record_slice(ev, k)
-                    _store(_record(chunk_times[k], chunk[k], per, constraint[k], {key: x[k] for key, x in derived.items()}),
-                           sink, summary, on_record, chunk_times[k])
+                    record = _record(chunk_times[k], chunk[k], evaluations[k], constraint[k],
+                                     {key: x[k] for key, x in derived.items()})
+                    if extra is not None:
+                        record.update({key: x[k] for key, x in extra.items()})
+                    _store(record, sink, summary, on_record, chunk_times[k])
             finally:  # the records stored, an interrupted write's included (_store)
                 stored = len(summary["time"]) - before
                 if effort is not None and stored:
-                    effort.add_records(np.asarray(chunk_times[:stored]), ev.torque[:stored], v[:stored])
+                    effort.add_records(np.asarray(chunk_times[:stored]), torque[:stored], v[:stored])
         if not bad.size:
             return None
         t = chunk_times[good]
@@ -542,6 +553,17 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
     flushed = _time.perf_counter()
     try:
         for _, t, s in trajectory:
+            if switched is not None:
+                # each record's law taken now, as one by one (the integration just used it, or a record
+                # at a switch builds the next one's); a chunk holds at most KEPT_LAWS // 2 of them
+                law_now = switched.law_at(t)
+                if law_now not in laws and len(laws) >= KEPT_LAWS // 2:
+                    stop = flush()
+                    flushed = _time.perf_counter()
+                    if stop is not None:
+                        return stop
+                laws[law_now] = None
+                record_laws.append(law_now)
             times.append(t)
             states.append(s)
             # a state gone non-finite ends the run now (integrating on would be NaNs, up to a chunk of
@@ -562,6 +584,33 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         raise
     stop = flush()
     return stop if stop is not None else ("completed", "reached t = {:g} s".format(t))
+
+
+def _evaluate_chunk(law, record_laws: list | None, times: list[float], g: np.ndarray, v: np.ndarray):
+    """Each record's evaluation and the torques ``(records, n, m)``: by ``law`` at once (it reads no
+    time), or, when the graph switches, by each record's law (``record_laws``), at once per law."""
+    if record_laws is None:
+        ev = law.evaluate(times[0], State(g, v, None))
+        return [_record_slice(ev, k) for k in range(len(times))], ev.torque
+    evaluations: list = [None] * len(times)
+    torque = np.empty(v.shape)
+    for each in dict.fromkeys(record_laws):
+        rows = np.array([k for k, x in enumerate(record_laws) if x is each])
+        ev = each.evaluate(times[rows[0]], State(g[rows], v[rows], None))
+        torque[rows] = ev.torque
+        for j, row in enumerate(rows):
+            evaluations[row] = _record_slice(ev, j)
+    return evaluations, torque
+
+
+def _switched_extras(law, switched: SwitchedLaw, times: list[float], g: np.ndarray) -> dict[str, np.ndarray]:
+    """A switching graph's own metrics per record: the links up, the disagreement over the union graph
+    (SwitchedLaw.disagreement) and, for objective III, the agents cut off from the reference."""
+    extra = {"metrics/active_edges": np.array([float(switched.active_links(t)) for t in times]),
+             "metrics/disagreement": switched.disagreement_of(g)}
+    if law.objective == 3:
+        extra["metrics/cut_off"] = np.stack([switched.cut_off(t).astype(float) for t in times])
+    return extra
 
 
 def _record_slice(ev, k: int):

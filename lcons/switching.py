@@ -63,6 +63,10 @@ class SwitchedLaw:
         whole network, which the edges up at ``t`` alone would hide (two components that drift
         apart, or no edge at all)."""
         g_nodes, _ = self.base.nodes(t, state)
+        return self.disagreement_of(g_nodes)
+
+    def disagreement_of(self, g_nodes: np.ndarray) -> np.ndarray:
+        """:meth:`disagreement` of the nodes ``(..., N, d, d)``, over leading axes."""
         return self._union.disagreement(self._union.relative(g_nodes))
 
     @cached_property

@@ -47,6 +47,15 @@ CASES = [("obj1", []), ("obj2", []), ("so2-obj1", []), ("se3-obj2", FIXED), ("se
          ("obj1", ["controller.law=chordal"]), ("obj2", ["integrator.backend=numpy", "integrator.dt=0.01", "output.every=1"]),
          ("obj1", ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
                    "output.dt=0.05"])]
+#: link failures on the path: up to 8 topologies, so that chunks end where they would span more than
+#: KEPT_LAWS // 2 (switching); records at switch times take the next topology's law
+FAILURES = ["graph.failures={rate_hz: 2.0, mean_outage_s: 0.3, seed: 2}"]
+CASES += [("switching-obj2", ["integrator.t_final=5"]),
+          ("switching-obj2", ["integrator.t_final=5", "integrator.dt=0.125", "output.every=1"]),
+          ("obj1", [*FAILURES, "integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8",
+                    "output.every=null", "output.dt=0.05"]),
+          ("obj2", [*FAILURES, "integrator.backend=numpy", "output.every=20"]),
+          ("se3-obj2", [*FIXED, "graph.failures={rate_hz: 3.0, mean_outage_s: 0.3, seed: 1}"])]
 
 
 @pytest.mark.parametrize("config, changes", CASES)
@@ -130,7 +139,8 @@ def test_a_run_that_leaves_the_group_inside_a_chunk_stops_at_the_record_before(m
 
 
 def test_records_go_chunked_only_where_no_time_is_read():
-    """A reference (objective III), a switching graph, a loop or a user's law evaluate record by record."""
+    """A reference (objective III), a loop or a user's law evaluate record by record; a switching
+    graph's records go in chunks (each record by its topology's law)."""
     calls = []
     real = simulate_module._run_chunked
 
@@ -143,8 +153,9 @@ def test_records_go_chunked_only_where_no_time_is_read():
         simulate(load_scenario(CONFIGS / "obj2.yaml", ["integrator.t_final=0.05"]).problem)
         assert calls == [1]
         simulate(load_scenario(CONFIGS / "obj3.yaml", ["integrator.t_final=0.05"]).problem)
-        simulate(load_scenario(CONFIGS / "switching-obj2.yaml", ["integrator.t_final=5", "integrator.dt=0.01"]).problem)
         assert calls == [1]
+        simulate(load_scenario(CONFIGS / "switching-obj2.yaml", ["integrator.t_final=5", "integrator.dt=0.01"]).problem)
+        assert calls == [1, 1]
     finally:
         simulate_module._run_chunked = real
 
@@ -365,3 +376,35 @@ def test_the_compiled_adaptive_loop_reads_its_arguments_as_the_python_loop(monke
     numpy_field = problem.law.rhs
     with pytest.raises(TypeError, match="its own compiled law"):
         list(AdaptiveRKMK(law.group, DOPRI5, stepper=FusedRKMK(law, DOPRI5)).iterate(numpy_field, start, 0.0, 1.0, outs[:5]))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_records_of_a_switching_graph_evaluated_together_build_no_law_again(backend, monkeypatch):
+    """Records are evaluated by the laws the integration just used: with more topologies than a run
+    keeps built (switching.KEPT_LAWS), evaluating them together builds exactly the laws and steppers
+    that evaluating them one by one does."""
+    import lcons.switching as switching_module
+
+    def scenario():  # afresh each time: a problem keeps its switching graph's laws built
+        return load_scenario(CONFIGS / "obj1.yaml", [
+            "integrator.t_final=3", "graph.kind=complete", "graph.failures={rate_hz: 3.0, mean_outage_s: 0.3, seed: 5}",
+            f"integrator.backend={backend}", "output.every=5"]).problem
+
+    assert scenario().schedule.n_topologies > 2 * switching_module.KEPT_LAWS
+    kept = switching_module._kept
+
+    def builds(chunked: bool) -> int:
+        made = []
+        problem = scenario()
+
+        def counting(cache, key, make):
+            return kept(cache, key, lambda: made.append(key) or make())
+
+        with monkeypatch.context() as m:
+            m.setattr(switching_module, "_kept", counting)
+            if not chunked:
+                m.setattr(simulate_module, "chunkable", lambda *args: False)
+            assert simulate(problem).status == "completed"
+        return len(made)
+
+    assert builds(True) == builds(False)
