@@ -555,9 +555,10 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         for _, t, s in trajectory:
             if switched is not None:
                 # each record's law taken now, as one by one (the integration just used it, or a record
-                # at a switch builds the next one's); a chunk holds at most KEPT_LAWS // 2 of them
+                # at a switch builds the next one's); a chunk holds at most KEPT_LAWS of them (alive past the
+                # laws a run keeps built: at most twice as many)
                 law_now = switched.law_at(t)
-                if law_now not in laws and len(laws) >= KEPT_LAWS // 2:
+                if law_now not in laws and len(laws) >= KEPT_LAWS:
                     stop = flush()
                     flushed = _time.perf_counter()
                     if stop is not None:

@@ -30,6 +30,7 @@ from lcons.mechanics import Agents
 from lcons.objectives import (
     ChordalPosition,
     ChordalVelocity,
+    ConsensusLaw,
     Gains,
     GeodesicPosition,
     GeodesicVelocity,
@@ -359,6 +360,44 @@ def test_compiled_error_norm_matches(method, driven, group, rng):
     start, end = random_state(law, n, rng), random_state(law, n, rng)
     numpy_integ = AdaptiveRKMK(law.group, tab, rtol=1e-3, atol=1e-2)
     close(fused.error_norm(0.3, start, end, st, 1e-3, 1e-2), numpy_integ.error_norm(0.3, start, end, st))
+
+
+@pytest.mark.parametrize("group", SETUPS)
+@pytest.mark.parametrize("members", [1, 2])
+@pytest.mark.parametrize("case", ["I", "II", "III", "I at rest", "III, one member at rest"])
+def test_compiled_starting_step_is_the_numpy_one(case, members, group, rng):
+    """``AdaptiveRKMK.initial_step`` on the compiled stepper (loops.initial_step, which a switching graph
+    calls at every switch) against the numpy definition: Hairer's guesses from ``|y0|``, ``|f0|`` and
+    ``|f1 - f0|``, per member the smallest, the driven element in every member's norm, the fallbacks
+    of a field at rest (``h = 1e-6``, exactly). The two differ by round-off only: the compiled sums run
+    in order, numpy's pairwise, and ``|f1 - f0| ~ h |f'|`` cancels ~3 digits (measured <= 4e-15)."""
+    n, tab, G = 3, get_tableau("dop853"), SETUPS[group][0]
+    cls, graph = {"I": (PositionConsensus, graphs.path(n)), "II": (VelocityConsensus, graphs.path(n)),
+                  "III": (ReferenceTracking, dag(n))}[case.split(",")[0].split(" ")[0]]
+    laws = [make_law(cls, graph, n, rng, group=group)]
+    laws += [make_law(cls, graph, n, rng, reference=laws[0].reference, group=group)  # a union shares it
+             for _ in range(members - 1)]
+    law = ConsensusLaw.union(laws)
+    states = [random_state(member, n, rng) for member in laws]
+    at_rest = [case == "I at rest" or (case.endswith("at rest") and k == members - 1) for k in range(members)]
+    for k in range(members):
+        if at_rest[k]:  # agreed at the identity and at rest: no field at all, to the last bit
+            identity = np.broadcast_to(np.eye(G.matrix_dim), states[k].g.shape).copy()
+            states[k] = State(identity, np.zeros_like(states[k].v), states[k].g_driven)
+    gd = None if law.reference is None else states[0].g_driven
+    state = State(np.concatenate([s.g for s in states]), np.concatenate([s.v for s in states]), gd)
+    driven = None if gd is None else law.reference.velocity.value
+    numpy_integ = AdaptiveRKMK(G, tab, rtol=1e-6, atol=1e-8, members=members)
+    compiled = CompiledLaw(law)
+    fused = AdaptiveRKMK(G, tab, rtol=1e-6, atol=1e-8, members=members, stepper=FusedRKMK(compiled, tab))
+    expected = numpy_integ.initial_step(law.rhs, 0.3, state, driven)
+    h = fused.initial_step(compiled.rhs, 0.3, state, driven)
+    assert fused.stats.evaluations == numpy_integ.stats.evaluations == 2
+    if all(at_rest) and law.reference is None:  # |f0| = |f1 - f0| = 0: h0 = 1e-6, and h1 = max(1e-6, 1e-3 h0)
+        assert h == expected == 1e-6
+    else:
+        assert 1e-6 < h < 1.0
+        close(h, expected, rel=1e-13)
 
 
 def test_error_norm_of_a_real_step_matches(rng):

@@ -221,6 +221,13 @@ class AdaptiveRKMK:
         G = self.group
         xi0, a0 = first if first is not None else rhs(t0, state)
         self.stats.evaluations += 0 if first is not None else 1
+        compiled = getattr(self.stepper, "initial_step", None)  # a fused stepper brings its own
+        if compiled is not None and (state.g_driven is None or driven_velocity is not None):
+            h = compiled(self, rhs, t0, state, (xi0, a0))
+            self.stats.evaluations += 1
+            if not h > 0:
+                raise StepSizeTooSmall(f"no starting step at t = {t0:.6g} s: the field there is too large to take one")
+            return h
         scales = self._scales(state, state)
         y0 = [G.coordinate_scale(state.g), state.v]
         f0 = [np.asarray(xi0), np.asarray(a0)]

@@ -44,7 +44,7 @@ def cache_is_warm(adaptive: bool, dim: int = 3) -> bool | None:
 
         marker = types.UniTuple(types.int64, dim)
         entry_points = [stages.stage_range, stages.combine, closed_loops.acceleration] + \
-            ([stages.error_norm, loops.adaptive_run] if adaptive else [loops.advance])
+            ([stages.error_norm, loops.initial_step, loops.adaptive_run] if adaptive else [loops.advance])
         for dispatcher in entry_points:
             magic = dispatcher.targetctx.codegen().magic_tuple()
             index = dispatcher._cache._cache_file._load_index()

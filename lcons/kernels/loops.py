@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from . import se3_ops, so3_ops
 from .closed_loops import acceleration, reference_velocity
 from .jit import inline_kernel, kernel
 from .stages import combine, error_norm, stage_range
@@ -64,6 +65,109 @@ def _vector_field(t, g, v, gd, law, xi, acc):
     """The field ``(xi, v')`` at ``(t, state)``, as ``CompiledLaw.rhs`` gives it."""
     xi[:] = v
     acceleration(t, g, v, gd, law, acc)
+
+
+@inline_kernel
+def _exp_compose(g, u, out, m):
+    if m == 3:
+        so3_ops.exp_compose(g, u, out)
+    else:
+        se3_ops.exp_compose(g, u, out)
+
+
+@inline_kernel
+def _dexpinv(u, w, out, m):
+    if m == 3:
+        so3_ops.dexpinv(u, w, out)
+    else:
+        se3_ops.dexpinv(u, w, out)
+
+
+@inline_kernel
+def _member_rms(x, scale_v, v, driven_x, driven, per, b, pos, rtol, atol, size, ones):
+    """``rms`` of ``AdaptiveRKMK.initial_step`` for member ``b`` (agents ``b per .. (b + 1) per - 1``):
+    ``x`` (n, m) scaled as positions (``pos``), or, with ``ones``, the positions' own scale (1 each);
+    ``v`` (n, m) as velocities (``atol + rtol |v0|``); the driven element's ``driven_x`` as positions."""
+    m = v.shape[1]
+    total = 0.0
+    for a in range(b * per, (b + 1) * per):
+        for k in range(m):
+            total += ((1.0 if ones else x[a, k]) / pos) ** 2
+    for a in range(b * per, (b + 1) * per):
+        for k in range(m):
+            total += (v[a, k] / (atol + rtol * abs(scale_v[a, k]))) ** 2
+    if driven:
+        for k in range(m):
+            total += ((1.0 if ones else driven_x[k]) / pos) ** 2
+    return math.sqrt(total / size)
+
+
+@kernel
+def initial_step(t0, g, v, gd, driven, law, xi0, a0, rtol, atol, max_step, order, members):
+    """``AdaptiveRKMK.initial_step`` (Hairer's starting step, per member the hardest one's) from the
+    field ``(xi0, a0)`` at ``t0``, with one more evaluation of the field: returns ``h``, not positive
+    when the field is too large to take any step (the caller says so). Sums run in order, as the
+    compiled error norm's do (numpy's are pairwise: the step differs from the numpy one by round-off)."""
+    n, m = v.shape
+    per = n // members
+    pos = atol + rtol  # the coordinate scale of SO(3) and SE(3) is 1
+    size = 2 * m * per + (m if driven else 0)
+    vd0, vd1, fd = np.zeros(m), np.zeros(m), np.zeros(m)
+    if driven:
+        reference_velocity(law[10], t0, vd0)
+    h0 = math.inf
+    for b in range(members):
+        d0 = _member_rms(xi0, v, v, vd0, driven, per, b, pos, rtol, atol, size, True)
+        d1 = _member_rms(xi0, v, a0, vd0, driven, per, b, pos, rtol, atol, size, False)
+        if d0 != d0 or d1 != d1:  # a field not finite: no step can follow it
+            return math.nan
+        if not (d0 < 1e-5 or d1 < 1e-5):
+            h0 = min(h0, 0.01 * d0 / max(d1, 1e-300))
+    if not math.isfinite(h0):
+        h0 = 1e-6
+    h0 = min(h0, max_step)
+    if not h0 > 0:
+        return h0
+    g1, v1, gd1 = np.empty_like(g), np.empty_like(v), np.empty_like(gd)
+    u = np.empty(m)
+    for a in range(n):
+        for k in range(m):
+            u[k] = h0 * xi0[a, k]
+            v1[a, k] = v[a, k] + h0 * a0[a, k]
+        _exp_compose(g[a], u, g1[a], m)
+    if driven:
+        for k in range(m):
+            u[k] = h0 * vd0[k]
+        _exp_compose(gd, u, gd1, m)
+    xi1, acc1 = np.empty_like(v), np.empty_like(v)
+    _vector_field(t0 + h0, g1, v1, gd1, law, xi1, acc1)
+    # f1 - f0: dexpinv(h0 xi0, xi1) - xi0 and acc1 - a0 (in place), and the driven element's
+    df = np.empty_like(v)
+    w = np.empty(m)
+    for a in range(n):
+        for k in range(m):
+            u[k] = h0 * xi0[a, k]
+        _dexpinv(u, xi1[a], w, m)
+        for k in range(m):
+            df[a, k] = w[k] - xi0[a, k]
+            acc1[a, k] = acc1[a, k] - a0[a, k]
+    if driven:
+        reference_velocity(law[10], t0 + h0, vd1)
+        for k in range(m):
+            u[k] = h0 * vd0[k]
+        _dexpinv(u, vd1, w, m)
+        for k in range(m):
+            fd[k] = w[k] - vd0[k]
+    h1 = math.inf
+    for b in range(members):
+        d1 = _member_rms(xi0, v, a0, vd0, driven, per, b, pos, rtol, atol, size, False)
+        d2 = _member_rms(df, v, acc1, fd, driven, per, b, pos, rtol, atol, size, False) / h0
+        worst = max(d1, d2)
+        if worst > 1e-15:
+            h1 = min(h1, (0.01 / max(worst, 1e-300)) ** (1.0 / (order + 1)))
+    if not math.isfinite(h1):
+        h1 = max(1e-6, h0 * 1e-3)
+    return min(100 * h0, h1, max_step)
 
 
 #: what ``adaptive_run`` returns: the stop reached, the step budget spent, a full record buffer,

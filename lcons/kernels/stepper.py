@@ -78,9 +78,10 @@ class FusedRKMK(RKMK):
         first = self.law.rhs(0.0, state)  # the adaptive loop's first slope, and every record's input on a union
         if adaptive:
             self.error_norm(h, state, end, st, 1e-6, 1e-9, 1)
+            integ = AdaptiveRKMK(self.group, self.tableau, stepper=self)
+            self.initial_step(integ, self.law.rhs, 0.0, state, first)
             if self.threads > 1:  # the compiled loop is not used on threads: not loaded (nor compiled)
                 return
-            integ = AdaptiveRKMK(self.group, self.tableau, stepper=self)
             loop = CompiledAdaptiveLoop(self, integ, 0.0, state, first, h, np.array([h]), 0, None)
             loop.counts[7] = 1  # one attempted step, whatever becomes of it (a stiff law may reject it)
             loop.call(h, False, h)
@@ -207,6 +208,17 @@ class FusedRKMK(RKMK):
         loops.advance(self._A[:s, :s].copy(), self._c[:s].copy(), np.ascontiguousarray(self.tableau.b, dtype=float),
                         np.ascontiguousarray(times, dtype=float), g, v, gd, driven, K, L, KD, self.law.params)
         return State(g=g, v=v, g_driven=gd if driven else state.g_driven)
+
+    def initial_step(self, integ, rhs, t0: float, state: State, first) -> float:
+        """``integ``'s starting step from the field ``first`` at ``t0`` (``AdaptiveRKMK.initial_step``),
+        compiled: a switching graph restarts at every switch, where numpy's took ~25 us of Python."""
+        self._field(rhs)
+        driven, gd0 = self._driven(state)
+        return float(loops.initial_step(
+            float(t0), np.ascontiguousarray(state.g, dtype=float), np.ascontiguousarray(state.v, dtype=float), gd0,
+            driven, self.law.params, np.ascontiguousarray(first[0], dtype=float),
+            np.ascontiguousarray(first[1], dtype=float), integ.rtol, integ.atol, float(integ.max_step),
+            int(self.tableau.error_order), integ.members))
 
     def adaptive_loop(self, integ, rhs, t0: float, state: State, first, h: float, outs, pending: int,
                       every: int | None):
