@@ -17,7 +17,7 @@ import dataclasses
 import math
 import time as _time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -28,6 +28,9 @@ from .integrators.tableau import get_tableau
 from .objectives.base import ConsensusLaw
 from .simulate import CHUNK_RECORDS, CHUNK_VALUES, CONSTRAINT_LIMIT, Problem, chunkable, load_stepper, trajectory
 from .trace.variables import MEMBER_METRICS
+
+if TYPE_CHECKING:
+    from .plant import Loop
 
 #: the per-member metrics of every record, ``(records, members)`` (rows of lcons.trace.variables)
 METRICS = MEMBER_METRICS
@@ -69,7 +72,8 @@ def _views(law: ConsensusLaw, s: State, members: int, flattened: bool) -> State:
 
 
 def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend: str,
-                      batched_law: ConsensusLaw | None = None, seeds: list[int] | None = None) -> EnsembleResult:
+                      batched_law: ConsensusLaw | None = None, seeds: list[int] | None = None,
+                      batched_loop: Loop | None = None) -> EnsembleResult:
     """Integrate ``problem`` from each of the initial states ``g0 (B, n, d, d)``, ``v0 (B, n, m)``.
 
     ``backend`` is resolved (``"numpy"`` or ``"compiled"``); ``batched_law`` is
@@ -78,7 +82,9 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
     :meth:`~lcons.objectives.base.ConsensusLaw.union` (``problem`` is then the first member's, whose
     settings every member shares); its records are the union's own, per member. With a
     real loop (``problem.loop``, on numpy) the members are copies too, member ``b`` drawing its noise
-    and random disturbances from ``seeds[b]`` (its Monte Carlo seed) as its solo run does.
+    and random disturbances from ``seeds[b]`` (its Monte Carlo seed) as its solo run does; members of
+    a real loop that differ in numbers come as ``batched_loop``, the :meth:`~lcons.plant.Loop.union` of
+    their loops (its law is then their union).
     """
     if problem.schedule is not None:  # each member may have its own schedule
         raise ValueError("members of a switching graph run one at a time (simulate)")
@@ -99,13 +105,17 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
         raise ValueError(f"initial state of member {bad[0]} is non-finite or not in {G.name}")
     # one problem of B n agents: on the kernels, which take no leading axes, and through a real loop,
     # whose history and links index agents (lcons.plant)
+    if batched_loop is not None:
+        batched_law = batched_loop.law
     union = batched_law is not None and batched_law.members > 1
-    if union and (loop is not None or batched_law.members != B):
-        raise ValueError(f"a union of {batched_law.members} members runs without a real loop, on {B} initial states")
+    if union and batched_law.members != B:
+        raise ValueError(f"a union of {batched_law.members} members runs on as many initial states, not {B}")
+    if union and (loop is None) != (batched_loop is None):
+        raise ValueError("a union of members with a real loop runs the union of their loops (batched_loop)")
     flattened = backend == "compiled" or loop is not None or union
     run_loop = None
     if flattened:
-        copies = None if loop is None else loop.copies(B, list(seeds))
+        copies = None if loop is None else batched_loop if batched_loop is not None else loop.copies(B, list(seeds))
         run_law = copies.law if copies is not None else batched_law if batched_law is not None else law.copies(B)
         state = State(g=g0.reshape(B * n, *g0.shape[2:]), v=v0.reshape(B * n, G.dim),
                       g_driven=None if ref is None else np.asarray(ref.g0, dtype=float))

@@ -152,9 +152,16 @@ def configs(peer: Path | None, repeat: int) -> int:
     print("| study | " + " | ".join(f"{name} [s]" for name in trees) + (" | peer / this |" if peer else " |"))
     print("| --- |" + " --- |" * (len(trees) + (1 if peer else 0)))
     with tempfile.TemporaryDirectory() as tmp:
-        for t, tree in enumerate(trees.values()):  # each tree's kernels compiled and cached before anything is timed
-            subprocess.run([sys.executable, "-m", "lcons", "run", "configs/obj1.yaml", "-o", str(Path(tmp) / f"warm-{t}")],
-                           cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True)
+        for t, tree in enumerate(trees.values()):  # each tree's kernels compiled and cached before anything is
+            # timed: the fixed-step ones, and the adaptive ones (the link failures' DOP853), each with a graph
+            # that switches and one that does not
+            for k, changes in enumerate(([], ["--set", "integrator.method=rkmk-dop853", "--set", "integrator.dt=null",
+                                              "--set", "integrator.rtol=1e-8", "--set", "output.every=null",
+                                              "--set", "output.dt=0.5"])):
+                for config in ("configs/obj1.yaml", "configs/switching-obj2.yaml"):
+                    subprocess.run([sys.executable, "-m", "lcons", "run", config, *changes, "-o",
+                                    str(Path(tmp) / f"warm-{t}-{k}-{Path(config).stem}")],
+                                   cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True)
         for study in ("gains-obj2", "link-failures-obj1"):
             walls = []
             for t, tree in enumerate(trees.values()):

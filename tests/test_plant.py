@@ -805,6 +805,48 @@ def test_a_delayed_reference_matches_the_method_of_steps(model):
         assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - past(t)[:n])) < 1e-8, (model, t)
 
 
+@pytest.mark.parametrize("mode, monte_carlo", [("norm", True), ("axis", True), ("norm", False)])
+def test_points_that_differ_in_a_real_loops_numbers_run_as_one_batch_with_their_solo_rows(tmp_path, mode, monte_carlo):
+    """Grid points that differ in gains, saturation bounds and noise levels (lcons.plant.Loop.union), with
+    Monte Carlo members drawing their own noise and disturbance or without (each point's own seeds), are
+    one batch; each row is the member's solo row bit for bit (fixed steps; a model mismatch and delays
+    in every member)."""
+    from lcons.sweep import load_plan
+    from lcons.sweep.members import batches, run_member, run_members
+
+    _scenario(tmp_path, "integrator: {dt: 0.01, t_final: 2.0}\n"
+                        "communication: {delay: {seconds: 0.1}, sample_period_s: 0.05, "
+                        "noise: {attitude_deg: 1.0, rate_deg_s: 1.0, seed: 7}}\n"
+                        f"actuation: {{saturation: {{torque: 0.05, mode: {mode}}}}}\n"
+                        "disturbance: {torque: {random: {std: 0.01, correlation_s: 0.5, seed: 3}}}\n"
+                        "controller: {Kp: 1.0, KD: 2.0, inertia: [1.5, 2.0, 2.5]}\n", "base.yaml")
+    (tmp_path / "sweep.yaml").write_text(textwrap.dedent("""
+        name: union
+        base: base.yaml
+        grid:
+          actuation.saturation.torque: [0.02, 0.08, 1.0e+3]
+          communication.noise.attitude_deg: [0.5, 3.0]
+          controller.Kp: [1.0, 2.5]
+        monte_carlo: {count: 2, seed: 0, initial: {max_angle_deg: 60}}
+        converged: {disagreement_deg: 5.0}
+        """).replace("monte_carlo", "monte_carlo" if monte_carlo else "# monte_carlo"))
+    plan = load_plan(tmp_path / "sweep.yaml")
+    everyone = list(range(24 if monte_carlo else 12))
+    assert batches(plan, everyone) == [everyone]
+    batched = run_members(plan, everyone)
+    assert {row["batch"] for row in batched} == {len(everyone)}
+    for row in batched:
+        solo = run_member(plan, plan.member(row["member"]))
+        assert solo["batch"] == 1 and solo["status"] == row["status"] == "completed"
+        for key in ("final_disagreement", "settle_time_s", "peak_torque", "control_effort", "lyapunov_final"):
+            assert solo[key] == row[key] or (solo[key] != solo[key] and row[key] != row[key]), (key, row["member"])
+    # each member its own bound (on each of 3 components in axis mode; 1000 N m never binds), its own draws
+    for row in batched:
+        bound = row["actuation.saturation.torque"] * (np.sqrt(3) if mode == "axis" else 1.0)
+        assert row["peak_torque"] <= bound * (1 + 1e-12) and (bound < 1.0 or row["peak_torque"] > 0.08), row
+    assert len({row["final_disagreement"] for row in batched}) >= 2 * len(everyone) // 3
+
+
 @pytest.mark.parametrize("adaptive", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["rk4", "dop853"])
 def test_batched_members_of_a_real_loop_equal_their_solo_runs(tmp_path, adaptive):
     """Monte Carlo members of a point with delays, samples, noise, saturation, a random disturbance and a

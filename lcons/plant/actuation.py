@@ -23,8 +23,9 @@ class Saturation:
     """Bounds on the applied input: ``torque`` (N m) on the angular components, ``force`` (N) on the linear ones."""
 
     angular: Array  #: (m,) bool, which components are torques
-    torque: float = math.inf
-    force: float = math.inf
+    #: N m: one bound, or one per agent (members side by side with their own bounds, :meth:`union`)
+    torque: float | Array = math.inf
+    force: float | Array = math.inf  #: N: likewise
     mode: str = "norm"
 
     def __post_init__(self):
@@ -32,15 +33,25 @@ class Saturation:
             raise ValueError(f"mode must be one of {', '.join(SATURATION_MODES)}, got {self.mode!r}")
         for name in ("torque", "force"):
             bound = getattr(self, name)
-            if not bound > 0:  # NaN too
+            if not np.all(np.asarray(bound) > 0):  # NaN too
                 raise ValueError(f"the {name} bound must be positive, got {bound}")
+
+    @classmethod
+    def union(cls, members: "list[Saturation]", per_member: int) -> "Saturation":
+        """Members' bounds side by side, each member ``per_member`` agents (their modes equal)."""
+        if len({(m.mode, m.angular.tobytes()) for m in members}) > 1:
+            raise ValueError("members of a union saturate the same components the same way")
+        def stacked(name: str) -> Array:
+            return np.repeat([float(getattr(m, name)) for m in members], per_member)
+
+        return cls(members[0].angular, torque=stacked("torque"), force=stacked("force"), mode=members[0].mode)
 
     def clip(self, u: Array) -> tuple[Array, Array]:
         """The applied input ``(..., n, m)`` and which agents the bound held back, ``(..., n)``."""
         out = np.array(u, dtype=float)
         saturated = np.zeros(out.shape[:-1], dtype=bool)
         for mask, bound in ((self.angular, self.torque), (~self.angular, self.force)):
-            if not (np.any(mask) and math.isfinite(bound)):
+            if not (np.any(mask) and np.any(np.isfinite(bound))):
                 continue
             block = out[..., mask]
             if self.mode == "norm":
@@ -50,8 +61,10 @@ class Saturation:
                 scale = bound * (1.0 - 4 * np.finfo(float).eps) / np.where(over, size, 1.0)
                 out[..., mask] = np.where(over[..., None], block * scale[..., None], block)
             else:
-                over = np.any(np.abs(block) > bound, axis=-1)
-                out[..., mask] = np.clip(block, -bound, bound)
+                per_agent = np.ndim(bound) > 0
+                limit = bound[:, None] if per_agent else bound
+                over = np.any(np.abs(block) > limit, axis=-1)
+                out[..., mask] = np.clip(block, -limit, limit)
             saturated |= over
         return out, saturated
 

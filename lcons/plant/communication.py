@@ -37,19 +37,30 @@ class Noise:
     """Gaussian measurement noise drawn at each sample, per link: on the relative element's algebra
     coordinates (rad on rotation components, m on translations) and on the neighbour's velocity."""
 
-    element_std: Array  #: (m,)
-    velocity_std: Array  #: (m,)
+    element_std: Array  #: (m,), or (E, m): one per edge (members side by side with their own, :meth:`union`)
+    velocity_std: Array  #: likewise
     seed: int | list
     #: a batch of members (lcons.plant.Loop.copies): one seed per member, each drawing for its own block
     #: of edges what it would draw alone; None: one stream, ``seed``
     blocks: tuple | None = None
+
+    @classmethod
+    def union(cls, members: "list[Noise]", edges_per_member: int, seeds: tuple) -> "Noise":
+        """Members' noise side by side: each member's standard deviations on its block of edges, and its
+        own stream (``seeds``: one per member, as :meth:`lcons.plant.Loop.copies` gives them)."""
+        def per_edge(name: str) -> Array:
+            return np.concatenate([np.broadcast_to(getattr(m, name), (edges_per_member, getattr(m, name).shape[-1]))
+                                   for m in members])
+
+        return cls(element_std=per_edge("element_std"), velocity_std=per_edge("velocity_std"), seed=members[0].seed,
+                   blocks=tuple(seeds))
 
     def streams(self) -> list[np.random.Generator]:
         return [np.random.default_rng(s) for s in (self.blocks if self.blocks is not None else [self.seed])]
 
     def draw(self, rngs: list[np.random.Generator], edges: int) -> tuple[Array, Array]:
         """``(xi, eta)``, ``(edges, m)`` each: every stream draws for its block of edges, as alone."""
-        m, per = self.element_std.size, edges // len(rngs)
+        m, per = self.element_std.shape[-1], edges // len(rngs)
         draws = [(rng.standard_normal((per, m)), rng.standard_normal((per, m))) for rng in rngs]
         xi = np.concatenate([d[0] for d in draws]) if len(draws) > 1 else draws[0][0]
         eta = np.concatenate([d[1] for d in draws]) if len(draws) > 1 else draws[0][1]

@@ -70,24 +70,62 @@ class Loop:
         from the scenario's seed followed by ``member_seeds[b]``, as its solo run draws them."""
         if not self.batchable:
             raise ValueError("members with sample jitter or a hybrid law run one at a time")
-        from dataclasses import replace  # noqa: PLC0415
-
         law = self.law.copies(count)
         plant = law.agents if self.plant is self.law.agents else self.plant.copies(count)
-        comm = self.communication
+        return Loop._side_by_side([self] * count, member_seeds, law, plant)
+
+    @staticmethod
+    def union(loops: "list[Loop]", member_seeds: list[int | None]) -> "Loop":
+        """Members of scenarios that differ in numbers as one problem (lcons.ensemble): the union of their
+        laws (:meth:`ConsensusLaw.union`: gains, inertias, weights, graphs) and of their plants, each with
+        its own saturation bounds, noise levels and delays; member ``b`` draws its noise and random
+        disturbances as its solo run does (``member_seeds[b]``: its Monte Carlo seed, or None)."""
+        first = loops[0]
+        if not all(loop.batchable for loop in loops):
+            raise ValueError("members with sample jitter or a hybrid law run one at a time")
+        comms = [loop.communication for loop in loops]
+        if any((c is None) != (comms[0] is None) for c in comms) or comms[0] is not None and len(
+                {(c.model, c.sample_period, c.noise is None) for c in comms}) > 1:
+            raise ValueError("members of a union share their links' model, sampling and whether they are noisy")
+        sats = [loop.actuation.saturation for loop in loops]
+        if any((x is None) != (sats[0] is None) for x in sats) or \
+                any(len(loop.actuation.disturbances) != len(first.actuation.disturbances) for loop in loops):
+            raise ValueError("members of a union share whether they saturate and what disturbs them")
+        law = ConsensusLaw.union([loop.law for loop in loops])
+        mismatch = any(loop.plant is not loop.law.agents for loop in loops)
+        plant = Agents.union([loop.plant for loop in loops]) if mismatch else law.agents
+        return Loop._side_by_side(loops, member_seeds, law, plant)
+
+    @staticmethod
+    def _side_by_side(loops: "list[Loop]", member_seeds: list[int | None], law: ConsensusLaw, plant: Agents) -> "Loop":
+        """The loop of ``loops``' members side by side around ``law`` and ``plant`` (theirs, side by side)."""
+        from dataclasses import replace  # noqa: PLC0415
+
+        def own(seed, member):  # a member's draws: the scenario's seed, then its Monte Carlo seed if it has one
+            return seed if member is None else member_seed(seed, member)
+
+        first = loops[0]
+        comm = first.communication
         if comm is not None:
             noise = comm.noise
             if noise is not None:
-                noise = replace(noise, blocks=tuple(member_seed(noise.seed, s) for s in member_seeds))
-            comm = replace(comm, delays=np.tile(comm.delays, count), noise=noise)
+                noises = [loop.communication.noise for loop in loops]
+                seeds = tuple(own(x.seed, s) for x, s in zip(noises, member_seeds))
+                if all(x is noise for x in noises):  # copies: one level for every edge
+                    noise = replace(noise, blocks=seeds)
+                else:
+                    noise = type(noise).union(noises, first.law.graph.n_edges, seeds)
+            comm = replace(comm, delays=np.concatenate([loop.communication.delays for loop in loops]), noise=noise)
+        sats = [loop.actuation.saturation for loop in loops]
+        saturation = sats[0] if all(x is sats[0] for x in sats) else type(sats[0]).union(sats, first.law.agents.n)
         disturbances = []
-        for mask, d in self.actuation.disturbances:
-            if isinstance(d, RandomDisturbance):
-                parts = tuple(d.reseeded(member_seed(d.seed, s)) for s in member_seeds)
-            else:
-                parts = (d,) * count
-            disturbances.append((mask, StackedDisturbance(parts)))
-        return Loop(law, plant, comm, Actuation(self.actuation.saturation, tuple(disturbances)))
+        for k, (mask, _) in enumerate(first.actuation.disturbances):
+            parts = []
+            for loop, s in zip(loops, member_seeds):
+                d = loop.actuation.disturbances[k][1]
+                parts.append(d.reseeded(own(d.seed, s)) if isinstance(d, RandomDisturbance) else d)
+            disturbances.append((mask, StackedDisturbance(tuple(parts))))
+        return Loop(law, plant, comm, Actuation(saturation, tuple(disturbances)))
 
     def law_at(self, t: float) -> ConsensusLaw:
         """The law holding at ``t`` (a switching graph: its topology's, right-continuous)."""

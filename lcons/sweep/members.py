@@ -24,6 +24,7 @@ from ..integrators.tableau import get_tableau
 from ..interrupts import interrupt_for
 from ..objectives.base import ConsensusLaw
 from ..objectives.certificates import certificate, certificate_terms
+from ..plant import Loop
 from ..runner import run_record, settle_time, utc_now
 from ..simulate import simulate
 from ..trace import TraceWriter
@@ -102,14 +103,18 @@ UNION_KEYS = (("name",), ("description",), ("agents", "inertia"), ("agents", "al
               ("graph",), ("controller", "Kp"), ("controller", "KD"), ("controller", "R_diss"))
 #: and the error function's weights, where the function takes one per edge (ErrorFunction.edge_weights)
 WEIGHT_KEYS = (("controller", "P"), ("controller", "position_weight"))
+#: and a real loop's numbers, one per agent or per edge in the union of the loops (lcons.plant.Loop.union)
+LOOP_KEYS = (("actuation", "saturation", "torque"), ("actuation", "saturation", "force"),
+             *((("communication", "noise", key) for key in ("attitude_deg", "rate_deg_s", "position_m", "velocity_m_s"))))
 
 
 def batch_class(plan: Plan, point: int) -> tuple | None:
     """Which members the members of ``point`` may run with: ``("shared", key)``, those of every
     point of the same key (their scenarios equal but for :data:`UNION_KEYS`, with as many agents and
-    edges); ``("point", point)``, its own Monte Carlo members only (a real loop, a hybrid or a user's
-    law); None, each alone (a switching graph: each member may have its own schedule, and a batch
-    integrates one graph; a real loop whose members do not share a sample grid; a bad point)."""
+    edges, and, through a real loop, but for :data:`LOOP_KEYS`); ``("point", point)``, its own Monte
+    Carlo members only (a hybrid or a user's law); None, each alone (a switching graph: each member
+    may have its own schedule, and a batch integrates one graph; a real loop whose members do not
+    share a sample grid; a bad point)."""
     return plan.__dict__.setdefault("_classes", _Recent()).get_or_make(point, lambda: _batch_class(plan, point))
 
 
@@ -122,12 +127,13 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
     if problem.schedule is not None or (problem.loop is not None and not problem.loop.batchable):
         return None
     law = problem.law
-    if problem.loop is not None or law.hybrid or law.user:
+    if law.hybrid or law.user:
         return ("point", point) if mc else None
     # an error function with weights per edge is described by its class (members' weights differ), any
     # other by itself (its weights included: members with other weights run apart)
     per_edge = bool(law.psi.weights_per_edge())
-    data = _without(plan.point_dump(point), UNION_KEYS + WEIGHT_KEYS if per_edge else UNION_KEYS)
+    keys = UNION_KEYS + (WEIGHT_KEYS if per_edge else ()) + (LOOP_KEYS if problem.loop is not None else ())
+    data = _without(plan.point_dump(point), keys)
     psi = f"{type(law.psi).__module__}.{type(law.psi).__qualname__}" if per_edge else repr(law.psi)
     text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi], sort_keys=True, default=str)
     return ("shared", hashlib.sha256(text.encode()).hexdigest())
@@ -241,11 +247,15 @@ def _batch_rows(plan: Plan, members: list[Member], built: dict | None = None) ->
         problem = dataclasses.replace(first.problem, backend=plan.backend(first), threads=SWEEP_THREADS)
         g0, v0 = _initial_states(plan, members, built)
         with np.errstate(all="ignore"):
+            seeds, loop = [m.seed for m in members], None
             if len(built) == 1:  # members of one scenario: its law, on copies of its graph where compiled
                 batched = plan.batched_law(members[0].point, len(members), problem.backend)
+            elif problem.loop is not None:  # members that differ in numbers, through real loops: the union of those
+                loop = Loop.union([built[m.point].problem.loop for m in members], seeds)
+                batched = loop.law
             else:  # members that differ in numbers: the union of their laws
                 batched = ConsensusLaw.union([built[m.point].problem.law for m in members])
-            result = simulate_ensemble(problem, g0, v0, problem.backend, batched, seeds=[m.seed for m in members])
+            result = simulate_ensemble(problem, g0, v0, problem.backend, batched, seeds=seeds, batched_loop=loop)
     except Exception:  # noqa: BLE001 - alone, each member's row says what went wrong
         return set()
     if result.status != "completed":
