@@ -529,7 +529,7 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
             evaluations, torque = _evaluate_chunk(law, chunk_laws[:good] if switched is not None else None,
                                                   chunk_times[:good], g[:good], v[:good])
             derived = G.parts.derived(g[:good]) if views else {}
-            extra = _switched_extras(law, switched, chunk_times[:good], g[:good]) if switched is not None else None
+            extra = _switched_extras(switched, chunk_times[:good], g[:good]) if switched is not None else None
             before = len(summary["time"])
             try:
                 for k in range(good):
@@ -604,14 +604,12 @@ def _evaluate_chunk(law, record_laws: list | None, times: list[float], g: np.nda
     return evaluations, torque
 
 
-def _switched_extras(law, switched: SwitchedLaw, times: list[float], g: np.ndarray) -> dict[str, np.ndarray]:
-    """A switching graph's own metrics per record: the links up, the disagreement over the union graph
-    (SwitchedLaw.disagreement) and, for objective III, the agents cut off from the reference."""
-    extra = {"metrics/active_edges": np.array([float(switched.active_links(t)) for t in times]),
-             "metrics/disagreement": switched.disagreement_of(g)}
-    if law.objective == 3:
-        extra["metrics/cut_off"] = np.stack([switched.cut_off(t).astype(float) for t in times])
-    return extra
+def _switched_extras(switched: SwitchedLaw, times: list[float], g: np.ndarray) -> dict[str, np.ndarray]:
+    """A switching graph's own metrics per record: the links up and the disagreement over the union
+    graph (SwitchedLaw.disagreement). Objective III's agents cut off from the reference need no
+    chunked form: a reference is read at the record's time, so its records go one by one (_run)."""
+    return {"metrics/active_edges": np.array([float(switched.active_links(t)) for t in times]),
+            "metrics/disagreement": switched.disagreement_of(g)}
 
 
 def _record_slice(ev, k: int):
