@@ -80,6 +80,19 @@ def lcons_sweep(path: Path, out: Path, workers: int | None, source: Path = ROOT)
     return wall, " / ".join(summary), rss
 
 
+def warm_kernels(tree: Path, tmp: Path) -> None:
+    """Compile and cache ``tree``'s kernels before anything is timed (a fresh checkout's first sweep would
+    compile them in every worker: a minute, and ~200 MiB more per worker): the fixed-step ones and the
+    adaptive ones (DOP853), each on a graph that switches and one that does not."""
+    adaptive = ["--set", "integrator.method=rkmk-dop853", "--set", "integrator.dt=null", "--set", "integrator.rtol=1e-8",
+                "--set", "output.every=null", "--set", "output.dt=0.5"]
+    for k, changes in enumerate(([], adaptive)):
+        for config in ("configs/obj1.yaml", "configs/switching-obj2.yaml"):
+            subprocess.run([sys.executable, "-m", "lcons", "run", config, *changes, "-o",
+                            str(tmp / f"warm-{tree.name}-{k}-{Path(config).stem}")],
+                           cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True)
+
+
 def scipy_loop(path: Path, count: int) -> tuple[float, float]:
     """The scipy loop's wall time over ``count`` members spread evenly over the plan, and its evaluations per member."""
     from bench import scipy_run  # the peer of scripts/bench.py: solve_ivp on lcons's closed loop
@@ -118,6 +131,7 @@ def main() -> int:
         else:
             members = args.members
             path.write_text(SWEEP.format(base=ROOT / "configs" / "obj1.yaml", members=members))
+        warm_kernels(ROOT, Path(tmp))
         before, scipy_evals = scipy_loop(path, scipy_members)
         runs: dict[int, list] = {2: [], 1: []}
         for r in range(repeat):
@@ -152,16 +166,8 @@ def configs(peer: Path | None, repeat: int) -> int:
     print("| study | " + " | ".join(f"{name} [s]" for name in trees) + (" | peer / this |" if peer else " |"))
     print("| --- |" + " --- |" * (len(trees) + (1 if peer else 0)))
     with tempfile.TemporaryDirectory() as tmp:
-        for t, tree in enumerate(trees.values()):  # each tree's kernels compiled and cached before anything is
-            # timed: the fixed-step ones, and the adaptive ones (the link failures' DOP853), each with a graph
-            # that switches and one that does not
-            for k, changes in enumerate(([], ["--set", "integrator.method=rkmk-dop853", "--set", "integrator.dt=null",
-                                              "--set", "integrator.rtol=1e-8", "--set", "output.every=null",
-                                              "--set", "output.dt=0.5"])):
-                for config in ("configs/obj1.yaml", "configs/switching-obj2.yaml"):
-                    subprocess.run([sys.executable, "-m", "lcons", "run", config, *changes, "-o",
-                                    str(Path(tmp) / f"warm-{t}-{k}-{Path(config).stem}")],
-                                   cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True)
+        for tree in trees.values():
+            warm_kernels(tree, Path(tmp))
         for study in ("gains-obj2", "link-failures-obj1"):
             walls = []
             for t, tree in enumerate(trees.values()):
