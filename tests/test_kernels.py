@@ -400,6 +400,29 @@ def test_compiled_starting_step_is_the_numpy_one(case, members, group, rng):
         close(h, expected, rel=1e-13)
 
 
+@pytest.mark.parametrize("group", SETUPS)
+@pytest.mark.parametrize("name", ["I path", "II random tree", "III in-degree 2"])
+def test_every_law_of_an_objective_gives_the_kernels_one_argument_type(name, group, rng):
+    """numba compiles one set of kernels per argument type, and a read-only array is another type: a
+    union's parameters (per-agent gains already the right shape), a graph of one edge or none (a
+    switching graph's topologies) and one scenario's must type alike, or each compiles its own set
+    (a minute, in every worker of a sweep)."""
+    from numba import typeof
+
+    cls, make_graph = LAWS[name]
+    n = 4
+    laws = [make_law(cls, make_graph(n), n, rng, group=group)]
+    laws.append(ConsensusLaw.union([laws[0], make_law(cls, make_graph(n), n, rng, reference=laws[0].reference,
+                                                      group=group)]))
+    if cls is not ReferenceTracking:  # objective III's kernels need every agent reachable
+        for edges in ([(0, 1)], []):  # one link (two directed edges), and none
+            laws.append(laws[0].on_graph(CommunicationGraph.undirected(n, edges)))
+    else:  # one arc into each agent, from the reference (node n)
+        laws.append(laws[0].on_graph(CommunicationGraph.directed_from_arcs(n, [(n, i) for i in range(n)])))
+    types = {str(typeof(CompiledLaw(law).params)) for law in laws}
+    assert len(types) == 1
+
+
 def test_error_norm_of_a_real_step_matches(rng):
     law = make_law(ReferenceTracking, dag(4), 4, rng)
     compiled = CompiledLaw(law)

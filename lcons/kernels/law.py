@@ -139,6 +139,14 @@ def _per_edge(weights, shape: tuple, order: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(weights, shape))
 
 
+def _owned(params: tuple) -> tuple:
+    """``params`` with every array its own writable C-contiguous copy where it is not one already.
+    Numba compiles one specialisation per argument type, and a read-only array is another type: a
+    union's per-agent gains (a broadcast view of an array already the right shape) or one edge's
+    weights (a broadcast of one row) compiled a second set of kernels, in every worker of a sweep."""
+    return tuple(np.require(x, requirements=("C", "W")) if isinstance(x, np.ndarray) else x for x in params)
+
+
 class CompiledLaw:
     """``law`` evaluated by the compiled kernels: a :data:`~lcons.integrators.rkmk.VectorField`.
 
@@ -174,7 +182,7 @@ class CompiledLaw:
         else:
             solve_order = np.arange(n, dtype=np.int64)
         psi = _kernel_error_function(law)
-        self.params = (
+        self.params = _owned((
             LOOPS[type(law)],
             # Kp and R_diss per agent: one scenario's repeated, a union's each agent's member's (exact copies)
             np.ascontiguousarray(np.broadcast_to(law.gains.agentwise(law.gains.Kp), (n,)), dtype=float),
@@ -192,7 +200,7 @@ class CompiledLaw:
             (0,) * law.group.dim,
             np.ascontiguousarray(law.agents.inertia, dtype=float),
             *_potential(law),
-        )
+        ))
         self._no_driven = np.eye(law.group.matrix_dim)
 
     @property
