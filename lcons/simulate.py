@@ -259,9 +259,10 @@ def load_stepper(problem: Problem, state: State, backend: str, notify: Callable[
     if backend == "compiled":
         from .kernels import cache_is_warm
 
-        if notify is not None and cache_is_warm(problem.adaptive, problem.law.group.dim) is False:
+        switching = problem.schedule is not None
+        if notify is not None and cache_is_warm(problem.adaptive, problem.law.group.dim, switching) is False:
             notify("compiling kernels, once, about 15 s (cached for later runs)")
-        stepper.warm_up(state, problem.adaptive)
+        stepper.warm_up(state, problem.adaptive, switching)
     return stepper, rhs
 
 

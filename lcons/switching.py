@@ -167,6 +167,15 @@ def switched_adaptive(switched: SwitchedLaw, factory: StepperFactory, integ, sta
     bounds = np.concatenate([[t0], switched.switches(t0, t_final), [t_final]])
     steps = 0
     hybrid = switched.base.hybrid
+    compiled = None if hybrid else getattr(steppers.at(t0)[0], "segments_loop", None)
+    if compiled is not None:
+        pending = 0 if outs is None else int(np.searchsorted(outs, t0, side="right"))
+        runner = compiled(integ, t0, state, outs, pending, every)
+        if runner is not None:
+            for _ in range(pending if outs is not None else 1):  # the records at t0, as iterate yields them first
+                yield 0, float(t0), state
+            yield from _compiled_segments(switched, steppers, runner, bounds)
+            return
     if hybrid:
         switched.law_at(t0).start(t0, state)
     for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
@@ -193,3 +202,28 @@ def switched_adaptive(switched: SwitchedLaw, factory: StepperFactory, integ, sta
                 if n > 0 or k == 0:
                     yield steps + n, t, s
         steps = integ.stats.accepted
+
+
+def _compiled_segments(switched: SwitchedLaw, steppers: _Steppers, runner, bounds: np.ndarray):
+    """The segments between ``bounds`` on ``runner`` (a :class:`~lcons.kernels.stepper.CompiledSegments`)
+    in stretches of as many topologies as a call takes (and a run keeps built), each stretch's
+    parameter tuples handed over at once."""
+    most = min(KEPT_LAWS, runner.capacity)
+    k0, count = 0, bounds.size - 1
+    while k0 < count:
+        slot_of: dict[int, int] = {}
+        params, slots = [], []
+        k = k0
+        while k < count:
+            mid = 0.5 * (bounds[k] + bounds[k + 1])
+            topology = switched.topology_at(mid)
+            if topology not in slot_of:
+                if len(slot_of) == most:
+                    break
+                slot_of[topology] = len(params)
+                params.append(steppers.at(mid)[0].law.params)
+            slots.append(slot_of[topology])
+            k += 1
+        yield from runner.run(bounds[k0:k + 1], np.array(slots, dtype=np.int64), params)
+        k0 = k
+

@@ -8,6 +8,7 @@ round-off differences are amplified by the closed loop's sensitivity over thousa
 step-size controllers must take exactly the same steps.
 """
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -41,6 +42,7 @@ from lcons.objectives import (
     VelocityConsensus,
 )
 from lcons.reference import ConstantVelocity, Reference, sinusoid
+from lcons.schedule import GraphSchedule
 from lcons.simulate import Problem, resolve_backend, simulate
 from lcons.testing import log_grid
 
@@ -466,15 +468,20 @@ def test_cache_state_is_read_before_anything_compiles(tmp_path, rng):
     """``lcons run`` says it will compile before it does: the cache index tells, per entry point."""
     import lcons.kernels
 
-    code = "from lcons.kernels import cache_is_warm; print(cache_is_warm(False), cache_is_warm(True))"
+    code = ("from lcons.kernels import cache_is_warm; "
+            "print(cache_is_warm(False), cache_is_warm(True), cache_is_warm(True, switching=True))")
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "empty-cache"))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
-    assert out.stdout.split() == ["False", "False"]  # an empty cache: compiling is ahead
+    assert out.stdout.split() == ["False", "False", "False"]  # an empty cache: compiling is ahead
     law = make_law(PositionConsensus, graphs.path(3), 3, rng)
     problem = Problem(law, SO3.exp(0.3 * rng.normal(size=(3, 3))), np.zeros((3, 3)), method="dop853", rtol=1e-6,
                       t_final=0.1, backend="compiled")
     result = simulate(problem)  # loads (or compiles, and caches) what an adaptive run calls
     assert result.attrs["kernel_load_s"] > 0
     assert lcons.kernels.cache_is_warm(False) is True and lcons.kernels.cache_is_warm(True) is True
+    switching = dataclasses.replace(problem, schedule=GraphSchedule.periodic([graphs.path(3), graphs.star(3)], 0.05, 0.0,
+                                                                             0.1))
+    simulate(switching)  # and a switching graph's segments
+    assert lcons.kernels.cache_is_warm(True, switching=True) is True
     # per group: each has its own compiled loops (no group of dimension 7 was ever compiled)
     assert lcons.kernels.cache_is_warm(True, 7) is False

@@ -241,3 +241,60 @@ def test_many_topologies_keep_a_bounded_number_of_laws(rng):
     finally:
         switching.KEPT_LAWS = keep_all
     assert_same_run(bounded, unbounded)
+
+
+SEGMENT_CASES = {  # name: (law class, method, records: output_dt or every k accepted steps, first_step)
+    "I dop853 output times": (PositionConsensus, "dop853", {"output_dt": 0.05}, None),
+    "II dopri5 every 3 steps": (VelocityConsensus, "dopri5", {"record_every": 3}, None),
+    "III dop853 output times": (ReferenceTracking, "dop853", {"output_dt": 0.05}, None),
+    "I dopri5 first step given": (PositionConsensus, "dopri5", {"output_dt": 0.1}, 1e-3),
+}
+
+
+@pytest.mark.parametrize("small_calls", [False, True], ids=["whole", "calls of 3 steps, 2 records"])
+@pytest.mark.parametrize("case", SEGMENT_CASES)
+def test_compiled_segments_are_the_python_restarts_bit_for_bit(case, small_calls, monkeypatch, rng):
+    """A switching graph's segments run in compiled stretches (loops.segments_run, more topologies than a
+    stretch holds) give the run of Python restarting each segment on the compiled stepper (the
+    definition): every dataset, the evaluation and step counts, bit for bit; also when every call is cut
+    short by its step budget or its record buffer (small_calls), so that calls end inside segments."""
+    from lcons import switching
+    from lcons.kernels import stepper as stepper_module
+    from lcons.kernels.stepper import FusedRKMK
+
+    cls, method, records, first_step = SEGMENT_CASES[case]
+    n = 5
+    directed = cls is ReferenceTracking
+    if directed:  # an out-tree from the reference (node n), and its links that fail
+        base = CommunicationGraph.directed_from_arcs(n, [(n, 0), (0, 1), (1, 2), (0, 3), (3, 4), (n, 2), (2, 4)])
+        reference = Reference(SO3.exp(np.array([0.2, -0.1, 0.3])), sinusoid([0.1, 0.2, 0.1], [0.5, 0.3, 0.2], [0, 1, 2]))
+    else:
+        base, reference = graphs.complete(n), None
+    schedule = GraphSchedule.link_failures(base, 2.0, 0.3, seed=3, t0=0.0, t_final=3.0)
+    assert schedule.n_topologies > switching.KEPT_LAWS and schedule.n_segments > 30
+    law = law_on(cls, SO3, schedule.graph_at(0.0), n, rng, reference)
+    g0, v0 = initial(SO3, n, rng)
+    p = Problem(law, g0, v0, method=method, rtol=1e-8, t_final=3.0, schedule=schedule, backend="compiled", **records)
+    if first_step is not None:
+        from lcons import simulate as simulate_module
+
+        real = simulate_module._adaptive_integrator
+
+        def given(*args, **kwargs):
+            integ = real(*args, **kwargs)
+            integ.first_step = first_step
+            return integ
+
+        monkeypatch.setattr(simulate_module, "_adaptive_integrator", given)
+    if small_calls:
+        monkeypatch.setattr(stepper_module, "ADVANCE_AGENT_STEPS", 3 * n * 12 // 4)  # a budget of ~3 attempts
+        monkeypatch.setattr(stepper_module, "RECORDS_PER_CALL", 2)
+    compiled = simulate(dataclasses.replace(p))
+    monkeypatch.setattr(FusedRKMK, "segments_loop", lambda *args, **kwargs: None)
+    python = simulate(dataclasses.replace(p))
+    assert compiled.status == python.status == "completed" and len(compiled["time"]) > 30
+    assert sorted(compiled.datasets) == sorted(python.datasets)
+    for key in python.datasets:
+        np.testing.assert_array_equal(compiled[key], python[key], err_msg=key)
+    for key in ("rhs_evaluations", "steps_accepted", "steps_rejected", "n_records"):
+        assert compiled.attrs.get(key) == python.attrs.get(key), key

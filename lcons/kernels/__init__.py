@@ -27,9 +27,10 @@ def unavailable_reason() -> str | None:
     return _IMPORT_ERROR
 
 
-def cache_is_warm(adaptive: bool, dim: int = 3) -> bool | None:
+def cache_is_warm(adaptive: bool, dim: int = 3, switching: bool = False) -> bool | None:
     """Whether numba's cache holds the kernels a run calls on a group of dimension ``dim`` (3:
-    SO(3), 6: SE(3)), for this CPU; None if it cannot tell.
+    SO(3), 6: SE(3)), for this CPU (``switching``: an adaptive run's segments too); None if it
+    cannot tell.
 
     Reads numba's cache index (not a public API: any surprise means "cannot tell"), so that the
     command line can say *before* a 10-20 s compilation that it is about to happen. Each group
@@ -44,7 +45,8 @@ def cache_is_warm(adaptive: bool, dim: int = 3) -> bool | None:
 
         marker = types.UniTuple(types.int64, dim)
         entry_points = [stages.stage_range, stages.combine, closed_loops.acceleration] + \
-            ([stages.error_norm, loops.initial_step, loops.adaptive_run] if adaptive else [loops.advance])
+            ([stages.error_norm, loops.initial_step, loops.adaptive_run] if adaptive else [loops.advance]) + \
+            ([loops.segments_run] if adaptive and switching else [])
         for dispatcher in entry_points:
             magic = dispatcher.targetctx.codegen().magic_tuple()
             index = dispatcher._cache._cache_file._load_index()
@@ -57,5 +59,6 @@ def cache_is_warm(adaptive: bool, dim: int = 3) -> bool | None:
 
 
 def _mentions(signature, marker) -> bool:
-    """Whether ``marker`` is among a signature's argument types, or inside a tuple argument."""
-    return any(t == marker or (hasattr(t, "types") and marker in t.types) for t in signature)
+    """Whether ``marker`` is among a signature's argument types, or inside a tuple argument (at any
+    depth: ``segments_run`` takes a tuple of law tuples)."""
+    return any(t == marker or (hasattr(t, "types") and _mentions(t.types, marker)) for t in signature)

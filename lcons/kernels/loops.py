@@ -296,3 +296,63 @@ def adaptive_run(A, c, b, E, dop853, fsal, polynomial, dense_rows, A_extra, c_ex
         h *= factor
     clock[0], clock[1] = t, h
     return written, status
+
+
+#: what ``segments_run`` returns besides ``adaptive_run``'s: a segment whose field allows no starting step
+NO_START = 5
+
+
+@kernel
+def segments_run(A, c, b, E, dop853, fsal, polynomial, dense_rows, A_extra, c_extra, control, clock, counts,
+                 segment, bounds, slots, first_step, order, g, v, gd, driven, K, L, KD, first_xi, first_acc, laws,
+                 outs, every, out_g, out_v, out_gd, out_n, out_t, out_counts):
+    """``lcons.switching.switched_adaptive`` over a stretch of a switching graph's segments, compiled:
+    segment ``k`` runs from ``bounds[k]`` to ``bounds[k + 1]`` on ``laws[slots[k]]`` (a tuple of law
+    parameter tuples), restarting there as ``AdaptiveRKMK.iterate`` does -- the field afresh, a new
+    starting step (``first_step`` if positive), no rejected step carried, a step count of its own --
+    and each stretch of steps is ``adaptive_run``'s. ``segment = [k, starting]`` is where the stretch
+    stands (updated in place); records go to ``out_*`` as ``adaptive_run`` writes them, with
+    ``out_counts`` the run's counts at each. Returns ``(records written, status)``: REACHED at the
+    stretch's end; FULL, BUDGET (``counts[7]`` attempted steps in all, for the caller's signals) and
+    the failures as ``adaptive_run`` gives them, with the caller to call again after FULL or BUDGET;
+    NO_START when a segment's field is too large for any step (``clock[0]`` says where)."""
+    written = 0
+    budget = counts[7]
+    left = budget
+    while segment[0] < slots.size:
+        k = segment[0]
+        law = laws[slots[k]]
+        start, stop = bounds[k], bounds[k + 1]
+        if segment[1] == 1:
+            _vector_field(start, g, v, gd, law, first_xi, first_acc)
+            counts[3] += 1
+            if first_step > 0:
+                h = first_step
+            else:
+                h = initial_step(start, g, v, gd, driven, law, first_xi, first_acc, control[0], control[1], control[5],
+                                 order, counts[6])
+                counts[3] += 1
+            clock[0] = start
+            if not h > 0:
+                return written, NO_START
+            clock[1] = h
+            counts[0], counts[4], counts[5] = 0, 0, 1
+            segment[1] = 0
+        control[7], control[8], control[9] = stop, stop, 0.0  # the segment's end is its run's end, as iterate has it
+        attempted = counts[1] + counts[2]
+        counts[7] = left
+        made, status = adaptive_run(A, c, b, E, dop853, fsal, polynomial, dense_rows, A_extra, c_extra, control, clock,
+                                    counts, g, v, gd, driven, K, L, KD, first_xi, first_acc, law, outs, every,
+                                    out_g[written:], out_v[written:], out_gd[written:], out_n[written:],
+                                    out_t[written:], out_counts[written:])
+        counts[7] = budget
+        written += made
+        left -= counts[1] + counts[2] - attempted
+        if status != REACHED:
+            return written, status
+        segment[0] += 1
+        segment[1] = 1
+        if left <= 0 and segment[0] < slots.size:
+            return written, BUDGET
+    return written, REACHED
+

@@ -70,8 +70,9 @@ class FusedRKMK(RKMK):
         self._no_driven = np.eye(law.group.matrix_dim)
         self._m = law.group.dim
 
-    def warm_up(self, state: State, adaptive: bool) -> None:
-        """Load (or compile) every kernel a run calls, on ``state``; nothing is kept."""
+    def warm_up(self, state: State, adaptive: bool, switching: bool = False) -> None:
+        """Load (or compile) every kernel a run calls, on ``state`` (``switching``: an adaptive run's
+        segments too); nothing is kept."""
         h = 1e-9
         st = self.stages(self.law.rhs, 0.0, h, state)
         end = self.combine(state, h, self.tableau.b, st)
@@ -85,6 +86,11 @@ class FusedRKMK(RKMK):
             loop = CompiledAdaptiveLoop(self, integ, 0.0, state, first, h, np.array([h]), 0, None)
             loop.counts[7] = 1  # one attempted step, whatever becomes of it (a stiff law may reject it)
             loop.call(h, False, h)
+            if switching:
+                segments = CompiledSegments(self, integ, 0.0, state, np.array([h]), 0, None)
+                segments.counts[7] = 1
+                for _ in segments.run(np.array([0.0, h]), np.zeros(1, dtype=np.int64), [self.law.params]):
+                    pass
         else:
             self.advance(self.law.rhs, np.array([0.0, h]), state)
 
@@ -230,6 +236,13 @@ class FusedRKMK(RKMK):
             return None
         return CompiledAdaptiveLoop(self, integ, t0, state, first, h, outs, pending, every)
 
+    def segments_loop(self, integ, t0: float, state: State, outs, pending: int, every: int | None):
+        """A switching graph's segments compiled (:class:`CompiledSegments`), on the conditions of
+        :meth:`adaptive_loop`, or None."""
+        if self.threads > 1 or (outs is not None and self.tableau.dense is None):
+            return None
+        return CompiledSegments(self, integ, t0, state, outs, pending, every)
+
     def error_norm(self, h, start: State, end: State, st: Stages, rtol: float, atol: float, members: int = 1) -> float:
         """``AdaptiveRKMK.error_norm``, compiled: the largest over ``members`` equal blocks of agents."""
         if start.v.shape[0] % members:
@@ -318,20 +331,64 @@ class CompiledAdaptiveLoop:
         at each record as ``AdaptiveRKMK.iterate`` does."""
         while True:
             written, status = self.call(stop, at_break, t_final)
-            final = self.counts[1:4].copy()
-            for j in range(written):
-                # a caller that stops at this record (an interrupt, a diverged state) sees the counts
-                # the Python loop would have then, not the call's last step's
-                self._count(self.out_counts[j])
-                yield int(self.out_n[j]), float(self.out_t[j]), State(
-                    g=self.out_g[j].copy(), v=self.out_v[j].copy(), g_driven=self.out_gd[j].copy() if self.driven else None)
-            self._count(final)
-            t, h = self.t, float(self.clock[1])
+            yield from self._hand_on(written, status, lambda j: int(self.out_n[j]))
             if status == loops.REACHED:
                 return
-            if status == loops.FULL and int(self.counts[9]) > self.out_v.shape[0]:
-                self._buffers(int(self.counts[9]))  # one step makes more records than the buffer holds
-            elif status == loops.NON_FINITE:
-                raise FloatingPointError(f"non-finite error estimate at t = {t:.6g} s")
-            elif status == loops.TOO_SMALL:
-                raise StepSizeTooSmall(f"step size {h:.3g} s at t = {t:.6g} s is below round-off")
+
+    def _hand_on(self, written: int, status: int, step_of):
+        """Yield a call's ``written`` records (``(step_of(j), t, state)``), then raise what its ``status``
+        says went wrong, or make room for a step whose records did not fit."""
+        final = self.counts[1:4].copy()
+        for j in range(written):
+            # a caller that stops at this record (an interrupt, a diverged state) sees the counts
+            # the Python loop would have then, not the call's last step's
+            self._count(self.out_counts[j])
+            yield step_of(j), float(self.out_t[j]), State(
+                g=self.out_g[j].copy(), v=self.out_v[j].copy(), g_driven=self.out_gd[j].copy() if self.driven else None)
+        self._count(final)
+        t, h = self.t, float(self.clock[1])
+        if status == loops.FULL and int(self.counts[9]) > self.out_v.shape[0]:
+            self._buffers(int(self.counts[9]))  # one step makes more records than the buffer holds
+        elif status == loops.NON_FINITE:
+            raise FloatingPointError(f"non-finite error estimate at t = {t:.6g} s")
+        elif status == loops.TOO_SMALL:
+            raise StepSizeTooSmall(f"step size {h:.3g} s at t = {t:.6g} s is below round-off")
+        elif status == loops.NO_START:
+            raise StepSizeTooSmall(f"no starting step at t = {t:.6g} s: the field there is too large to take one")
+
+
+class CompiledSegments(CompiledAdaptiveLoop):
+    """``lcons.switching.switched_adaptive``'s restarts and steps over a switching graph's segments in
+    compiled stretches (``loops.segments_run``): each segment's law is one of a few parameter tuples
+    handed over once a stretch, so a run of a hundred short segments is a few calls, not a hundred
+    Python restarts (each its loop's buffers, its first field and its starting step)."""
+
+    #: the parameter tuples a call takes (a stretch's topologies; padded to this many: one compiled form)
+    capacity = 8
+
+    def __init__(self, stepper: FusedRKMK, integ, t0: float, state: State, outs, pending: int, every: int | None):
+        zeros = np.zeros(np.shape(state.v))
+        super().__init__(stepper, integ, t0, state, (zeros, zeros), 0.0, outs, pending, every)
+        self.segment = np.array([0, 1], dtype=np.int64)
+        self.order = int(stepper.tableau.error_order)
+        self.first_step = 0.0 if integ.first_step is None else float(integ.first_step)
+
+    def run(self, bounds: np.ndarray, slots: np.ndarray, laws: list):
+        """Segments ``[bounds[k], bounds[k + 1])`` on the parameters ``laws[slots[k]]`` (at most
+        :attr:`capacity` tuples), each restarted, yielding ``(n, t, state)`` at each record as
+        ``switched_adaptive`` does (``n``: the run's accepted steps)."""
+        if not 0 < len(laws) <= self.capacity:
+            raise ValueError(f"a call takes 1 to {self.capacity} laws, got {len(laws)}")
+        laws = tuple(laws) + (laws[0],) * (self.capacity - len(laws))
+        bounds = np.ascontiguousarray(bounds, dtype=float)
+        slots = np.ascontiguousarray(slots, dtype=np.int64)
+        self.segment[:] = 0, 1
+        while True:
+            written, status = loops.segments_run(
+                *self.tables, self.polynomial, self.dense_rows, self.A_extra, self.c_extra, self.control, self.clock,
+                self.counts, self.segment, bounds, slots, self.first_step, self.order, self.g, self.v, self.gd,
+                self.driven, self.K, self.L, self.KD, self.first_xi, self.first_acc, laws, self.outs, self.every,
+                self.out_g, self.out_v, self.out_gd, self.out_n, self.out_t, self.out_counts)
+            yield from self._hand_on(written, status, lambda j: int(self.out_counts[j, 0]))
+            if status == loops.REACHED:
+                return

@@ -50,7 +50,9 @@ def load_kernels() -> None:
         law = PositionConsensus(Agents.build(G, 2, np.ones(G.dim)), path(2), default_error_function(G),
                                 Gains.build(G.dim, 1.0, 1.0))
         state = State(G.identity((2,)), np.zeros((2, G.dim)))
-        FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(state, adaptive=True)
+        # a switching graph's segments where cached (a link-failure study's members call them)
+        FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(
+            state, adaptive=True, switching=kernels.cache_is_warm(True, G.dim, switching=True) is True)
 
 
 try:
