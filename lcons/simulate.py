@@ -501,7 +501,8 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
     views = bool(G.parts.views)
     # an evaluation holds a few arrays per node and per edge for each record (pair errors, gradients,
     # transported velocities): the chunk is bounded in all of them, not in the states alone
-    per_record = (law.agents.n + 4 * law.graph.n_edges) * (G.matrix_dim ** 2 + G.dim)
+    edges = law.graph.n_edges if switched is None else switched.schedule.union().n_edges  # the largest graph
+    per_record = (law.agents.n + 4 * edges) * (G.matrix_dim ** 2 + G.dim)
     size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record))
     times: list[float] = []
     states: list[State] = []

@@ -88,9 +88,10 @@ def warm_kernels(tree: Path, tmp: Path) -> None:
                 "--set", "output.every=null", "--set", "output.dt=0.5"]
     for k, changes in enumerate(([], adaptive)):
         for config in ("configs/obj1.yaml", "configs/switching-obj2.yaml"):
-            subprocess.run([sys.executable, "-m", "lcons", "run", config, *changes, "-o",
-                            str(tmp / f"warm-{tree.name}-{k}-{Path(config).stem}")],
-                           cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True)
+            # compiled, not auto: auto runs these short runs on numpy and would compile nothing
+            subprocess.run([sys.executable, "-m", "lcons", "run", config, *changes, "--set", "integrator.backend=compiled",
+                            "-o", str(tmp / f"warm-{tree.name}-{k}-{Path(config).stem}")],
+                           cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True, check=True)
 
 
 def scipy_loop(path: Path, count: int) -> tuple[float, float]:

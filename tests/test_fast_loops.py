@@ -191,6 +191,35 @@ def test_chunks_are_bounded_in_the_values_an_evaluation_holds(monkeypatch, agent
     assert max(len(r) for r in runs) == expected == {100: 24, 10_000: 1}[agents]
 
 
+def test_a_switching_graphs_chunks_are_bounded_by_its_largest_graph(monkeypatch):
+    """A switching graph's chunk is sized by the union of its topologies' edges, not the first's: a path
+    of 40 agents (78 edges) then the complete graph (1560) goes 3 records at a time, not 62."""
+    sizes = []
+    real_chunked, real_store = simulate_module._run_chunked, simulate_module._store
+    flushes = []
+
+    def store(*args):
+        flushes.append(len(sizes))
+        return real_store(*args)
+
+    def chunked(law, trajectory, *args):
+        def counted():
+            for item in trajectory:
+                sizes.append(1)
+                yield item
+        return real_chunked(law, counted(), *args)
+
+    monkeypatch.setattr(simulate_module, "_run_chunked", chunked)
+    monkeypatch.setattr(simulate_module, "_store", store)
+    problem = load_scenario(CONFIGS / "obj1.yaml", [
+        "agents.count=40", "agents.initial={random: {seed: 1}}", "graph={schedule: [{at: 0, kind: path}, "
+        "{at: 0.01, kind: complete}]}", "integrator.t_final=0.03", "output.every=1", "integrator.dt=0.001"]).problem
+    assert simulate(problem).status == "completed"
+    ahead = max(k - stored for k, stored in zip(flushes, range(len(flushes))))  # states integrated before stored
+    expected = simulate_module.CHUNK_VALUES // ((40 + 4 * 1560) * 12)
+    assert expected == 3 and ahead == expected
+
+
 def test_a_state_gone_non_finite_ends_the_run_at_once(monkeypatch):
     """No step is taken past the first non-finite record (a chunk would otherwise integrate NaNs)."""
     steps = []

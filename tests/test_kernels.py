@@ -425,6 +425,26 @@ def test_every_law_of_an_objective_gives_the_kernels_one_argument_type(name, gro
     assert len(types) == 1
 
 
+@pytest.mark.parametrize("members", [1, 2])
+def test_a_field_not_finite_has_no_starting_step_on_either_backend(members, rng):
+    """A member whose field is not finite stops the run at its start, on numpy as compiled (a union's
+    numpy guess used to fall back to 1e-6 there and fail one step later)."""
+    from lcons.integrators.adaptive import StepSizeTooSmall
+
+    tab, n = get_tableau("dop853"), 3
+    laws = [make_law(PositionConsensus, graphs.path(n), n, rng) for _ in range(members)]
+    law = ConsensusLaw.union(laws)
+    states = [random_state(member, n, rng) for member in laws]
+    v = np.concatenate([s.v for s in states])
+    v[-1, 0] = np.nan  # the last member's
+    state = State(np.concatenate([s.g for s in states]), v)
+    compiled = CompiledLaw(law)
+    for integ, rhs in ((AdaptiveRKMK(SO3, tab, members=members), law.rhs),
+                       (AdaptiveRKMK(SO3, tab, members=members, stepper=FusedRKMK(compiled, tab)), compiled.rhs)):
+        with np.errstate(all="ignore"), pytest.raises(StepSizeTooSmall, match="no starting step"):
+            integ.initial_step(rhs, 0.0, state)
+
+
 def test_error_norm_of_a_real_step_matches(rng):
     law = make_law(ReferenceTracking, dag(4), 4, rng)
     compiled = CompiledLaw(law)

@@ -847,6 +847,29 @@ def test_points_that_differ_in_a_real_loops_numbers_run_as_one_batch_with_their_
     assert len({row["final_disagreement"] for row in batched}) >= 2 * len(everyone) // 3
 
 
+@pytest.mark.parametrize("links, grid, loops", [
+    ("", "agents.inertia: [[1.0, 2.0, 3.0], [3.0, 3.0, 0.5]]", [False, True]),  # the first believes its bodies
+    ("communication: {sample_period_s: 0.05, noise: {attitude_deg: 1.0, seed: 7}}\n",
+     "communication.noise.attitude_deg: [0.0, 2.0]", [True, True]),  # no noise at zero levels: another shape
+])
+def test_points_whose_loops_differ_in_shape_run_apart(tmp_path, links, grid, loops):
+    """The scenario's data less the union's keys do not say what a loop is made of (the builder leaves
+    the ideal parts out), so the batch class does: a point without a loop and one with a model
+    mismatch, or without noise and with it, run apart, each row its solo run's."""
+    from lcons.sweep import load_plan
+    from lcons.sweep.members import batches, run_member, run_members
+
+    _scenario(tmp_path, "integrator: {dt: 0.01, t_final: 1.0, backend: numpy}\n" + links +
+                        "controller: {Kp: 1.0, KD: 2.0, inertia: [1.0, 2.0, 3.0]}\n", "base.yaml")
+    (tmp_path / "sweep.yaml").write_text(f"name: shapes\nbase: base.yaml\ngrid:\n  {grid}\n")
+    plan = load_plan(tmp_path / "sweep.yaml")
+    assert [plan.build_point(p).problem.loop is not None for p in (0, 1)] == loops
+    assert batches(plan, [0, 1]) == [[0], [1]]
+    for row in run_members(plan, [0, 1]):
+        solo = run_member(plan, plan.member(row["member"]))
+        assert row["final_disagreement"] == solo["final_disagreement"]
+
+
 @pytest.mark.parametrize("adaptive", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["rk4", "dop853"])
 def test_batched_members_of_a_real_loop_equal_their_solo_runs(tmp_path, adaptive):
     """Monte Carlo members of a point with delays, samples, noise, saturation, a random disturbance and a

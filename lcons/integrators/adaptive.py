@@ -245,7 +245,8 @@ class AdaptiveRKMK:
         d0, d1 = rms(y0), rms(f0)
         if self.members > 1:  # the members' own guesses; a member at rest has none to give
             guess = np.where((d0 < 1e-5) | (d1 < 1e-5), np.inf, 0.01 * d0 / np.maximum(d1, 1e-300))
-            h0 = float(np.min(guess)) if np.isfinite(np.min(guess)) else 1e-6
+            # a member's field not finite: no step (as for one member, and the compiled step)
+            h0 = math.nan if np.isnan(guess).any() else float(np.min(guess)) if np.isfinite(np.min(guess)) else 1e-6
         else:
             h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
         h0 = min(h0, self.max_step)

@@ -135,8 +135,20 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
     keys = UNION_KEYS + (WEIGHT_KEYS if per_edge else ()) + (LOOP_KEYS if problem.loop is not None else ())
     data = _without(plan.point_dump(point), keys)
     psi = f"{type(law.psi).__module__}.{type(law.psi).__qualname__}" if per_edge else repr(law.psi)
-    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi], sort_keys=True, default=str)
+    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi, _loop_shape(problem.loop)],
+                      sort_keys=True, default=str)
     return ("shared", hashlib.sha256(text.encode()).hexdigest())
+
+
+def _loop_shape(loop) -> list | None:
+    """What a point's loop is made of, which its scenario's data less the union's keys may not say (the
+    builder leaves out what is ideal: no loop when the believed inertia is the bodies', no noise at
+    zero levels): members of one batch class have loops of one shape (Loop.union)."""
+    if loop is None:
+        return None
+    comm, act = loop.communication, loop.actuation
+    return [comm is None, comm is None or comm.noise is None, act.saturation is None, len(act.disturbances),
+            loop.plant is not loop.law.agents]
 
 
 def _without(data: dict, paths: tuple) -> dict:
@@ -250,6 +262,8 @@ def _batch_rows(plan: Plan, members: list[Member], built: dict | None = None) ->
             seeds, loop = [m.seed for m in members], None
             if len(built) == 1:  # members of one scenario: its law, on copies of its graph where compiled
                 batched = plan.batched_law(members[0].point, len(members), problem.backend)
+            elif any((built[p].problem.loop is None) != (problem.loop is None) for p in built):
+                raise ValueError("members of a batch either all run through real loops or none does")
             elif problem.loop is not None:  # members that differ in numbers, through real loops: the union of those
                 loop = Loop.union([built[m.point].problem.loop for m in members], seeds)
                 batched = loop.law
