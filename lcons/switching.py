@@ -4,7 +4,8 @@
 (objective II's ``L^+`` is factorised once per distinct edge set). :func:`switched_fixed` and
 :func:`switched_adaptive` step across the switches: fixed steps land on every switch time (the
 step over a switch is cut there), adaptive runs stop at each switch and restart (a new first
-step, no FSAL stage and no dense output across it).
+step, no FSAL stage and no dense output across it); on the compiled backend a stretch of segments
+restarts inside one compiled call (``loops.segments_run``), the same steps as the Python restarts.
 """
 
 from __future__ import annotations
