@@ -54,7 +54,7 @@ CASES += [("switching-obj2", ["integrator.t_final=5"]),
           ("switching-obj2", ["integrator.t_final=5", "integrator.dt=0.125", "output.every=1"]),
           ("obj1", [*FAILURES, "integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8",
                     "output.every=null", "output.dt=0.05"]),
-          ("obj2", [*FAILURES, "integrator.backend=numpy", "output.every=20"]),
+          pytest.param("obj2", [*FAILURES, "integrator.backend=numpy", "output.every=20"], marks=pytest.mark.slow),
           ("se3-obj2", [*FIXED, "graph.failures={rate_hz: 3.0, mean_outage_s: 0.3, seed: 1}"])]
 
 
@@ -407,7 +407,7 @@ def test_the_compiled_adaptive_loop_reads_its_arguments_as_the_python_loop(monke
         list(AdaptiveRKMK(law.group, DOPRI5, stepper=FusedRKMK(law, DOPRI5)).iterate(numpy_field, start, 0.0, 1.0, outs[:5]))
 
 
-@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+@pytest.mark.parametrize("backend", [pytest.param("numpy", marks=pytest.mark.slow), "compiled"])
 def test_records_of_a_switching_graph_evaluated_together_build_no_law_again(backend, monkeypatch):
     """Records are evaluated by the laws the integration just used: with more topologies than a run
     keeps built (switching.KEPT_LAWS), evaluating them together builds exactly the laws and steppers

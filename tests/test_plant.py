@@ -805,7 +805,8 @@ def test_a_delayed_reference_matches_the_method_of_steps(model):
         assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - past(t)[:n])) < 1e-8, (model, t)
 
 
-@pytest.mark.parametrize("mode, monte_carlo", [("norm", True), ("axis", True), ("norm", False)])
+@pytest.mark.parametrize("mode, monte_carlo", [("norm", True), pytest.param("axis", True, marks=pytest.mark.slow),
+                                               pytest.param("norm", False, marks=pytest.mark.slow)])
 def test_points_that_differ_in_a_real_loops_numbers_run_as_one_batch_with_their_solo_rows(tmp_path, mode, monte_carlo):
     """Grid points that differ in gains, saturation bounds and noise levels (lcons.plant.Loop.union), with
     Monte Carlo members drawing their own noise and disturbance or without (each point's own seeds), are
