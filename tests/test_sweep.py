@@ -251,6 +251,7 @@ def test_a_sweep_estimated_longer_moves_to_a_cluster_after_its_first_task(tmp_pa
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
+    monkeypatch.setattr(engine, "start_worker_server", lambda: 0.0)  # ready: no task runs here while it starts
     asked = []
 
     def session_cluster(workers, scheduler):
@@ -281,6 +282,7 @@ def test_after_the_hand_off_members_alone_start_in_tasks_of_a_few(tmp_path, monk
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
+    monkeypatch.setattr(engine, "start_worker_server", lambda: 0.0)
     monkeypatch.setattr(engine, "connect", lambda workers, scheduler: (Client(dask_scheduler, timeout="30s"), None))
     text = SWEEP.replace("count: 2", "count: 1") + "keep_traces: true\n"  # 6 members, each alone
     path, out = write(tmp_path, text), tmp_path / "out"
@@ -290,6 +292,95 @@ def test_after_the_hand_off_members_alone_start_in_tasks_of_a_few(tmp_path, monk
     sizes = [len(pd.read_parquet(p)) for p in parts]
     assert pd.read_parquet(parts[0])["member"].tolist() == [0] and max(sizes[1:]) <= engine.FIRST_TASK_MEMBERS, sizes
     assert sum(sizes) == 6
+
+
+def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tmp_path, monkeypatch):
+    """Once the rest is estimated longer than HERE_SECONDS, the workers' fork server starts and this
+    process goes on while it does, with the tasks whose cost (measured here, by kind) fits in the time
+    left: a server 60 s from ready leaves these cheap members all here (no cluster), every row once;
+    one that is ready hands the rest over after the first task (the tests above)."""
+    from lcons.sweep import engine
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
+    started = []
+    monkeypatch.setattr(engine, "start_worker_server", lambda: started.append(1) or 60.0)
+    monkeypatch.setattr(engine, "connect", _no_cluster)
+    path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
+    result = invoke("sweep", path, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    assert started == [1]  # once, after the first task
+    table = pd.read_parquet(out / "results")
+    assert sorted(table["member"]) == list(range(60)) and set(table["status"]) == {"completed"}
+
+
+def test_a_task_taken_while_the_server_starts_holds_at_most_its_limit(tmp_path):
+    """``_Tasks.take(limit=)``: the members that fit in the time left, in order, however many the
+    measured cost would otherwise pack."""
+    from collections import deque
+
+    from lcons.sweep.engine import SweepCounts, _Tasks
+
+    plan = load_plan(write(tmp_path, alone(1.0)))
+    directory = dataclasses.make_dataclass("Directory", ["traces"])(tmp_path / "traces")
+    tasks = _Tasks(plan, directory, deque(range(len(plan))), SweepCounts(total=len(plan)), None)
+    tasks.per_member[False] = 1e-4  # a task of TASK_SECONDS would hold every member
+    assert tasks.floor() == 1
+    assert tasks.take(1, first_alone=1, limit=2) == ([0, 1], False)
+    assert tasks.take(1, first_alone=1) == ([2, 3, 4, 5], False)  # then the rest (fewer than MIN_TAIL_MEMBERS)
+
+
+@pytest.mark.dask
+def test_local_workers_are_forked_from_a_server_that_loaded_lcons(dask_scheduler):
+    """``connect``'s local workers (the session's cluster is one) are forked from the fork server of
+    ``start_worker_server``, not spawned by this process: lcons and its kernels are loaded before their
+    first task; they have Dask's worker environment (one BLAS thread) without MALLOC_TRIM_THRESHOLD_
+    (docs/decisions.md), and ignore SIGINT (the sweep's process stops them)."""
+    from distributed import Client
+
+    def where():
+        parent = os.getppid()
+        with open(f"/proc/{parent}/cmdline", "rb") as f:
+            command = f.read().decode(errors="replace")
+        return (parent, "multiprocessing.forkserver" in command, "lcons.kernels.loops" in sys.modules,
+                os.environ.get("OPENBLAS_NUM_THREADS"), "MALLOC_TRIM_THRESHOLD_" in os.environ,
+                signal.getsignal(signal.SIGINT) == signal.SIG_IGN)
+
+    with Client(dask_scheduler, timeout="30s") as client:
+        seen = client.run(where)
+    assert len(seen) == 2
+    for parent, forked, loaded, blas, trim, quiet in seen.values():
+        assert parent != os.getpid() and forked and loaded
+        assert blas == "1" and not trim and quiet
+
+
+@pytest.mark.slow
+@pytest.mark.dask
+@pytest.mark.subprocess
+def test_a_ctrl_c_while_the_workers_server_imports_prints_nothing_and_the_server_still_forks(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group, the fork server too, which is importing lcons
+    for its first seconds: it says nothing (no KeyboardInterrupt traceback of its own) and still forks
+    workers afterwards."""
+    script = tmp_path / "server.py"
+    script.write_text(
+        "import os, signal, time\n"
+        "from lcons.sweep import engine\n"
+        "if __name__ == '__main__':\n"
+        "    signal.signal(signal.SIGINT, lambda *_: print('main: SIGINT', flush=True))\n"
+        "    engine.start_worker_server()\n"
+        "    time.sleep(0.5)\n"
+        "    os.killpg(0, signal.SIGINT)  # the group, as a terminal sends it\n"
+        "    time.sleep(0.2)\n"
+        "    client, cluster = engine.connect(1, None)\n"
+        "    print('worker:', client.submit(os.getpid).result() != os.getpid(), flush=True)\n"
+        "    client.close()\n"
+        "    cluster.close()\n")
+    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=env,
+                          start_new_session=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines() == ["main: SIGINT", "worker: True"], proc.stdout
+    assert "Traceback" not in proc.stderr and "KeyboardInterrupt" not in proc.stderr, proc.stderr
 
 
 def test_given_workers_a_sweep_starts_its_cluster_at_once(tmp_path, monkeypatch):

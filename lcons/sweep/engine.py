@@ -52,21 +52,77 @@ class SweepCounts:
 
 def connect(workers: int | None, scheduler: str | None):
     """A Dask client: to ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``), else to a new local cluster
-    of ``workers`` single-threaded processes (default: one per core). Returns ``(client, cluster)``."""
+    of ``workers`` single-threaded processes (default: one per core), forked from the server of
+    :func:`start_worker_server` where the platform has one. Returns ``(client, cluster)``."""
     import dask
     from distributed import Client, LocalCluster
 
     address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
     if address:
         return Client(address, timeout="30s"), None
+    method = "spawn" if start_worker_server() is None else "forkserver"
     # Dask gives its worker processes MALLOC_TRIM_THRESHOLD_ (to hand memory back to the OS), which
     # also stops glibc adapting its mmap threshold: then every numpy temporary of a batch above
     # 128 KiB is mapped and unmapped, and batches ran 30 % slower (docs/decisions.md, Sweeps).
-    # Workers import lcons as they start (lcons.sweep.worker): the first result comes ~0.7 s sooner.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+    # Workers import lcons as they start (lcons.sweep.worker): the first result comes ~0.7 s sooner;
+    # forked from the server, they have it already. A worker the nanny restarts later is spawned.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                          "distributed.worker.multiprocessing-method": method}):
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR, preload=["lcons.sweep.worker"])
     return Client(cluster), cluster
+
+
+#: what the local workers' fork server imports before it forks any: its SIGINT guard, Dask's worker,
+#: and lcons with its kernels loaded (lcons.sweep.worker)
+SERVER_PRELOAD = ("lcons.sweep._server", "distributed", "distributed.nanny", "lcons.sweep.worker")
+#: when this process started the local workers' fork server (time.perf_counter()), if it has
+_server_started: float | None = None
+
+
+def start_worker_server() -> float | None:
+    """Start, if it is not running, the process local workers are forked from (multiprocessing's fork
+    server), which imports :data:`SERVER_PRELOAD` in the background: a worker then starts in ~0.1 s
+    with lcons and its kernels loaded, where a spawned one imports them itself (~2.4 s), and closes
+    at once. The server has Dask's worker environment (one BLAS thread, a fixed hash seed; not
+    MALLOC_TRIM_THRESHOLD_, see :func:`connect`) and lives until this process ends (a notebook's next
+    sweep forks from it at once; it holds the lcons of its start). Returns the seconds until it is
+    expected ready (:data:`SERVER_START_SECONDS` from its start), or None where the platform has no
+    fork server (Windows): workers are then spawned."""
+    global _server_started
+    import multiprocessing
+    from multiprocessing import forkserver
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return None
+    import dask
+    import distributed.utils
+
+    multiprocessing.get_context("forkserver").set_forkserver_preload(list(SERVER_PRELOAD))
+    # Dask sets a fork server's preload of its own on its first use, importing pandas and more into this
+    # process (0.4 s of a cluster's start) for a list that no longer matters once a server runs: marked
+    # done (a private flag; were it renamed, Dask would only spend that time again)
+    if hasattr(distributed.utils, "_forkserver_preload_set"):
+        distributed.utils._forkserver_preload_set = True
+    # the variables a Nanny sets before it starts a worker, as it reads them (the shell's win)
+    spawn_env = dask.config.get("distributed.nanny.pre-spawn-environ")
+    environ = {key: os.environ.get(key, str(value)) for key, value in spawn_env.items()
+               if value is not None and key != "MALLOC_TRIM_THRESHOLD_"}
+    if environ.get("PYTHONHASHSEED") in (None, "0"):
+        environ["PYTHONHASHSEED"] = "6640"
+    saved = {key: os.environ.get(key) for key in environ}
+    os.environ.update(environ)  # the server's environment is this process's as it starts
+    try:
+        forkserver.ensure_running()  # at once if it is running; a dead one is started again
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+    if _server_started is None:
+        _server_started = time.perf_counter()
+    return max(0.0, _server_started + SERVER_START_SECONDS - time.perf_counter())
 
 
 def task_size(per_member: float | None, first: int, floor: int, remaining: int, workers: int,
@@ -127,16 +183,24 @@ class _Tasks:
         """Whether the next member runs in a batch."""
         return self.batched and batch_class(self.plan, self.todo[0] // self.plan.count) is not None
 
-    def take(self, workers: int, first_alone: int = FIRST_TASK_MEMBERS) -> tuple[list[int], bool]:
-        """The next task's member ids, and whether they run in batches."""
+    def floor(self) -> int:
+        """The fewest members the next task holds: a first batch's (batches of fewer cost about as much
+        and were measured to keep a slow law's tasks alone), or one member alone."""
+        if not self.together():
+            return 1
+        return max(FIRST_TASK_MEMBERS, min(FIRST_BATCH_MEMBERS, batch_size(self.plan, self.todo[0] // self.plan.count)))
+
+    def take(self, workers: int, first_alone: int = FIRST_TASK_MEMBERS, limit: int | None = None) -> tuple[list[int], bool]:
+        """The next task's member ids (at most ``limit``), and whether they run in batches."""
         together = self.together()
         # a first task of a few members alone (their cost is unknown), or one small batch
-        first = max(FIRST_TASK_MEMBERS, min(FIRST_BATCH_MEMBERS, batch_size(self.plan, self.todo[0] // self.plan.count))) \
-            if together else first_alone
+        first = self.floor() if together else first_alone
         # batched members cost less each the more of them run together: a task of batches never shrinks
         # below the first batch, or a slow law's cost measured alone would keep its tasks alone (one
         # member at a time, measured: 4 s each against 0.2-0.5 s in a batch of 26)
         size = task_size(self.per_member.get(together), first, first if together else 1, len(self.todo), workers, together)
+        if limit is not None:
+            size = min(size, limit)
         return [self.todo.popleft() for _ in range(min(size, len(self.todo)))], together
 
     def finished(self, rows: list[dict], together: bool) -> None:
@@ -154,29 +218,50 @@ class _Tasks:
 
 #: seconds of work (one core's, estimated) below which a sweep's remaining members run in its own
 #: process rather than on a new local cluster, which costs about this much to start and stop (2
-#: workers with their preload: 3.0 s to start, 0.8 s to close, measured); with W workers the cluster
-#: would finish R seconds of work in about HERE_SECONDS + R / W, so below it this process is sooner
+#: spawned workers with their preload: 3.0 s to start, 0.8 s to close, measured); with W workers the
+#: cluster would finish R seconds of work in about HERE_SECONDS + R / W, so below it this process is sooner
 HERE_SECONDS = 4.0
+#: seconds the local workers' fork server takes to import Dask's worker and lcons with its kernels
+#: (3.4 s measured on the 2-core VM, cached kernels: 1.1 s and 2.4 s): once a cluster is decided, this
+#: process runs the tasks that fit in them, and the workers are forked ready (0.2 s for two, against
+#: 3.8 s from a cold server and 4.2 s spawned)
+SERVER_START_SECONDS = 3.5
 
 
 def run_here(tasks: _Tasks) -> None:
     """Run tasks in this process while the members left are estimated at :data:`HERE_SECONDS` or less
     (from what the tasks run here cost: kernel loading and point building included, so the estimate
     errs towards a cluster). The first task is one member alone or one first batch, so that a sweep of
-    long members does not run two of them on one core before its cluster starts."""
+    long members does not run two of them on one core before its cluster starts. Once the rest is
+    estimated longer, the local workers' fork server starts (:func:`start_worker_server`) and this
+    process goes on with the tasks that fit in the time it takes to be ready, by what a member of
+    that kind (in batches, alone) cost here in its last task."""
     _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
     started, ran = time.perf_counter(), 0
+    ready = None  # when the fork server will have loaded lcons, once the rest goes to a cluster
+    cost: dict[bool, float] = {}  # seconds a member here, by kind, in its last task (wall, all included)
     while tasks.todo:
-        ids, together = tasks.take(1, first_alone=1)
+        limit = None
+        if ready is not None:
+            per, left = cost.get(tasks.together()), ready - time.perf_counter()
+            limit = int(left / per) if per is not None and left > 0 else 0
+            if limit < tasks.floor():
+                break
+        task_started = time.perf_counter()
+        ids, together = tasks.take(1, first_alone=1, limit=limit)
         rows = run_members(tasks.plan, ids, tasks.traces)
         tasks.counts.here_peak_mb = peak_memory_mb()
+        cost[together] = (time.perf_counter() - task_started) / len(ids)
         tasks.finished(rows, together)
         ran += len(ids)
-        if (time.perf_counter() - started) / ran * len(tasks.todo) > HERE_SECONDS:
-            # the cluster's tasks start from a few members, as with no estimate: a row's time is its
-            # integration only, and a member that ended at once (diverged) would size them all at once
-            tasks.per_member.clear()
-            return
+        if ready is None and (time.perf_counter() - started) / ran * len(tasks.todo) > HERE_SECONDS:
+            wait = start_worker_server()
+            if wait is None:
+                break
+            ready = time.perf_counter() + wait
+    # the cluster's tasks start from a few members, as with no estimate: a row's time is its
+    # integration only, and a member that ended at once (diverged) would size them all at once
+    tasks.per_member.clear()
 
 
 def _load_kernels(plan: Plan, point: int) -> None:

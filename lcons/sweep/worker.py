@@ -1,7 +1,9 @@
 """What lcons's local Dask workers do as they start (Dask's ``preload``), so that a worker's first
 task does not pay for it: import the sweep's code and load the compiled kernels from numba's cache.
 
-Workers of an existing cluster can do the same: ``dask worker ADDRESS --preload lcons.sweep.worker``.
+Local workers are forked from a server that imported this module once (lcons.sweep.engine.
+start_worker_server), so their preload finds it loaded. Workers of an existing cluster can do the
+same: ``dask worker ADDRESS --preload lcons.sweep.worker``.
 """
 
 import logging
