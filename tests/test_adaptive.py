@@ -121,6 +121,20 @@ def test_dense_output_has_the_interpolant_order(tableau):
 
 
 @over_pairs
+def test_dense_weights_of_many_times_are_each_times_own_bit_for_bit(tableau):
+    """A history lookup asks the weights of many ``s`` at once (one per distinct delay): each row is the
+    one ``s`` alone gives, exactly (the compiled loop repeats the scalar path), at the ends too."""
+    s = np.concatenate([[0.0, 1.0, 0.5], np.random.default_rng(3).uniform(0, 1, 40), 10.0 ** -np.arange(1, 17)])
+    many = tableau.dense_weights(s)
+    assert many.shape == (s.size, tableau.dense_weights(0.5).size)
+    for k, x in enumerate(s):
+        np.testing.assert_array_equal(many[k], tableau.dense_weights(float(x)))
+    grid = s[:12].reshape(3, 4)  # any leading shape
+    np.testing.assert_array_equal(tableau.dense_weights(grid), many[:12].reshape(3, 4, -1))
+    np.testing.assert_array_equal(AdaptiveRKMK(SO3, tableau).dense_weights(s), many)
+
+
+@over_pairs
 def test_dense_records_at_output_times_are_uniform_and_accurate(tableau):
     integ = AdaptiveRKMK(SO3, tableau, rtol=1e-9, atol=1e-12)
     outs = np.linspace(0.0, T, 201)

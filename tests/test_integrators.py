@@ -55,6 +55,54 @@ def test_tableau_satisfies_its_order_conditions(tableau):
         np.testing.assert_allclose(order_conditions(tableau.A, weights, tableau.c, q), 0.0, atol=1e-14)
 
 
+@pytest.mark.parametrize("at_once", [True, False], ids=["products-at-once", "term-by-term"])
+def test_a_members_slope_combination_does_not_depend_on_the_members_beside_it(at_once, monkeypatch):
+    """``Slopes.combination`` (rkmk.weighted_sum): a member's block of a batch's combination is its own
+    combination bit for bit, whatever the batch's width and the block's place in it, and both branches
+    sum ``c_0 x_0 + c_1 x_1 + ...`` in order. A BLAS product (``c @ X``) failed this for ~20 % of the
+    draws, in the last column of a 9-wide member (3 agents on SO(3)): its tail columns associate apart."""
+    from lcons.integrators import rkmk
+
+    monkeypatch.setattr(rkmk, "WEIGHTED_SUM_AT_ONCE", 1 << 30 if at_once else 0)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        r, width, members = int(rng.integers(1, 17)), int(rng.integers(1, 13)), int(rng.integers(2, 9))
+        c = rng.standard_normal(r) * (rng.uniform(size=r) > 0.2)  # a tableau row's zeros too
+        X = rng.standard_normal((r, members * width)) * 10.0 ** rng.integers(-6, 6, size=(r, 1))
+        slopes = rkmk.Slopes(r)
+        for row in X:
+            slopes.append(row)
+        whole = slopes.combination(c)  # what a batch's step forms
+        in_order = c[0] * X[0]
+        for i in range(1, r):
+            in_order = in_order + c[i] * X[i]
+        np.testing.assert_array_equal(whole, in_order)
+        for b in range(members):
+            block = np.ascontiguousarray(X[:, b * width:(b + 1) * width])
+            own = rkmk.Slopes(r)
+            for row in block:
+                own.append(row)
+            np.testing.assert_array_equal(own.combination(c), whole[b * width:(b + 1) * width])
+        shaped = rkmk.weighted_sum(c, X.reshape(r, members, width))  # any trailing shape
+        np.testing.assert_array_equal(shaped, whole.reshape(members, width))
+
+
+def test_the_cuts_inside_steps_are_the_ones_cut_steps_cuts_at():
+    """``cuts_inside``: the breaks :func:`cut_steps` cuts a step at, none of those within SNAP of a grid
+    point (``0.3`` against ``3 x 0.1``, either side of it), the ends, or outside the run; the shorter
+    last step's too. What a fixed-step batch class compares (lcons.sweep.members._loop_shape)."""
+    from lcons.integrators.rkmk import SNAP, StepGrid, cut_steps, cuts_inside
+
+    grid = StepGrid(0.0, 1.05, 0.1)  # the last step is 0.05 long
+    breaks = np.array([-0.5, 0.0, 0.1 * 3, 0.3 + 0.2 * SNAP * 0.1, 0.3 - 0.2 * SNAP * 0.1, 0.35, 0.4 + 5 * SNAP * 0.1,
+                       0.7 - 1e-6, 1.0, 1.02, 1.05, 2.0])
+    inside = cuts_inside(grid, breaks)
+    np.testing.assert_array_equal(inside, [0.35, 0.4 + 5 * SNAP * 0.1, 0.7 - 1e-6, 1.02])
+    cut_at = [t + h for _, t, h, last in cut_steps(grid, np.sort(breaks[(breaks > 0) & (breaks < 1.05)])) if not last]
+    np.testing.assert_allclose(cut_at, inside, rtol=0, atol=1e-15)
+    assert cuts_inside(grid, np.array([0.2, 0.5, 1.0])).size == 0  # on the grid: the steps stay as they are
+
+
 def test_tableau_lookup_by_alias():
     assert get_tableau("rkmk4") is RK4
     assert get_tableau("RK4") is RK4

@@ -848,6 +848,68 @@ def test_points_that_differ_in_a_real_loops_numbers_run_as_one_batch_with_their_
     assert len({row["final_disagreement"] for row in batched}) >= 2 * len(everyone) // 3
 
 
+@pytest.mark.parametrize("sampled", [False, True], ids=["continuous", "sampled"])
+def test_points_that_differ_in_delays_on_the_grid_run_as_one_batch_with_their_solo_rows(tmp_path, sampled):
+    """Fixed steps: points whose delays differ but whose breaks (t0 + j tau, or each sample's delivery)
+    all fall on grid points share a batch, each link with its member's delay (Loop.union), and each row
+    is the member's solo row bit for bit; a delay whose breaks cut a step (0.055 s on 0.01 s steps) runs
+    with none of them, and a point without a delay apart too (another loop shape)."""
+    from lcons.sweep import load_plan
+    from lcons.sweep.members import batches, run_member, run_members
+
+    comm = ("communication: {delay: {seconds: 0.1}, sample_period_s: 0.05}\n" if sampled
+            else "communication: {delay: {seconds: 0.1}}\n")
+    _scenario(tmp_path, "integrator: {dt: 0.01, t_final: 1.0, backend: numpy}\n" + comm +
+                        "controller: {Kp: 1.0, KD: 2.0}\n", "base.yaml")
+    (tmp_path / "sweep.yaml").write_text(textwrap.dedent("""
+        name: delays
+        base: base.yaml
+        grid:
+          communication.delay.seconds: [0.03, 0.1, 0.25, 0.055, 0.0]
+          controller.Kp: [1.0, 3.0]
+        monte_carlo: {count: 2, seed: 0, initial: {max_angle_deg: 60}}
+        converged: {disagreement_deg: 5.0}
+        """))
+    plan = load_plan(tmp_path / "sweep.yaml")
+    everyone = list(range(20))
+    on_grid, cut, undelayed = list(range(12)), [12, 13, 14, 15], [16, 17, 18, 19]
+    assert sorted(batches(plan, everyone)) == sorted([on_grid, cut, undelayed])
+    batched = run_members(plan, everyone)
+    assert [row["batch"] for row in batched] == [12] * 12 + [4] * 8
+    for row in batched:
+        solo = run_member(plan, plan.member(row["member"]))
+        assert solo["batch"] == 1 and solo["status"] == row["status"] == "completed"
+        for key in ("final_disagreement", "settle_time_s", "peak_torque", "control_effort", "lyapunov_final"):
+            assert solo[key] == row[key] or (solo[key] != solo[key] and row[key] != row[key]), (key, row["member"])
+    assert len({row["final_disagreement"] for row in batched}) == 20
+
+
+@pytest.mark.slow
+def test_adaptive_points_that_differ_in_delays_run_as_one_batch_within_the_tolerance(tmp_path):
+    """Adaptive steps: points of any delays share a batch, which lands on every member's breaks and
+    steps no longer than the shortest delay, so each member is integrated at least as finely as alone:
+    within 1e-6 deg of its solo run at rtol 1e-9 (as a batch of copies, above)."""
+    from lcons.sweep import load_plan
+    from lcons.sweep.members import batches, run_member, run_members
+
+    _scenario(tmp_path, "integrator: {method: rkmk-dop853, rtol: 1.0e-9, t_final: 3.0}\noutput: {dt: 0.1}\n"
+                        "communication: {delay: {seconds: 0.1}}\ncontroller: {Kp: 1.0, KD: 2.0}\n", "base.yaml")
+    (tmp_path / "sweep.yaml").write_text(textwrap.dedent("""
+        name: delays
+        base: base.yaml
+        grid:
+          communication.delay.seconds: [0.13, 0.4, 1.1]
+        monte_carlo: {count: 2, seed: 0, initial: {max_angle_deg: 60}}
+        converged: {disagreement_deg: 5.0}
+        """))
+    plan = load_plan(tmp_path / "sweep.yaml")
+    assert batches(plan, list(range(6))) == [list(range(6))]
+    for row in run_members(plan, list(range(6))):
+        solo = run_member(plan, plan.member(row["member"]))
+        assert row["batch"] == 6 and solo["status"] == row["status"] == "completed"
+        assert abs(solo["final_disagreement_deg"] - row["final_disagreement_deg"]) < 1e-6, row["member"]
+
+
 @pytest.mark.parametrize("links, grid, loops", [
     ("", "agents.inertia: [[1.0, 2.0, 3.0], [3.0, 3.0, 0.5]]", [False, True]),  # the first believes its bodies
     ("communication: {sample_period_s: 0.05, noise: {attitude_deg: 1.0, seed: 7}}\n",

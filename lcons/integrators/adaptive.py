@@ -211,9 +211,7 @@ class AdaptiveRKMK:
     def dense_weights(self, s: float) -> np.ndarray:
         """``w(s)`` with ``y(s) - y_n = h sum_i w_i(s) k_i`` over the stages (DOP853: its extra
         stages included), ``s`` in ``[0, 1]`` (:meth:`ButcherTableau.dense_weights`)."""
-        if np.ndim(s):  # many at once (a history lookup): weights along the last axis
-            return np.stack([self.dense_weights(float(x)) for x in np.ravel(s)]).reshape(np.shape(s) + (-1,))
-        return self.tableau.dense_weights(s)
+        return self.tableau.dense_weights(s)  # many at once (a history lookup): weights along the last axis
 
     # -- driving a whole run -------------------------------------------------------------------
     def initial_step(self, rhs: VectorField, t0: float, state: State, driven_velocity=None, first=None) -> float:

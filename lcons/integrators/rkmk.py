@@ -48,7 +48,7 @@ class Memory(Protocol):
 
 
 class Slopes:
-    """Stage slopes of one kind, stacked in one buffer so a combination is a single product."""
+    """Stage slopes of one kind, stacked in one buffer (a combination: :func:`weighted_sum` over it)."""
 
     def __init__(self, capacity: int):
         self.capacity = capacity
@@ -74,10 +74,8 @@ class Slopes:
         return self.count > 0
 
     def combination(self, coefficients: np.ndarray) -> np.ndarray:
-        """``sum_i c_i x_i`` over the first ``len(coefficients)`` slopes (one BLAS call)."""
-        r = len(coefficients)
-        flat = self.buf[:r].reshape(r, -1)
-        return (np.asarray(coefficients, dtype=float) @ flat).reshape(self.buf.shape[1:])
+        """``sum_i c_i x_i`` over the first ``len(coefficients)`` slopes: :func:`weighted_sum`."""
+        return weighted_sum(coefficients, self.buf)
 
     def extended(self, capacity: int) -> "Slopes":
         """A copy with room for more slopes (DOP853's dense-output stages)."""
@@ -87,6 +85,32 @@ class Slopes:
             out.buf[: self.count] = self.buf[: self.count]
             out.count = self.count
         return out
+
+
+#: values (terms x vector size) up to which :func:`weighted_sum` forms every product at once
+WEIGHTED_SUM_AT_ONCE = 1 << 20
+
+
+def weighted_sum(coefficients, vectors: np.ndarray) -> np.ndarray:
+    """``sum_i c_i vectors[i]`` over ``i < len(coefficients)``: ``c_0 x_0 + c_1 x_1 + ...`` in the order of
+    ``i``, by elementwise products and sums (zero terms add exactly, to finite sums: the compiled
+    kernels' order, lcons.kernels.stages._combination, which skips them, but for a zero's sign). Not a
+    matrix product: BLAS associates a product's sums by the array's width (its tail columns apart),
+    so a member's numbers changed, by an ulp, with the members integrated beside it. Small sums form
+    the products at once and accumulate them along the first axis, term after term by definition
+    (numpy's reduce is pairwise along an axis it makes the inner loop); large ones add term by term,
+    with no array of every product."""
+    c = np.asarray(coefficients, dtype=float)
+    r = c.size
+    if r == 0:
+        return np.zeros(vectors.shape[1:])
+    if r * vectors[0].size <= WEIGHTED_SUM_AT_ONCE:
+        # accumulate, not reduce: a reduction whose axis numpy makes the inner loop (a 1-wide member) is pairwise
+        return np.add.accumulate(c.reshape((r,) + (1,) * (vectors.ndim - 1)) * vectors[:r], axis=0)[-1]
+    total = c[0] * vectors[0]
+    for i in range(1, r):
+        total += c[i] * vectors[i]
+    return total
 
 
 @dataclass
@@ -231,6 +255,25 @@ class StepGrid(Sequence):
 
 #: a cut within this fraction of a step of a grid point is that grid point (no sliver of a step)
 SNAP = 1e-9
+
+
+def cuts_inside(grid: StepGrid, cuts: np.ndarray) -> np.ndarray:
+    """The ``cuts`` that :func:`cut_steps` cuts a step at: those inside a step, farther than its
+    ``SNAP`` from both its ends (the others land on grid points, and leave the steps as they are)."""
+    cuts = np.asarray(cuts, dtype=float)
+    cuts = cuts[(cuts > grid.t0) & (cuts < grid.t_final)]
+    if not cuts.size:
+        return cuts
+    n = np.clip(np.floor((cuts - grid.t0) / grid.dt).astype(np.int64), 0, grid.steps - 1)
+    inside = np.ones(cuts.size, dtype=bool)
+    for k in range(cuts.size):  # a cut near a grid point may fall on either side of it: both steps asked
+        for m in (n[k] - 1, n[k], n[k] + 1):
+            if 0 <= m < grid.steps:
+                a, b = grid[int(m)], grid[int(m) + 1]
+                tol = SNAP * (b - a)
+                if abs(cuts[k] - a) <= tol or abs(cuts[k] - b) <= tol:
+                    inside[k] = False
+    return cuts[inside]
 
 
 def cut_steps(grid: StepGrid, cuts: np.ndarray) -> Iterator[tuple[int, float, float, bool]]:

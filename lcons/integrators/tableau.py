@@ -115,17 +115,19 @@ class ButcherTableau:
         rows = [b, first - b, 2 * b - (last + first)] + [np.asarray(row, dtype=float)[:width] for row in d.D]
         return np.ascontiguousarray(np.stack(rows))
 
-    def dense_weights(self, s: float) -> np.ndarray:
-        """``w(s)`` with ``y(s) - y_n = h sum_i w_i(s) k_i``, ``s`` in ``[0, 1]``: the nesting of
-        :attr:`dense_factors` by elementwise products and sums only, which the compiled loop
-        repeats operation for operation (lcons.kernels.loops.dense_weights)."""
+    def dense_weights(self, s) -> np.ndarray:
+        """``w(s)`` with ``y(s) - y_n = h sum_i w_i(s) k_i``, ``s`` in ``[0, 1]`` (a number, or an
+        array: weights along a new last axis): the nesting of :attr:`dense_factors` by elementwise
+        products and sums only, which the compiled loop repeats operation for operation
+        (lcons.kernels.loops.dense_weights); many ``s`` at once give each one's numbers exactly."""
         rows = self.dense_factors
+        s = np.asarray(s, dtype=float)[..., None]
         if self.dense.kind == "polynomial":  # Horner: s (P0 + s (P1 + s (P2 + ...)))
-            w = rows[-1].copy()
+            w = np.broadcast_to(rows[-1], s.shape[:-1] + rows.shape[1:])
             for row in rows[-2::-1]:
                 w = w * s + row
             return w * s
-        w = np.zeros(rows.shape[1])
+        w = np.zeros(s.shape[:-1] + rows.shape[1:])
         for i, row in enumerate(rows[::-1]):
             w = (w + row) * (s if i % 2 == 0 else 1.0 - s)
         return w

@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..groups.base import Array, MatrixLieGroup
-from ..integrators.rkmk import State
+from ..integrators.rkmk import State, weighted_sum
 
 
 def history_start(state: State) -> State:
@@ -28,6 +28,15 @@ def hermite_weights(s) -> Array:
     s = np.asarray(s, dtype=float)[..., None]
     s2 = s * s
     return np.concatenate([s - 2.0 * s2 + s2 * s, 3.0 * s2 - 2.0 * s2 * s, s2 * s - s2], axis=-1)
+
+
+def _row_weighted_sums(w: Array, basis: Array) -> Array:
+    """``sum_i w[q, i] basis[q, i]`` per lookup ``q``, as :func:`~lcons.integrators.rkmk.weighted_sum`
+    sums (in the order of ``i``, elementwise: a lookup's numbers do not depend on the others')."""
+    total = np.zeros((basis.shape[0],) + basis.shape[2:])
+    for i in range(w.shape[1]):
+        total += w[:, i, None] * basis[:, i]
+    return total
 
 
 class History:
@@ -110,10 +119,10 @@ class History:
         s = min(max((time - self._t[k]) / self._h[k], 0.0), 1.0)
         w = self.weights(s)  # one time: the interpolant's scalar path
         U, V = self._U[k], self._V[k]
-        g = G.compose(self._g[k], G.exp((w @ U.reshape(w.size, -1)).reshape(U.shape[1:])))
-        v = self._v[k] + (w @ V.reshape(w.size, -1)).reshape(V.shape[1:])
+        g = G.compose(self._g[k], G.exp(weighted_sum(w, U)))  # not a matrix product: rkmk.weighted_sum
+        v = self._v[k] + weighted_sum(w, V)
         if driven:
-            gd = G.compose(self._gd[k], G.exp(w @ self._Ud[k]))
+            gd = G.compose(self._gd[k], G.exp(weighted_sum(w, self._Ud[k])))
             g, v = np.concatenate([g, gd[None]]), np.concatenate([v, self.driven_velocity(time)[None]])
         return g, v
 
@@ -151,12 +160,12 @@ class History:
             distinct, which = np.unique(s, return_inverse=True)  # one delay: one time for every link
             w = self.weights(distinct)[which.reshape(-1)]  # (q, r)
             if is_driven:
-                u = np.einsum("qr,qrm->qm", w, self._Ud[ks])
+                u = _row_weighted_sums(w, self._Ud[ks])
                 g[sel] = G.compose(self._gd[ks], G.exp(u))
                 v[sel] = np.stack([self.driven_velocity(float(t)) for t in times[sel]])
             else:
                 nd = nodes[sel]
-                u = np.einsum("qr,qrm->qm", w, self._U[ks, :, nd])
+                u = _row_weighted_sums(w, self._U[ks, :, nd])
                 g[sel] = G.compose(self._g[ks, nd], G.exp(u))
-                v[sel] = self._v[ks, nd] + np.einsum("qr,qrm->qm", w, self._V[ks, :, nd])
+                v[sel] = self._v[ks, nd] + _row_weighted_sums(w, self._V[ks, :, nd])
         return g, v

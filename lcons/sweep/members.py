@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..ensemble import settle_times, simulate_ensemble
+from ..integrators.rkmk import StepGrid, cuts_inside
 from ..integrators.tableau import get_tableau
 from ..interrupts import interrupt_for
 from ..objectives.base import ConsensusLaw
@@ -104,7 +105,7 @@ UNION_KEYS = (("name",), ("description",), ("agents", "inertia"), ("agents", "al
 #: and the error function's weights, where the function takes one per edge (ErrorFunction.edge_weights)
 WEIGHT_KEYS = (("controller", "P"), ("controller", "position_weight"))
 #: and a real loop's numbers, one per agent or per edge in the union of the loops (lcons.plant.Loop.union)
-LOOP_KEYS = (("actuation", "saturation", "torque"), ("actuation", "saturation", "force"),
+LOOP_KEYS = (("actuation", "saturation", "torque"), ("actuation", "saturation", "force"), ("communication", "delay", "seconds"),
              *((("communication", "noise", key) for key in ("attitude_deg", "rate_deg_s", "position_m", "velocity_m_s"))))
 
 
@@ -135,20 +136,30 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
     keys = UNION_KEYS + (WEIGHT_KEYS if per_edge else ()) + (LOOP_KEYS if problem.loop is not None else ())
     data = _without(plan.point_dump(point), keys)
     psi = f"{type(law.psi).__module__}.{type(law.psi).__qualname__}" if per_edge else repr(law.psi)
-    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi, _loop_shape(problem.loop)],
+    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi, _loop_shape(problem)],
                       sort_keys=True, default=str)
     return ("shared", hashlib.sha256(text.encode()).hexdigest())
 
 
-def _loop_shape(loop) -> list | None:
+def _loop_shape(problem) -> list | None:
     """What a point's loop is made of, which its scenario's data less the union's keys may not say (the
     builder leaves out what is ideal: no loop when the believed inertia is the bodies', no noise at
-    zero levels): members of one batch class have loops of one shape (Loop.union)."""
+    zero levels, no delay line at zero delay): members of one batch class have loops of one shape
+    (Loop.union). Their delays may differ: on adaptive steps a union lands on every member's breaks
+    (within each member's tolerance); on fixed steps the breaks that cut a grid step are part of the
+    shape, so that members whose breaks fall on grid points share (their steps are the grid: solo rows
+    bit for bit) and the others run with those whose cuts are theirs."""
+    loop = problem.loop
     if loop is None:
         return None
     comm, act = loop.communication, loop.actuation
-    return [comm is None, comm is None or comm.noise is None, act.saturation is None, len(act.disturbances),
-            loop.plant is not loop.law.agents]
+    shape = [comm is None, comm is None or comm.noise is None, act.saturation is None, len(act.disturbances),
+             loop.plant is not loop.law.agents, loop.delayed]
+    if not problem.adaptive:
+        grid = StepGrid(problem.t0, problem.t_final, problem.dt)
+        shape.append([repr(float(t)) for t in cuts_inside(grid, loop.breaks(problem.t0, problem.t_final,
+                                                                             get_tableau(problem.method).order))])
+    return shape
 
 
 def _without(data: dict, paths: tuple) -> dict:
