@@ -119,10 +119,12 @@ def main() -> int:
     parser.add_argument("--scipy-members", type=int, default=None, help="default 200 (monte-carlo), 40 (gains)")
     parser.add_argument("--repeat", type=int, default=None, help="default 3 (monte-carlo), 1 otherwise")
     parser.add_argument("--peer", type=Path, default=None, help="--study configs: another checkout to time too")
+    parser.add_argument("--studies", nargs="+", default=["gains-obj2", "link-failures-obj1"],
+                        help="--study configs: the shipped sweeps to time (configs/sweeps/NAME.yaml)")
     args = parser.parse_args()
     repeat = args.repeat or (3 if args.study == "monte-carlo" else 1)
     if args.study == "configs":
-        return configs(args.peer, repeat)
+        return configs(args.peer, repeat, args.studies)
     scipy_members = args.scipy_members or (200 if args.study == "monte-carlo" else 40)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench-sweep.yaml"
@@ -158,7 +160,7 @@ def main() -> int:
     return 0
 
 
-def configs(peer: Path | None, repeat: int) -> int:
+def configs(peer: Path | None, repeat: int, studies: list[str]) -> int:
     """``lcons sweep`` of the shipped gains and link-failure studies as the command runs them by default
     (a peer before the sweep could start in its own process: a local cluster of one worker per core),
     here and in ``peer``."""
@@ -169,12 +171,13 @@ def configs(peer: Path | None, repeat: int) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for tree in trees.values():
             warm_kernels(tree, Path(tmp))
-        for study in ("gains-obj2", "link-failures-obj1"):
-            walls = []
-            for t, tree in enumerate(trees.values()):
-                times = sorted(lcons_sweep(ROOT / "configs" / "sweeps" / f"{study}.yaml", Path(tmp) / f"{study}-{t}-{r}",
-                                           None, tree)[0] for r in range(repeat))
-                walls.append(times[len(times) // 2])
+        for study in studies:
+            times: list[list[float]] = [[] for _ in trees]
+            for r in range(repeat):  # the trees alternate: the VM's speed drifts between runs
+                for t, tree in enumerate(trees.values()):
+                    times[t].append(lcons_sweep(ROOT / "configs" / "sweeps" / f"{study}.yaml", Path(tmp) / f"{study}-{t}-{r}",
+                                                None, tree)[0])
+            walls = [sorted(x)[len(x) // 2] for x in times]
             ratio = f" {walls[1] / walls[0]:.1f} |" if peer else ""
             print(f"| {study} | " + " | ".join(f"{w:.1f}" for w in walls) + " |" + ratio)
     return 0
