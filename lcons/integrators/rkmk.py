@@ -259,21 +259,26 @@ SNAP = 1e-9
 
 def cuts_inside(grid: StepGrid, cuts: np.ndarray) -> np.ndarray:
     """The ``cuts`` that :func:`cut_steps` cuts a step at: those inside a step, farther than its
-    ``SNAP`` from both its ends (the others land on grid points, and leave the steps as they are)."""
+    ``SNAP`` from both its ends (the others land on grid points, and leave the steps as they are).
+    Vectorised: a sampled run has a break per sample and per delivery."""
     cuts = np.asarray(cuts, dtype=float)
     cuts = cuts[(cuts > grid.t0) & (cuts < grid.t_final)]
     if not cuts.size:
         return cuts
+
+    def time(k):  # the grid's times by StepGrid's operations
+        return np.where(k == grid.steps, grid.t_final, np.float64(grid.t0) + np.float64(grid.dt) * k.astype(np.float64))
+
     n = np.clip(np.floor((cuts - grid.t0) / grid.dt).astype(np.int64), 0, grid.steps - 1)
-    inside = np.ones(cuts.size, dtype=bool)
-    for k in range(cuts.size):  # a cut near a grid point may fall on either side of it: both steps asked
-        for m in (n[k] - 1, n[k], n[k] + 1):
-            if 0 <= m < grid.steps:
-                a, b = grid[int(m)], grid[int(m) + 1]
-                tol = SNAP * (b - a)
-                if abs(cuts[k] - a) <= tol or abs(cuts[k] - b) <= tol:
-                    inside[k] = False
-    return cuts[inside]
+    on_grid = np.zeros(cuts.size, dtype=bool)
+    for offset in (-1, 0, 1):  # a cut near a grid point may fall on either side of it: both steps asked
+        m = n + offset
+        valid = (m >= 0) & (m < grid.steps)
+        m = np.clip(m, 0, grid.steps - 1)
+        a, b = time(m), time(m + 1)
+        tol = SNAP * (b - a)
+        on_grid |= valid & ((np.abs(cuts - a) <= tol) | (np.abs(cuts - b) <= tol))
+    return cuts[~on_grid]
 
 
 def cut_steps(grid: StepGrid, cuts: np.ndarray) -> Iterator[tuple[int, float, float, bool]]:

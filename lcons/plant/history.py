@@ -32,11 +32,10 @@ def hermite_weights(s) -> Array:
 
 def _row_weighted_sums(w: Array, basis: Array) -> Array:
     """``sum_i w[q, i] basis[q, i]`` per lookup ``q``, as :func:`~lcons.integrators.rkmk.weighted_sum`
-    sums (in the order of ``i``, elementwise: a lookup's numbers do not depend on the others')."""
-    total = np.zeros((basis.shape[0],) + basis.shape[2:])
-    for i in range(w.shape[1]):
-        total += w[:, i, None] * basis[:, i]
-    return total
+    sums: in the order of ``i`` (accumulated: term after term by definition), elementwise, so a
+    lookup's numbers do not depend on the others'."""
+    extra = (None,) * (basis.ndim - 2)
+    return np.add.accumulate(w[(slice(None), slice(None)) + extra] * basis, axis=1)[:, -1]
 
 
 class History:
