@@ -111,6 +111,46 @@ def test_receiver_sum_adds_edges_into_receivers():
     np.testing.assert_array_equal(g.receiver_sum @ x, expected[:, None])
 
 
+@pytest.mark.parametrize("kind", ["path", "star", "hub-and-path", "isolated", "dense"])
+def test_each_agents_sum_runs_over_its_edges_in_order_whatever_the_graph_around_it(kind, monkeypatch):
+    """``EdgeKernel.to_receivers``: each agent's sum is ``0 + x_e1 + x_e2 + ...`` over its edges in edge
+    order, by ``np.add.at`` (few edges) and by the sparse product alike, so a member
+    of a union (or of copies) sums as its solo run does, whatever the union's size: numpy's reduceat,
+    used before for small graphs, associated otherwise, and a union past its edge limit took the sparse
+    product (47 of 64 star members differed by ulps). Agents receiving from no one get zeros."""
+    from lcons.error_functions import default_error_function
+    from lcons.groups import SO3
+    from lcons.objectives import pairs
+
+    edges = {"path": [(0, 1), (1, 2), (2, 3)], "star": [(0, k) for k in range(1, 12)],
+             "hub-and-path": [(0, k) for k in range(1, 20)] + [(k, k + 1) for k in range(1, 19)],
+             "isolated": [(0, 1), (0, 2), (1, 2)], "dense": [(a, b) for a in range(6) for b in range(a + 1, 6)]}[kind]
+    n = 5 if kind == "isolated" else 1 + max(max(e) for e in edges)
+    graph = CommunicationGraph.undirected(n, edges)
+    psi = default_error_function(SO3)
+    rng = np.random.default_rng(0)
+    for members in (1, 3, 70):  # 70 copies: past the old reduceat limit of 256 edges
+        union = CommunicationGraph.union([graph] * members)
+        E = members * graph.n_edges
+        x = rng.standard_normal((2, E, 3)) * 10.0 ** rng.integers(-6, 6, size=(1, E, 1))
+        sums = {}
+        for path, limit in (("add.at", 10 ** 9), ("sparse", -1)):
+            monkeypatch.setattr(pairs, "ADD_AT_MAX_EDGES", limit)
+            kernel, solo = pairs.EdgeKernel(union, psi, members=members), pairs.EdgeKernel(graph, psi)
+            assert kernel._few == solo._few == (path == "add.at")
+            sums[path] = kernel.to_receivers(x)
+            for b in range(members):
+                np.testing.assert_array_equal(sums[path][:, b * n:(b + 1) * n],
+                                              solo.to_receivers(x[:, b * graph.n_edges:(b + 1) * graph.n_edges]))
+        np.testing.assert_array_equal(sums["add.at"], sums["sparse"])
+        expected = np.zeros((2, members * n, 3))
+        for e in range(E):  # from zero, edge after edge
+            expected[:, union.receiver[e]] = expected[:, union.receiver[e]] + x[:, e]
+        np.testing.assert_array_equal(sums["add.at"], expected)
+    if kind == "isolated":
+        assert not sums["add.at"][:, 3:5].any()
+
+
 @pytest.mark.parametrize(
     "graph",
     [graphs.path(5), graphs.random_tree(60, seed=4), graphs.complete(5),

@@ -30,7 +30,9 @@ class PairErrors:
     w: Array | None = None  #: (..., E, m)   w_ij = v_i - Ad(g_i^{-1} g_j) v_j
 
 
-_REDUCEAT_MAX_EDGES = 256
+#: the most edges for which :meth:`EdgeKernel.to_receivers` sums with ``np.add.at`` (2.5 us at 6 edges
+#: against scipy.sparse's 5 us, which wins past a few tens: 4.2 against 8.6 us at 64, measured)
+ADD_AT_MAX_EDGES = 32
 
 
 class EdgeKernel:
@@ -44,13 +46,13 @@ class EdgeKernel:
         self.group = psi.group
         self.receiver = graph.receiver
         self.sender = graph.sender
-        # Few edges, sorted by receiver, every agent receiving: a segmented sum (reduceat) avoids
-        # scipy.sparse's per-call overhead, which dominates at small n; reduceat is the slower of
-        # the two past a few hundred edges (measured: 0.7 vs 2.8 us at E = 6, 343 vs 88 us at 2e4).
-        degree = np.bincount(self.receiver, minlength=graph.n_agents)
-        self._segments = None
-        if graph.n_edges <= _REDUCEAT_MAX_EDGES and np.all(np.diff(self.receiver) >= 0) and np.all(degree > 0):
-            self._segments = np.concatenate([[0], np.cumsum(degree)[:-1]])
+        # Each agent's sum runs over its edges in edge order from zero, however the graph is summed:
+        # np.add.at (unbuffered, in index order) for few edges, no sparse matrix to build (0.5 ms a
+        # graph: a switching run builds one per topology), else scipy.sparse's CSR product, which
+        # sums each row in that order too. So a member of a union sums as its solo run does whatever
+        # the union's size. numpy's reduceat, used before for small graphs, associates otherwise, and
+        # a union past its edge limit took the sparse product: 47 of 64 star members differed by ulps.
+        self._few = graph.n_edges <= ADD_AT_MAX_EDGES
 
     #: what each receiver sees of its links (lcons.plant.communication.LinkEnds), set by a loop
     #: with delays, sampling or noise for the duration of one evaluation; None: the nodes' own states
@@ -81,13 +83,13 @@ class EdgeKernel:
 
     def to_receivers(self, per_edge: Array) -> Array:
         """``sum_j a_ij x_ij`` for per-edge ``x (..., E, k)``: result ``(..., n, k)``."""
-        if self._segments is not None:
-            return np.add.reduceat(per_edge, self._segments, axis=-2)
+        if self._few:  # no edges at all (every link down): zeros
+            out = np.zeros(per_edge.shape[:-2] + (self.graph.n_agents, per_edge.shape[-1]))
+            np.add.at(out, (Ellipsis, self.receiver, slice(None)), per_edge)
+            return out
         x = np.moveaxis(per_edge, -2, 0)
-        if x.shape[0] == 0:  # no edges at all (a switching graph with every link down): nothing to sum
-            return np.zeros(per_edge.shape[:-2] + (self.graph.n_agents, per_edge.shape[-1]))
         flat = x.reshape(x.shape[0], -1)
-        out = self.graph.receiver_sum @ flat  # built on first use: reduceat needs none
+        out = self.graph.receiver_sum @ flat  # built on first use: np.add.at needs none
         return np.moveaxis(out.reshape((self.graph.n_agents,) + x.shape[1:]), 0, -2)
 
     def transport(self, pairs: PairErrors, a: Array) -> Array:
