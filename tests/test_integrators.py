@@ -94,10 +94,12 @@ def test_the_cuts_inside_steps_are_the_ones_cut_steps_cuts_at():
     from lcons.integrators.rkmk import SNAP, StepGrid, cut_steps, cuts_inside
 
     grid = StepGrid(0.0, 1.05, 0.1)  # the last step is 0.05 long
+    # 1.0 + 1.5 SNAP x 0.05: inside the short last step by its own tolerance, though within the
+    # step before's (SNAP x 0.1) of 1.0 (found by review: asking the neighbours' tolerances missed it)
     breaks = np.array([-0.5, 0.0, 0.1 * 3, 0.3 + 0.2 * SNAP * 0.1, 0.3 - 0.2 * SNAP * 0.1, 0.35, 0.4 + 5 * SNAP * 0.1,
-                       0.7 - 1e-6, 1.0, 1.02, 1.05, 2.0])
+                       0.7 - 1e-6, 1.0, 1.0 + 1.5 * SNAP * 0.05, 1.02, 1.05, 2.0])
     inside = cuts_inside(grid, breaks)
-    np.testing.assert_array_equal(inside, [0.35, 0.4 + 5 * SNAP * 0.1, 0.7 - 1e-6, 1.02])
+    np.testing.assert_array_equal(inside, [0.35, 0.4 + 5 * SNAP * 0.1, 0.7 - 1e-6, 1.0 + 1.5 * SNAP * 0.05, 1.02])
     cut_at = [t + h for _, t, h, last in cut_steps(grid, np.sort(breaks[(breaks > 0) & (breaks < 1.05)])) if not last]
     np.testing.assert_allclose(cut_at, inside, rtol=0, atol=1e-15)
     assert cuts_inside(grid, np.array([0.2, 0.5, 1.0])).size == 0  # on the grid: the steps stay as they are

@@ -263,6 +263,26 @@ def test_monte_carlo_members_of_points_that_differ_in_gains_share_a_batch(tmp_pa
             == json.dumps([rows[i][k] for k in ("uid", "seed", "lyapunov_initial", "lyapunov_final", "final_disagreement")])
 
 
+@pytest.mark.parametrize("objective", [1, 2, 3])
+def test_members_with_a_full_dissipation_matrix_keep_their_solo_rows(tmp_path, objective):
+    """A full ``R_diss`` (numpy backend): a batch of two points' Monte Carlo members (a union) gives each
+    member its solo row bit for bit. ``Gains.dissipate`` was a matrix product alone and an einsum in a
+    union, which rounded differently: 5-6 of 6 rows were an ulp off (found by review); both now sum
+    ``R_ij x_j`` in the order of ``j``."""
+    text = (f"name: r\nbase: {CONFIGS[objective]}\n"
+            "set: {integrator.t_final: 1.0, integrator.dt: 0.01, output.every: 10, integrator.backend: numpy,\n"
+            "      controller.R_diss: [[2.0, 0.3, 0.1], [0.3, 1.7, 0.2], [0.1, 0.2, 2.2]]}\n"
+            "grid:\n  controller.Kp: [1.0, 2.0]\n"
+            "monte_carlo: {count: 3, seed: 0, initial: {max_angle_deg: 60}}\n")
+    plan = load_plan(write(tmp_path, text))
+    rows = run_members(plan, list(range(6)))
+    assert [r["batch"] for r in rows] == [6] * 6
+    for row in rows:
+        alone = run_member(plan, plan.member(row["member"]))
+        for key in ("lyapunov_final", "final_disagreement", "control_effort", "peak_torque", "settle_time_s"):
+            assert row[key] == alone[key] or (row[key] != row[key] and alone[key] != alone[key]), (key, row["member"])
+
+
 def test_members_with_many_edges_keep_their_solo_rows(tmp_path):
     """Ten agents on a path and a star (18 edges each): past 8 terms numpy sums pairwise, so a total
     summed in another order than the solo run's would show in the last bits."""

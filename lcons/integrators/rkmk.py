@@ -269,16 +269,12 @@ def cuts_inside(grid: StepGrid, cuts: np.ndarray) -> np.ndarray:
     def time(k):  # the grid's times by StepGrid's operations
         return np.where(k == grid.steps, grid.t_final, np.float64(grid.t0) + np.float64(grid.dt) * k.astype(np.float64))
 
-    n = np.clip(np.floor((cuts - grid.t0) / grid.dt).astype(np.int64), 0, grid.steps - 1)
-    on_grid = np.zeros(cuts.size, dtype=bool)
-    for offset in (-1, 0, 1):  # a cut near a grid point may fall on either side of it: both steps asked
-        m = n + offset
-        valid = (m >= 0) & (m < grid.steps)
-        m = np.clip(m, 0, grid.steps - 1)
-        a, b = time(m), time(m + 1)
-        tol = SNAP * (b - a)
-        on_grid |= valid & ((np.abs(cuts - a) <= tol) | (np.abs(cuts - b) <= tol))
-    return cuts[~on_grid]
+    # the step holding each cut (a <= cut < b), then cut_steps' test with that step's own tolerance
+    m = np.clip(np.floor((cuts - grid.t0) / grid.dt).astype(np.int64), 0, grid.steps - 1)
+    m = np.clip(m - (cuts < time(m)) + (cuts >= time(m + 1)), 0, grid.steps - 1)
+    a, b = time(m), time(m + 1)
+    tol = SNAP * (b - a)
+    return cuts[(cuts > a + tol) & (cuts < b - tol)]
 
 
 def cut_steps(grid: StepGrid, cuts: np.ndarray) -> Iterator[tuple[int, float, float, bool]]:

@@ -68,10 +68,16 @@ class Gains:
         return np.repeat(np.asarray(value, dtype=float), self.per_member, axis=0)
 
     def dissipate(self, x: Array) -> Array:
-        """``R_diss x`` for per-agent ``x (..., n, m)`` (or ``(..., m)`` for one scenario)."""
-        if not self.per_member:
-            return x @ self.R_diss.T
-        return np.einsum("nij,...nj->...ni", self._R_agents, x)
+        """``R_diss x`` for per-agent ``x (..., n, m)`` (or ``(..., m)`` for one scenario): ``sum_j R_ij x_j``
+        in the order of ``j``, elementwise, for one scenario and a union alike. A matrix product
+        (one scenario) and an einsum (a union, each agent's member's matrix) rounded differently, so
+        a full ``R_diss`` put a union's rows an ulp off its members' solo rows."""
+        R = self._R_agents if self.per_member else self.R_diss
+        x = np.asarray(x, dtype=float)
+        out = x[..., 0, None] * R[..., :, 0]
+        for j in range(1, x.shape[-1]):
+            out = out + x[..., j, None] * R[..., :, j]
+        return out
 
     @cached_property
     def _R_agents(self) -> Array:

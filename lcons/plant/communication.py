@@ -190,12 +190,16 @@ class Links:
             if self._relative:
                 g_recv, v_recv = g_then[recv], v_then[recv]
         elif self.history is not None:
-            both = np.concatenate([send, recv]) if self._relative else send
-            g_then, v_then = self.history.at(np.concatenate([t - tau] * (2 if self._relative else 1)), both)
-            E = send.size
-            g_send, v_send = g_then[:E], v_then[:E]
+            # the delayed links' ends from the history; a link without delay sees the nodes now (the
+            # history ends at the step's start: looked up there, it was a first-order scheme)
+            g_send, v_send = g_nodes[send], v_nodes[send]
+            late = np.flatnonzero(tau > 0)
+            both = np.concatenate([send[late], recv[late]]) if self._relative else send[late]
+            g_then, v_then = self.history.at(np.concatenate([t - tau[late]] * (2 if self._relative else 1)), both)
+            L = late.size
+            g_send[late], v_send[late] = g_then[:L], v_then[:L]
             if self._relative:
-                g_recv, v_recv = g_then[E:], v_then[E:]
+                g_recv[late], v_recv[late] = g_then[L:], v_then[L:]
         else:
             g_send, v_send = g_nodes[send], v_nodes[send]
         if noise is not None:

@@ -91,7 +91,8 @@ def start_worker_server() -> float | None:
     fork server (Windows): workers are then spawned."""
     global _server_started
     import multiprocessing
-    from multiprocessing import forkserver
+    import signal
+    from multiprocessing import forkserver, resource_tracker
 
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return None
@@ -110,11 +111,19 @@ def start_worker_server() -> float | None:
                if value is not None and key != "MALLOC_TRIM_THRESHOLD_"}
     if environ.get("PYTHONHASHSEED") in (None, "0"):
         environ["PYTHONHASHSEED"] = "6640"
+    environ["LCONS_SWEEP_PID"] = str(os.getpid())  # whom the server lives for (lcons.sweep._server)
     saved = {key: os.environ.get(key) for key in environ}
     os.environ.update(environ)  # the server's environment is this process's as it starts
+    # the server starts with SIGINT blocked (a terminal's Ctrl-C reaches the whole process group, and
+    # the interpreter's start-up and its first import take ~0.35 s); the resource tracker first, since
+    # starting it unblocks the signals it blocks around its own start
+    resource_tracker.ensure_running()
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if hasattr(signal, "pthread_sigmask") else None
     try:
         forkserver.ensure_running()  # at once if it is running; a dead one is started again
     finally:
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for key, value in saved.items():
             if value is None:
                 os.environ.pop(key, None)
