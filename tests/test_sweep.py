@@ -368,7 +368,7 @@ def test_a_ctrl_c_while_the_workers_server_imports_prints_nothing_and_the_server
         "if __name__ == '__main__':\n"
         "    signal.signal(signal.SIGINT, lambda *_: print('main: SIGINT', flush=True))\n"
         "    engine.start_worker_server()\n"
-        "    time.sleep(0.5)\n"
+        "    time.sleep(0.1)  # within the server's start-up and first imports (~0.35 s)\n"
         "    os.killpg(0, signal.SIGINT)  # the group, as a terminal sends it\n"
         "    time.sleep(0.2)\n"
         "    client, cluster = engine.connect(1, None)\n"
