@@ -223,11 +223,16 @@ def test_fixed_steps_longer_than_a_delay_are_refused():
 def test_fixed_steps_keep_their_order_across_the_delays_breaking_points():
     """RK4 with the Hermite history, a delay (0.37 s) no multiple of dt: errors fall 16x per halving
     (slope 4 from three dt), because steps are cut at t0 + j tau where the solution loses smoothness."""
-    graph, Kp, KD = graphs.path(3), 2.0, 1.0
-    x0 = X0[:3]
-    law = _law(graph, Kp=Kp, KD=KD)
-    comm = Communication(delays=np.full(graph.n_edges, 0.37))
-    T = 2.0
+    graph = graphs.path(3)
+    _assert_rk4_keeps_its_order(graph, np.full(graph.n_edges, 0.37))
+
+
+def _assert_rk4_keeps_its_order(graph, delays) -> None:
+    """RK4 through links of ``delays`` on ``graph`` (objective I, Kp = 2, KD = 1, 2 s): errors against
+    DOP853 at rtol 1e-12 fall with slope 4 over dt = 0.04, 0.02, 0.01."""
+    law = _law(graph, Kp=2.0, KD=1.0)
+    comm = Communication(delays=delays)
+    x0, T = X0[:3], 2.0
     exact = _run(law, Loop(law, communication=comm), x0, T, method="dop853", rtol=1e-12, atol=1e-14, output_dt=1.0)
     errors = []
     dts = (0.04, 0.02, 0.01)
@@ -242,21 +247,10 @@ def test_links_without_delay_beside_delayed_ones_keep_the_order():
     """One link delayed (0.37 s), the other instant: the instant link sees the nodes at the stage's
     time, so RK4 keeps slope 4. It was looked up in the history at ``t - 0``, past the history's end:
     the step's start, a first-order scheme (slope 1: found by review)."""
-    graph, Kp, KD = graphs.path(3), 2.0, 1.0
-    x0 = X0[:3]
-    law = _law(graph, Kp=Kp, KD=KD)
+    graph = graphs.path(3)
     delays = np.where(graph.receiver + graph.sender == 1, 0.37, 0.0)  # the link 0-1 delayed, 1-2 instant
     assert 0 < np.count_nonzero(delays) < graph.n_edges
-    comm = Communication(delays=delays)
-    T = 2.0
-    exact = _run(law, Loop(law, communication=comm), x0, T, method="dop853", rtol=1e-12, atol=1e-14, output_dt=1.0)
-    errors = []
-    dts = (0.04, 0.02, 0.01)
-    for dt in dts:
-        out = _run(law, Loop(law, communication=comm), x0, T, method="rk4", dt=dt, record_every=int(round(1.0 / dt)))
-        errors.append(np.max(np.abs(out["agents/v"][-1] - exact["agents/v"][-1])))
-    slope = np.polyfit(np.log(dts), np.log(errors), 1)[0]
-    assert 3.6 < slope < 4.6, (errors, slope)
+    _assert_rk4_keeps_its_order(graph, delays)
 
 
 def test_a_delayed_run_on_so3_stays_on_the_group():

@@ -274,12 +274,17 @@ def test_members_with_a_full_dissipation_matrix_keep_their_solo_rows(tmp_path, o
             "      controller.R_diss: [[2.0, 0.3, 0.1], [0.3, 1.7, 0.2], [0.1, 0.2, 2.2]]}\n"
             "grid:\n  controller.Kp: [1.0, 2.0]\n"
             "monte_carlo: {count: 3, seed: 0, initial: {max_angle_deg: 60}}\n")
-    plan = load_plan(write(tmp_path, text))
-    rows = run_members(plan, list(range(6)))
-    assert [r["batch"] for r in rows] == [6] * 6
+    _one_batch_of_solo_rows(load_plan(write(tmp_path, text)), 6,
+                            ("lyapunov_final", "final_disagreement", "control_effort", "peak_torque", "settle_time_s"))
+
+
+def _one_batch_of_solo_rows(plan, count: int, keys: tuple) -> None:
+    """The plan's ``count`` members run as one batch, each row its member's solo row in ``keys`` bit for bit."""
+    rows = run_members(plan, list(range(count)))
+    assert [r["batch"] for r in rows] == [count] * count
     for row in rows:
         alone = run_member(plan, plan.member(row["member"]))
-        for key in ("lyapunov_final", "final_disagreement", "control_effort", "peak_torque", "settle_time_s"):
+        for key in keys:
             assert row[key] == alone[key] or (row[key] != row[key] and alone[key] != alone[key]), (key, row["member"])
 
 
@@ -288,13 +293,8 @@ def test_members_with_many_edges_keep_their_solo_rows(tmp_path):
     summed in another order than the solo run's would show in the last bits."""
     text = GRID.replace("  agents.alpha: [1, 2]\n", "").replace(
         "set: {", "set: {agents.count: 10, agents.initial: {random: {seed: 3, max_omega_deg_s: 20}}, ")
-    plan = load_plan(write(tmp_path, text))
-    rows = run_members(plan, list(range(4)))
-    assert [r["batch"] for r in rows] == [4] * 4
-    for row in rows:
-        alone = run_member(plan, plan.member(row["member"]))
-        for key in ("lyapunov_initial", "lyapunov_final", "final_disagreement", "settle_time_s", "certificate_value"):
-            assert row[key] == alone[key] or (row[key] != row[key] and alone[key] != alone[key]), key
+    _one_batch_of_solo_rows(load_plan(write(tmp_path, text)), 4,
+                            ("lyapunov_initial", "lyapunov_final", "final_disagreement", "settle_time_s", "certificate_value"))
 
 
 def test_a_union_of_laws_that_rebuild_their_kernel_keeps_its_members():
