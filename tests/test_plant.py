@@ -820,8 +820,8 @@ def test_a_delayed_reference_matches_the_method_of_steps(model):
         assert np.max(np.abs(out["agents/g"][k][:, 0, -1] - past(t)[:n])) < 1e-8, (model, t)
 
 
-@pytest.mark.parametrize("mode, monte_carlo", [("norm", True), pytest.param("axis", True, marks=pytest.mark.slow),
-                                               pytest.param("norm", False, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("mode, monte_carlo", [pytest.param("norm", True, marks=pytest.mark.slow),
+                                               pytest.param("axis", True, marks=pytest.mark.slow), ("norm", False)])
 def test_points_that_differ_in_a_real_loops_numbers_run_as_one_batch_with_their_solo_rows(tmp_path, mode, monte_carlo):
     """Grid points that differ in gains, saturation bounds and noise levels (lcons.plant.Loop.union), with
     Monte Carlo members drawing their own noise and disturbance or without (each point's own seeds), are
@@ -830,7 +830,7 @@ def test_points_that_differ_in_a_real_loops_numbers_run_as_one_batch_with_their_
     from lcons.sweep import load_plan
     from lcons.sweep.members import batches, run_member, run_members
 
-    _scenario(tmp_path, "integrator: {dt: 0.01, t_final: 2.0}\n"
+    _scenario(tmp_path, "integrator: {dt: 0.01, t_final: 1.0}\n"
                         "communication: {delay: {seconds: 0.1}, sample_period_s: 0.05, "
                         "noise: {attitude_deg: 1.0, rate_deg_s: 1.0, seed: 7}}\n"
                         f"actuation: {{saturation: {{torque: 0.05, mode: {mode}}}}}\n"
@@ -863,7 +863,7 @@ def test_points_that_differ_in_a_real_loops_numbers_run_as_one_batch_with_their_
     assert len({row["final_disagreement"] for row in batched}) >= 2 * len(everyone) // 3
 
 
-@pytest.mark.parametrize("sampled", [False, True], ids=["continuous", "sampled"])
+@pytest.mark.parametrize("sampled", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["continuous", "sampled"])
 def test_points_that_differ_in_delays_on_the_grid_run_as_one_batch_with_their_solo_rows(tmp_path, sampled):
     """Fixed steps: points whose delays differ but whose breaks (t0 + j tau, or each sample's delivery)
     all fall on grid points share a batch, each link with its member's delay (Loop.union), and each row

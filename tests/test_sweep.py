@@ -330,6 +330,7 @@ def test_a_task_taken_while_the_server_starts_holds_at_most_its_limit(tmp_path):
     assert tasks.take(1, first_alone=1) == ([2, 3, 4, 5], False)  # then the rest (fewer than MIN_TAIL_MEMBERS)
 
 
+@pytest.mark.slow
 @pytest.mark.dask
 def test_local_workers_are_forked_from_a_server_that_loaded_lcons(dask_scheduler):
     """``connect``'s local workers (the session's cluster is one) are forked from the fork server of

@@ -263,7 +263,7 @@ def test_monte_carlo_members_of_points_that_differ_in_gains_share_a_batch(tmp_pa
             == json.dumps([rows[i][k] for k in ("uid", "seed", "lyapunov_initial", "lyapunov_final", "final_disagreement")])
 
 
-@pytest.mark.parametrize("objective", [1, 2, 3])
+@pytest.mark.parametrize("objective", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
 def test_members_with_a_full_dissipation_matrix_keep_their_solo_rows(tmp_path, objective):
     """A full ``R_diss`` (numpy backend): a batch of two points' Monte Carlo members (a union) gives each
     member its solo row bit for bit. ``Gains.dissipate`` was a matrix product alone and an einsum in a
