@@ -5,7 +5,8 @@ On numpy the members of one scenario are a leading axis of the state (every law 
 leading axes); on the compiled kernels, and through a real loop (lcons.plant: its history and
 links index agents), they are ``B`` disjoint copies of the graph, one problem of ``B n`` agents
 sharing the reference (:meth:`ConsensusLaw.copies`, :meth:`lcons.plant.Loop.copies`), and members
-that differ are the disjoint union of theirs (:meth:`ConsensusLaw.union`) on either backend.
+that differ are the disjoint union of theirs (:meth:`ConsensusLaw.union`) on either backend; members
+of a switching graph that switch together, the union on each topology (lcons.switching.SwitchedUnion).
 Adaptive steps take the largest of the members' own error norms, so the batch steps as its hardest
 member needs. Records are evaluated by the one-member law on the ``(B, n, ...)`` view of the state,
 or by the union, per member: a member's metrics are what its solo run would record at the same state.
@@ -27,6 +28,7 @@ from .integrators.rkmk import State
 from .integrators.tableau import get_tableau
 from .objectives.base import ConsensusLaw
 from .simulate import CHUNK_RECORDS, CHUNK_VALUES, CONSTRAINT_LIMIT, Problem, chunkable, load_stepper, trajectory
+from .switching import SwitchedUnion
 from .trace.variables import MEMBER_METRICS
 
 if TYPE_CHECKING:
@@ -73,7 +75,7 @@ def _views(law: ConsensusLaw, s: State, members: int, flattened: bool) -> State:
 
 def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend: str,
                       batched_law: ConsensusLaw | None = None, seeds: list[int] | None = None,
-                      batched_loop: Loop | None = None) -> EnsembleResult:
+                      batched_loop: Loop | None = None, switched: SwitchedUnion | None = None) -> EnsembleResult:
     """Integrate ``problem`` from each of the initial states ``g0 (B, n, d, d)``, ``v0 (B, n, m)``.
 
     ``backend`` is resolved (``"numpy"`` or ``"compiled"``); ``batched_law`` is
@@ -84,11 +86,17 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
     real loop (``problem.loop``, on numpy) the members are copies too, member ``b`` drawing its noise
     and random disturbances from ``seeds[b]`` (its Monte Carlo seed) as its solo run does; members of
     a real loop that differ in numbers come as ``batched_loop``, the :meth:`~lcons.plant.Loop.union` of
-    their loops (its law is then their union).
+    their loops (its law is then their union). Members of a switching graph that switch together come
+    as ``switched``, the :class:`~lcons.switching.SwitchedUnion` of their switched laws (its base is
+    then their union), each record evaluated by the union on the topology holding at its time.
     """
-    if problem.schedule is not None:  # each member may have its own schedule
-        raise ValueError("members of a switching graph run one at a time (simulate)")
+    if (problem.schedule is not None) != (switched is not None):  # each member may have its own schedule
+        raise ValueError("members of a switching graph run together as the union of their switched laws (switched)")
     loop = problem.loop
+    if switched is not None:
+        if loop is not None:
+            raise ValueError("members of a switching graph through real loops run one at a time (simulate)")
+        batched_law = switched.base
     if loop is not None and (seeds is None or len(seeds) != len(g0)):
         raise ValueError("members with a real loop need their seeds, one per member")
     law = problem.law
@@ -124,18 +132,19 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
     else:
         state = State(g=g0, v=v0, g_driven=None if ref is None else np.broadcast_to(ref.g0, (B,) + ref.g0.shape).copy())
         run_problem = problem
-    stats: dict = {}
+    stats: dict = {"backend": backend}  # a switching graph's steppers are built on it, one per topology
     stepper, rhs = load_stepper(run_problem, state, backend)
     def counts() -> tuple[int, int, int] | None:
         """The adaptive integrator's evaluations and steps so far (None on fixed steps)."""
         integ = stats.get("integrator")
         return None if integ is None else (integ.stats.evaluations, integ.stats.accepted, integ.stats.rejected)
 
-    records = _Records(law, batched_law if union else None, B, flattened, rhs, run_loop, counts)
+    records = _Records(law, batched_law if union else None, B, flattened, rhs, run_loop, counts, switched)
     start = _time.perf_counter()
     try:
         with np.errstate(over="ignore", invalid="ignore"):
-            for step, t, s in trajectory(run_problem, state, stats, stepper, rhs, members=B, loop=run_loop):
+            for step, t, s in trajectory(run_problem, state, stats, stepper, rhs, members=B, loop=run_loop,
+                                         switched=switched):
                 # a state gone non-finite ends the run now: integrating on would be NaNs, a chunk of them
                 if records.add(step, t, s) or not (np.isfinite(s.v).all() and np.isfinite(s.g).all()):
                     if records.flush():
@@ -175,14 +184,16 @@ class _Records:
     record where a member is non-finite or off the group, naming the members at fault there."""
 
     def __init__(self, law: ConsensusLaw, union: ConsensusLaw | None, members: int, flattened: bool, rhs, loop,
-                 counts: Callable[[], tuple[int, int, int] | None]):
+                 counts: Callable[[], tuple[int, int, int] | None], switched: SwitchedUnion | None = None):
         self.law, self.union, self.members, self.flattened, self.rhs, self.loop = law, union, members, flattened, rhs, loop
+        self.switched = switched  #: members that switch together: each record by the union holding at its time
         self.counts = counts  #: the integrator's work so far, read as each record is buffered
         self.counts_at_end: tuple[int, int, int] | None = None  #: the work up to the record the run ended at
         self.chunked = chunkable(law, None, loop)
         G = law.group
         # as simulate's chunks: an evaluation holds a few arrays per node and per edge for each record
-        per_record = members * (law.agents.n + 4 * law.graph.n_edges) * (G.matrix_dim ** 2 + G.dim)
+        edges = law.graph.n_edges if switched is None else switched.schedule.links.shape[0]  # the largest graph
+        per_record = members * (law.agents.n + 4 * edges) * (G.matrix_dim ** 2 + G.dim)
         self.size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record)) if self.chunked else 1
         self.buffer: list[tuple[int, float, State, tuple | None]] = []
         self.times: list[float] = []
@@ -229,7 +240,9 @@ class _Records:
     def _evaluate(self, chunk: list, g: np.ndarray, v: np.ndarray, constraint: np.ndarray) -> None:
         law, union, B = self.law, self.union, self.members
         times = [t for _, t, _, _ in chunk]
-        if self.chunked:  # the law reads no time: every record at once, the union on its flat agents
+        if self.switched is not None:
+            lyapunov, disagreement, u = self._switched(chunk, g, v)
+        elif self.chunked:  # the law reads no time: every record at once, the union on its flat agents
             if union is not None:
                 N = B * law.agents.n
                 lyapunov, disagreement = union.lyapunov_and_disagreement(
@@ -240,15 +253,39 @@ class _Records:
             pairs = [union.lyapunov_and_disagreement(t, s) if union is not None else
                      law.lyapunov_and_disagreement(t, _views(law, s, B, self.flattened)) for _, t, s, _ in chunk]
             lyapunov, disagreement = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
-        if self.chunked and not self.flattened:  # the inputs that realise the accelerations, as simulate records them
-            u = law.agents.torque(v, law.acceleration(times[0], State(g, v)))
-        else:  # one call a record: the compiled kernels take no leading axis, a loop its own inputs
-            u = np.stack([self._inputs(t, s, v[k]) for k, (_, t, s, _) in enumerate(chunk)])
+        if self.switched is None:
+            if self.chunked and not self.flattened:  # the inputs that realise the accelerations, as simulate records them
+                u = law.agents.torque(v, law.acceleration(times[0], State(g, v)))
+            else:  # one call a record: the compiled kernels take no leading axis, a loop its own inputs
+                u = np.stack([self._inputs(t, s, v[k]) for k, (_, t, s, _) in enumerate(chunk)])
         self.effort.add_records(np.asarray(times), u, v)
         self.times.extend(round(t, 12) for t in times)  # as simulate records it
         self.metrics["lyapunov"].append(np.asarray(lyapunov, dtype=float).reshape(-1))
         self.metrics["disagreement"].append(np.asarray(disagreement, dtype=float).reshape(-1))
         self.metrics["constraint"].append(constraint.reshape(-1))
+
+    def _switched(self, chunk: list, g: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Lyapunov functions ``(R, B)`` by the union on the topology holding at each record (those of one
+        topology together where the law reads no time), disagreements ``(R, B)`` over each member's links
+        ever up, and the inputs ``(R, B, n, m)``: what each member's solo run records (simulate._run)."""
+        switched, R, shape = self.switched, len(chunk), v.shape
+        N = self.members * self.law.agents.n
+        g_flat, v_flat = g.reshape(R, N, *g.shape[-2:]), v.reshape(R, N, shape[-1])
+        lyapunov, u = np.empty((R, self.members)), np.empty(shape)
+        laws = [switched.law_at(t) for _, t, _, _ in chunk]
+        if self.chunked:
+            for each in dict.fromkeys(laws):
+                rows = np.array([k for k, x in enumerate(laws) if x is each])
+                t, s = chunk[rows[0]][1], State(g_flat[rows], v_flat[rows])
+                lyapunov[rows] = each.lyapunov_and_disagreement(t, s)[0]
+                u[rows] = each.agents.torque(s.v, each.acceleration(t, s)).reshape((rows.size,) + shape[1:])
+            return lyapunov, switched.disagreement_of(g_flat), u
+        disagreement = np.empty((R, self.members))
+        for k, ((_, t, s, _), each) in enumerate(zip(chunk, laws)):
+            lyapunov[k] = each.lyapunov_and_disagreement(t, s)[0]
+            disagreement[k] = switched.disagreement(t, s)
+            u[k] = each.agents.torque(s.v, each.acceleration(t, s)).reshape(shape[1:])
+        return lyapunov, disagreement, u
 
     def _inputs(self, t: float, s: State, v: np.ndarray) -> np.ndarray:
         """The inputs at one record, ``(B, n, m)``: a loop's applied ones, else those that realise the

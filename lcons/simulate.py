@@ -267,19 +267,20 @@ def load_stepper(problem: Problem, state: State, backend: str, notify: Callable[
 
 
 def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, members: int = 1,
-               loop: Loop | None = None) -> Iterator[tuple[int, float, State]]:
+               loop: Loop | None = None, switched: SwitchedLaw | None = None) -> Iterator[tuple[int, float, State]]:
     """The recorded states of the run: fixed-step or adaptive, as the problem says (``members``:
     independent members in ``state``, each with its own error norm; lcons.ensemble); through
-    ``loop`` (this run's own, ``problem.loop.for_run()``) when the problem has one."""
+    ``loop`` (this run's own, ``problem.loop.for_run()``) when the problem has one; on ``switched``
+    (members that switch together, lcons.switching.SwitchedUnion) instead of the problem's schedule."""
     law = problem.law
     tableau = get_tableau(problem.method)
     driven_velocity = None if law.reference is None else law.reference.velocity.value
     outs = problem.output_times()
-    switched = problem.switched
+    switched = problem.switched if switched is None else switched
     memory = law if law.hybrid else None
     if switched is not None:  # a hybrid law's memory is the switching integrators' to carry
-        if members != 1:
-            raise ValueError("a switching graph runs one member at a time")
+        if switched.base.members != members:
+            raise ValueError(f"a switching graph of {switched.base.members} members runs as many, not {members}")
         backend = stats.get("backend", "numpy")
 
         def factory(segment_law):  # the run's own stepper for the law at t0, which is loaded already

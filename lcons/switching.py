@@ -92,6 +92,44 @@ class SwitchedLaw:
         return s[(s > t0) & (s < t_final)]
 
 
+class SwitchedUnion(SwitchedLaw):
+    """Members' switched laws side by side (lcons.ensemble), when they switch together: their schedules
+    have the same segments and the same links up in each, each over its own graph's links. Topology
+    ``k``'s law is the union of the members' laws on their topology ``k`` (ConsensusLaw.union: their
+    own gains, inertias and weights), so each member's accelerations are its solo run's; the schedule
+    read for times and topologies is the first member's, which is every member's."""
+
+    def __init__(self, members: list[SwitchedLaw]):
+        first = members[0].schedule
+        for member in members[1:]:
+            s = member.schedule
+            if not (s.links.shape == first.links.shape and np.array_equal(s.starts, first.starts)
+                    and np.array_equal(s.masks, first.masks)):
+                raise ValueError("members of a switching union share their schedule's segments and the links up in each")
+        self.parts = list(members)
+        self.base = ConsensusLaw.union([m.base for m in members])
+        self.schedule = first
+        self._laws = {}
+        self._cut_off = {}
+
+    def law(self, topology: int) -> ConsensusLaw:
+        def make():
+            laws = [m.law(topology) for m in self.parts]
+            if all(law is m.base for law, m in zip(laws, self.parts)):
+                return self.base  # the graph at t0: the law the run's stepper was loaded for
+            return ConsensusLaw.union(laws)
+
+        return _kept(self._laws, topology, make)
+
+    @cached_property
+    def _union(self) -> EdgeKernel:
+        """Each member's links ever up, side by side: disagreements per member, ``(..., B)``."""
+        return ConsensusLaw.union([m.base.on_graph(m.schedule.union()) for m in self.parts]).kernel
+
+    def cut_off(self, t: float) -> np.ndarray:
+        return np.concatenate([m.cut_off(t) for m in self.parts])
+
+
 #: ``stepper_for(law) -> (stepper, rhs)``, on the run's backend
 StepperFactory = Callable[[ConsensusLaw], tuple]
 

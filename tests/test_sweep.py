@@ -779,7 +779,7 @@ def test_adaptive_records_every_k_steps_batch_and_a_failing_batch_costs_at_most_
 
     calls = []
 
-    def one_at_a_time(problem, g0, v0, backend, batched_law=None, seeds=None, batched_loop=None):  # names its first member, fails
+    def one_at_a_time(problem, g0, v0, backend, batched_law=None, seeds=None, batched_loop=None, switched=None):  # names member 0
         calls.append(len(g0))
         return EnsembleResult(time=np.zeros(0), metrics={}, status="diverged", message="x", wall_time_s=0.0,
                               attrs={"members": len(g0)}, at_fault=np.array([0]))

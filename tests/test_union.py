@@ -208,7 +208,8 @@ def test_grid_points_that_differ_in_numbers_run_as_one_batch_with_their_solo_row
 
 def test_batch_classes_part_members_that_differ_in_more_than_numbers(tmp_path):
     """Points part where their problems differ in more than the union's numbers: the step size, the
-    law, the edge count (a complete graph); a switching graph runs alone. The error function's
+    law, the edge count (a complete graph); Monte Carlo members that draw their own link failures run
+    alone (tests/test_switching_union.py: members that switch together share). The error function's
     weights (P) are numbers of the union (one per edge)."""
     text = GRID.replace("  graph.kind: [path, star]\n", "  graph.kind: [path, star, complete]\n")
     plan = load_plan(write(tmp_path, text))
@@ -225,7 +226,8 @@ def test_batch_classes_part_members_that_differ_in_more_than_numbers(tmp_path):
         other = load_plan(write(tmp_path, GRID.replace("  agents.alpha: [1, 2]\n", "")), [f"set.{change}"])
         assert batch_class(other, 0)[0] == "shared" and batch_class(other, 0) != batch_class(plan, 0), change
     switching = load_plan(write(tmp_path, GRID.replace(
-        "set: {", "set: {graph.failures: {rate_hz: 0.5, mean_outage_s: 0.2, seed: 1}, ")))
+        "set: {", "set: {graph.failures: {rate_hz: 0.5, mean_outage_s: 0.2, seed: 1}, ")
+        + "monte_carlo: {count: 3, seed: 0, initial: {max_angle_deg: 60}}\n"))
     assert batch_class(switching, 0) is None and batches(switching, [0, 1, 2]) == [[0], [1], [2]]
 
 

@@ -28,6 +28,7 @@ from ..objectives.certificates import certificate, certificate_terms
 from ..plant import Loop
 from ..runner import run_record, settle_time, utc_now
 from ..simulate import simulate
+from ..switching import SwitchedUnion
 from ..trace import TraceWriter
 from ..trace.variables import trace_coordinates, trace_units
 from .plan import SWEEP_THREADS, Member, Plan, _Recent
@@ -112,10 +113,11 @@ LOOP_KEYS = (("actuation", "saturation", "torque"), ("actuation", "saturation", 
 def batch_class(plan: Plan, point: int) -> tuple | None:
     """Which members the members of ``point`` may run with: ``("shared", key)``, those of every
     point of the same key (their scenarios equal but for :data:`UNION_KEYS`, with as many agents and
-    edges, and, through a real loop, but for :data:`LOOP_KEYS`); ``("point", point)``, its own Monte
-    Carlo members only (a hybrid or a user's law); None, each alone (a switching graph: each member
-    may have its own schedule, and a batch integrates one graph; a real loop whose members do not
-    share a sample grid; a bad point)."""
+    edges, and, through a real loop, but for :data:`LOOP_KEYS`; on a switching graph, switching at the
+    same times with the same links up: :func:`_schedule_shape`); ``("point", point)``, its own Monte
+    Carlo members only (a hybrid or a user's law); None, each alone (members that draw their own link
+    failures, or switch through a real loop or with a hybrid or user's law; a real loop whose members
+    do not share a sample grid; a bad point)."""
     return plan.__dict__.setdefault("_classes", _Recent()).get_or_make(point, lambda: _batch_class(plan, point))
 
 
@@ -125,9 +127,11 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
     except Exception:  # noqa: BLE001 - a bad point: its members' rows say so, one by one
         return None
     problem, mc = built.problem, plan.spec.monte_carlo is not None
-    if problem.schedule is not None or (problem.loop is not None and not problem.loop.batchable):
+    if problem.loop is not None and not problem.loop.batchable:
         return None
     law = problem.law
+    if problem.schedule is not None and (problem.loop is not None or law.hybrid or law.user or _own_failures(plan, built)):
+        return None
     if law.hybrid or law.user:
         return ("point", point) if mc else None
     # an error function with weights per edge is described by its class (members' weights differ), any
@@ -136,9 +140,26 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
     keys = UNION_KEYS + (WEIGHT_KEYS if per_edge else ()) + (LOOP_KEYS if problem.loop is not None else ())
     data = _without(plan.point_dump(point), keys)
     psi = f"{type(law.psi).__module__}.{type(law.psi).__qualname__}" if per_edge else repr(law.psi)
-    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi, _loop_shape(problem)],
-                      sort_keys=True, default=str)
+    text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi, _loop_shape(problem),
+                       _schedule_shape(problem.schedule)], sort_keys=True, default=str)
     return ("shared", hashlib.sha256(text.encode()).hexdigest())
+
+
+def _own_failures(plan: Plan, built) -> bool:
+    """Whether each Monte Carlo member of the point draws link failures of its own (Plan.member_problem):
+    members that switch at their own times would share a batch only by every one of them stopping at
+    every member's switches (a step restarts at each), which costs more than they save."""
+    failures = built.scenario.graph.failures
+    return plan.spec.monte_carlo is not None and failures is not None and failures.rate_hz > 0
+
+
+def _schedule_shape(schedule) -> list | None:
+    """When a point's graph switches and which of its links are up in each segment: members of one batch
+    class switch together (lcons.switching.SwitchedUnion), each on its own graph's links."""
+    if schedule is None:
+        return None
+    return [schedule.links.shape[0], [repr(float(t)) for t in schedule.starts],
+            hashlib.sha256(np.packbits(schedule.masks).tobytes()).hexdigest()]
 
 
 def _loop_shape(problem) -> list | None:
@@ -271,7 +292,11 @@ def _batch_rows(plan: Plan, members: list[Member], built: dict | None = None) ->
         g0, v0 = _initial_states(plan, members, built)
         with np.errstate(all="ignore"):
             seeds, loop = [m.seed for m in members], None
-            if len(built) == 1:  # members of one scenario: its law, on copies of its graph where compiled
+            switched = None
+            if problem.schedule is not None:  # members that switch together: the union of their switched laws
+                switched = SwitchedUnion([built[m.point].problem.switched for m in members])
+                batched = switched.base
+            elif len(built) == 1:  # members of one scenario: its law, on copies of its graph where compiled
                 batched = plan.batched_law(members[0].point, len(members), problem.backend)
             elif any((built[p].problem.loop is None) != (problem.loop is None) for p in built):
                 raise ValueError("members of a batch either all run through real loops or none does")
@@ -280,7 +305,8 @@ def _batch_rows(plan: Plan, members: list[Member], built: dict | None = None) ->
                 batched = loop.law
             else:  # members that differ in numbers: the union of their laws
                 batched = ConsensusLaw.union([built[m.point].problem.law for m in members])
-            result = simulate_ensemble(problem, g0, v0, problem.backend, batched, seeds=seeds, batched_loop=loop)
+            result = simulate_ensemble(problem, g0, v0, problem.backend, batched, seeds=seeds, batched_loop=loop,
+                                       switched=switched)
     except Exception:  # noqa: BLE001 - alone, each member's row says what went wrong
         return set()
     if result.status != "completed":
@@ -306,7 +332,8 @@ def _batch_rows(plan: Plan, members: list[Member], built: dict | None = None) ->
                                 settle=settle[b]))
             row.update({column: float(result.effort[key][b]) for key, column in _EFFORT_COLUMNS.items()}, law=law.law_name)
             row.update(rhs_evaluations=result.attrs["rhs_evaluations"], wall_time_s=share, backend=result.attrs["backend"],
-                       batch=len(members), certified=bool(cert[b] <= bound[b]) and problem.loop is None,
+                       batch=len(members),
+                       certified=bool(cert[b] <= bound[b]) and problem.loop is None and problem.schedule is None,
                        certificate_value=float(cert[b]),
                        tau_L=float(built[member.point].problem.law.psi.tau_L))  # the member's own weights
             rows[member.index] = {key: row.get(key) for key in ("member", "uid", *plan.axes, *COLUMNS)}
