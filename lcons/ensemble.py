@@ -277,9 +277,9 @@ class _Records:
             for each in dict.fromkeys(laws):
                 rows = np.array([k for k, x in enumerate(laws) if x is each])
                 t, s = chunk[rows[0]][1], State(g_flat[rows], v_flat[rows])
-                lyapunov[rows] = each.lyapunov_and_disagreement(t, s)[0]
+                lyapunov[rows] = np.reshape(each.lyapunov_and_disagreement(t, s)[0], (rows.size, -1))  # (R,) for one member
                 u[rows] = each.agents.torque(s.v, each.acceleration(t, s)).reshape((rows.size,) + shape[1:])
-            return lyapunov, switched.disagreement_of(g_flat), u
+            return lyapunov, np.reshape(switched.disagreement_of(g_flat), (R, -1)), u
         disagreement = np.empty((R, self.members))
         for k, ((_, t, s, _), each) in enumerate(zip(chunk, laws)):
             lyapunov[k] = each.lyapunov_and_disagreement(t, s)[0]

@@ -16,7 +16,8 @@ whose members differ in their gains and run as unions of their laws; the scipy l
 `--scipy-members` members spread evenly over the grid (cost varies with the gains).
 `--study configs`: `lcons sweep` of configs/sweeps/gains-obj2.yaml and link-failures-obj1.yaml as the
 command runs them by default (no `--workers`), here and with the lcons of `--peer CHECKOUT` (another
-revision's source tree) in the same session.
+revision's source tree) in the same session; `--studies outage` adds a study of members that switch
+together (OUTAGE).
 
 Usage: python scripts/bench_sweep.py [--members 10000] [--scipy-members 200] [--repeat 3]
        python scripts/bench_sweep.py --study gains [--grid 100] [--scipy-members 40] [--repeat 1]
@@ -80,6 +81,23 @@ def lcons_sweep(path: Path, out: Path, workers: int | None, source: Path = ROOT)
     return wall, " / ".join(summary), rss
 
 
+#: a study of members that switch together (``--studies outage``): the §V.1 agents on the path whose link
+#: 2-3 is down from 0.5 s for 0..8 s, 200 Haar-random members per outage, each outage's members batched
+OUTAGE = """\
+name: outage-obj2
+base: {base}
+set: {{integrator.method: rkmk-dop853, integrator.dt: null, integrator.rtol: 1.0e-8, integrator.t_final: 30,
+      output.every: null, output.dt: 0.1}}
+grid:
+  graph.schedule:
+    - [{{at: 0, kind: path}}]
+""" + "".join(f"    - [{{{{at: 0, kind: path}}}}, {{{{at: 0.5, kind: edges, edges: [[1, 2], [3, 4]]}}}}, "
+              f"{{{{at: {0.5 + outage}, kind: path}}}}]\n" for outage in (1, 2, 4, 8)) + """\
+monte_carlo: {{count: 200, seed: 0, initial: {{distribution: haar, max_angle_deg: 90, max_omega_deg_s: 0}}}}
+converged: {{disagreement_deg: 0.1}}
+"""
+
+
 def warm_kernels(tree: Path, tmp: Path) -> None:
     """Compile and cache ``tree``'s kernels before anything is timed (a fresh checkout's first sweep would
     compile them in every worker: a minute, and ~200 MiB more per worker): the fixed-step ones and the
@@ -120,7 +138,8 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=None, help="default 3 (monte-carlo), 1 otherwise")
     parser.add_argument("--peer", type=Path, default=None, help="--study configs: another checkout to time too")
     parser.add_argument("--studies", nargs="+", default=["gains-obj2", "link-failures-obj1"],
-                        help="--study configs: the shipped sweeps to time (configs/sweeps/NAME.yaml)")
+                        help="--study configs: the shipped sweeps to time (configs/sweeps/NAME.yaml), or "
+                             "outage (members that switch together, OUTAGE)")
     args = parser.parse_args()
     repeat = args.repeat or (3 if args.study == "monte-carlo" else 1)
     if args.study == "configs":
@@ -175,8 +194,11 @@ def configs(peer: Path | None, repeat: int, studies: list[str]) -> int:
             times: list[list[float]] = [[] for _ in trees]
             for r in range(repeat):  # the trees alternate: the VM's speed drifts between runs
                 for t, tree in enumerate(trees.values()):
-                    times[t].append(lcons_sweep(ROOT / "configs" / "sweeps" / f"{study}.yaml", Path(tmp) / f"{study}-{t}-{r}",
-                                                None, tree)[0])
+                    path = ROOT / "configs" / "sweeps" / f"{study}.yaml"
+                    if study == "outage":
+                        path = Path(tmp) / "outage-obj2.yaml"
+                        path.write_text(OUTAGE.format(base=ROOT / "configs" / "switching-obj2.yaml"))
+                    times[t].append(lcons_sweep(path, Path(tmp) / f"{study}-{t}-{r}", None, tree)[0])
             walls = [sorted(x)[len(x) // 2] for x in times]
             ratio = f" {walls[1] / walls[0]:.1f} |" if peer else ""
             print(f"| {study} | " + " | ".join(f"{w:.1f}" for w in walls) + " |" + ratio)

@@ -356,6 +356,30 @@ def test_local_workers_are_forked_from_a_server_that_loaded_lcons(dask_scheduler
 
 
 @pytest.mark.slow
+@pytest.mark.subprocess
+def test_a_fork_server_started_again_after_it_died_is_waited_for_as_a_new_one(tmp_path):
+    """``start_worker_server`` says how long until the server is ready: nothing once it has run its
+    start, and the whole start again when it died and is started anew (a dead server taken as ready
+    had the sweep wait in ``connect`` instead of running tasks meanwhile)."""
+    script = tmp_path / "server.py"
+    script.write_text(
+        "import os, signal, time\n"
+        "from lcons.sweep import engine\n"
+        "if __name__ == '__main__':\n"
+        "    first = engine.start_worker_server()\n"
+        "    pid = engine._server_pid()\n"
+        "    engine._server_started -= 100  # long since started: ready\n"
+        "    ready = engine.start_worker_server()\n"
+        "    os.kill(pid, signal.SIGKILL)\n"
+        "    time.sleep(0.3)\n"
+        "    again = engine.start_worker_server()\n"
+        "    print(first, ready, again, pid != engine._server_pid())\n")
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    first, ready, again, other = done.stdout.split()
+    assert float(first) > 3 and float(ready) == 0.0 and float(again) > 3 and other == "True", done.stderr
+
+
+@pytest.mark.slow
 @pytest.mark.dask
 @pytest.mark.subprocess
 def test_a_ctrl_c_while_the_workers_server_imports_prints_nothing_and_the_server_still_forks(tmp_path):

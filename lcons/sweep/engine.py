@@ -119,6 +119,7 @@ def start_worker_server() -> float | None:
     # starting it unblocks the signals it blocks around its own start
     resource_tracker.ensure_running()
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if hasattr(signal, "pthread_sigmask") else None
+    running = _server_pid()
     try:
         forkserver.ensure_running()  # at once if it is running; a dead one is started again
     finally:
@@ -129,9 +130,17 @@ def start_worker_server() -> float | None:
                 os.environ.pop(key, None)
             else:
                 os.environ[key] = value
-    if _server_started is None:
+    if _server_started is None or _server_pid() != running:  # started now (a dead one again: not ready)
         _server_started = time.perf_counter()
     return max(0.0, _server_started + SERVER_START_SECONDS - time.perf_counter())
+
+
+def _server_pid() -> int | None:
+    """The fork server's process id, as multiprocessing keeps it (private: None where it has no such
+    attribute, and a restarted server is then taken as ready, which only costs waiting for it)."""
+    from multiprocessing import forkserver
+
+    return getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
 
 
 def task_size(per_member: float | None, first: int, floor: int, remaining: int, workers: int,
