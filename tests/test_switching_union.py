@@ -6,6 +6,7 @@ compiled kernels; members that draw their own link failures still run alone."""
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lcons.sweep import load_plan
@@ -139,3 +140,27 @@ def test_a_switching_union_records_each_members_disagreement_over_its_links_ever
     rows = rows_against_solo(plan, 6, exact=True)
     # inside the paper's certified set, yet certified by no theorem: the graph switches
     assert all(r["certificate_value"] < r["tau_L"] and not r["certified"] for r in rows)
+
+
+@pytest.mark.parametrize("config", ["switching-obj2.yaml", pytest.param("obj3.yaml", marks=pytest.mark.slow)])
+def test_one_member_as_a_switching_union_records_what_its_run_records(config):
+    """A union of one switched law (the ensemble's records of a switching graph, without the batch):
+    every recorded Lyapunov value and disagreement equals ``simulate``'s, bit for bit, through the
+    switches (objective III: with the reference, record by record)."""
+    from lcons.ensemble import simulate_ensemble
+    from lcons.scenario.build import load_scenario
+    from lcons.simulate import simulate
+    from lcons.switching import SwitchedUnion
+
+    changes = ["integrator.dt=0.01", "integrator.t_final=5", "output.every=5", "integrator.backend=numpy"]
+    if config == "obj3.yaml":
+        changes.append("graph={schedule: " + SCHEDULES[3].replace("0.6", "3.0") + "}")
+    problem = load_scenario(str(ROOT / "configs" / config), changes).problem
+    assert problem.schedule is not None and problem.schedule.n_segments == 3
+    alone = simulate(problem)
+    switched = SwitchedUnion([problem.switched])
+    batch = simulate_ensemble(problem, problem.g0[None], problem.v0[None], "numpy", switched.base, switched=switched)
+    assert batch.status == alone.status == "completed"
+    np.testing.assert_array_equal(batch.time, alone["time"])
+    np.testing.assert_array_equal(batch.metrics["lyapunov"][:, 0], alone["metrics/lyapunov"])
+    np.testing.assert_array_equal(batch.metrics["disagreement"][:, 0], alone["metrics/disagreement"])
