@@ -899,6 +899,90 @@ def test_points_that_differ_in_delays_on_the_grid_run_as_one_batch_with_their_so
     assert len({row["final_disagreement"] for row in batched}) == 20
 
 
+NOISY = ", delay: {seconds: 0.04}, noise: {attitude_deg: 1.0, rate_deg_s: 1.0, seed: 7}"
+
+
+@pytest.mark.parametrize("extra", ["", pytest.param(NOISY, marks=pytest.mark.slow)], ids=["held", "delayed-noisy"])
+def test_points_that_differ_in_sample_periods_run_as_one_batch_with_their_solo_rows(tmp_path, extra):
+    """Fixed steps: points whose sample periods differ (every instant on a grid point) share a batch, each
+    link holding its own member's samples (Communication.member_periods), each member drawing its noise
+    at its own samples only, and each row is the member's solo row bit for bit; a period whose samples
+    cut grid steps (0.055 s on 0.01 s steps) runs with none of them."""
+    from lcons.sweep import load_plan
+    from lcons.sweep.members import batches, run_member, run_members
+
+    _scenario(tmp_path, "integrator: {dt: 0.01, t_final: 0.5, backend: numpy}\n"
+                        f"communication: {{sample_period_s: 0.05{extra}}}\ncontroller: {{Kp: 1.0, KD: 2.0}}\n", "base.yaml")
+    (tmp_path / "sweep.yaml").write_text(textwrap.dedent("""
+        name: periods
+        base: base.yaml
+        grid:
+          communication.sample_period_s: [0.02, 0.05, 0.1, 0.03, 0.055]
+        monte_carlo: {count: 2, seed: 0, initial: {max_angle_deg: 60}}
+        converged: {disagreement_deg: 5.0}
+        """))
+    plan = load_plan(tmp_path / "sweep.yaml")
+    everyone = list(range(10))
+    assert sorted(batches(plan, everyone)) == [list(range(8)), [8, 9]]
+    batched = run_members(plan, everyone)
+    assert [row["batch"] for row in batched] == [8] * 8 + [2] * 2
+    for row in batched:
+        solo = run_member(plan, plan.member(row["member"]))
+        assert solo["batch"] == 1 and solo["status"] == row["status"] == "completed", (solo["message"], row["message"])
+        for key in ("final_disagreement", "settle_time_s", "peak_torque", "control_effort", "lyapunov_final"):
+            assert solo[key] == row[key] or (solo[key] != solo[key] and row[key] != row[key]), (key, row["member"])
+    assert len({row["final_disagreement"] for row in batched}) == 10
+
+
+@pytest.mark.slow
+def test_adaptive_points_that_differ_in_sample_periods_run_as_one_batch_within_the_tolerance(tmp_path):
+    """Adaptive steps: points of any sample periods share a batch, which lands on every member's samples
+    (each more finely integrated than alone): within 1e-9 of the solo numbers at rtol 1e-9."""
+    from lcons.sweep import load_plan
+    from lcons.sweep.members import batches, run_member, run_members
+
+    _scenario(tmp_path, "integrator: {method: rkmk-dop853, rtol: 1.0e-9, t_final: 2.0}\noutput: {dt: 0.1}\n"
+                        "communication: {sample_period_s: 0.05, delay: {seconds: 0.04}}\ncontroller: {Kp: 1.0, KD: 2.0}\n",
+              "base.yaml")
+    (tmp_path / "sweep.yaml").write_text(textwrap.dedent("""
+        name: periods
+        base: base.yaml
+        grid:
+          communication.sample_period_s: [0.02, 0.05, 0.13]
+        monte_carlo: {count: 2, seed: 0, initial: {max_angle_deg: 60}}
+        converged: {disagreement_deg: 5.0}
+        """))
+    plan = load_plan(tmp_path / "sweep.yaml")
+    assert batches(plan, list(range(6))) == [list(range(6))]
+    batched = run_members(plan, list(range(6)))
+    assert [row["batch"] for row in batched] == [6] * 6
+    for row in batched:
+        solo = run_member(plan, plan.member(row["member"]))
+        assert solo["status"] == row["status"] == "completed"
+        for key in ("final_disagreement", "lyapunov_final", "control_effort"):
+            assert row[key] == pytest.approx(solo[key], rel=1e-7, abs=1e-9), (key, row["member"])
+
+
+def test_members_own_sample_instants_meet_as_one_and_each_link_holds_its_members():
+    """The union's instants are every member's, one where they meet within BREAK_TOLERANCE (3 x 0.1 s and
+    0.3 s differ in the last bit); each says whose instant it is; a link delivered nothing of its own
+    yet holds the first sample (t0, every member's)."""
+    from lcons.plant.communication import Communication, Links
+
+    comm = Communication(delays=np.zeros(4), sample_period=0.1, member_periods=(0.1, 0.3))
+    times = comm.sample_times(0.0, 0.65)
+    np.testing.assert_allclose(times, [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    owners = comm.sample_owners(times, 0.0, 0.65)
+    assert owners[:, 0].all() and owners[:, 1].tolist() == [True, False, False, True, False, False, True]
+    np.testing.assert_allclose(comm.breaks(0.0, 0.65, 4), times[1:])
+    links = Links(comm, SO3, np.array([0, 1, 2, 3]), np.array([1, 0, 3, 2]))
+    for k, t in enumerate(times[:5]):  # member 0's links: edges 0, 1; member 1's: 2, 3
+        links.sample(t, np.broadcast_to(np.eye(3), (4, 3, 3)), np.full((4, 3), float(k)), owners[k])
+    held = links._held(0.45, np.zeros(4), np.arange(4))
+    assert links._stacked[0][held].tolist() == pytest.approx([0.4, 0.4, 0.3, 0.3])
+    assert links._stacked[2][held, 0, 0].tolist() == [4.0, 4.0, 3.0, 3.0]  # the velocities sampled then
+
+
 @pytest.mark.slow
 def test_adaptive_points_that_differ_in_delays_run_as_one_batch_within_the_tolerance(tmp_path):
     """Adaptive steps: points of any delays share a batch, which lands on every member's breaks and

@@ -58,10 +58,14 @@ class Noise:
     def streams(self) -> list[np.random.Generator]:
         return [np.random.default_rng(s) for s in (self.blocks if self.blocks is not None else [self.seed])]
 
-    def draw(self, rngs: list[np.random.Generator], edges: int) -> tuple[Array, Array]:
-        """``(xi, eta)``, ``(edges, m)`` each: every stream draws for its block of edges, as alone."""
+    def draw(self, rngs: list[np.random.Generator], edges: int, owners: Array | None = None) -> tuple[Array, Array]:
+        """``(xi, eta)``, ``(edges, m)`` each: every stream draws for its block of edges, as alone; with
+        ``owners`` (one flag per stream) only the streams whose sample it is (the others' blocks zero:
+        their links hold samples of their own)."""
         m, per = self.element_std.shape[-1], edges // len(rngs)
-        draws = [(rng.standard_normal((per, m)), rng.standard_normal((per, m))) for rng in rngs]
+        zeros = np.zeros((per, m))
+        draws = [(rng.standard_normal((per, m)), rng.standard_normal((per, m))) if owners is None or owners[b]
+                 else (zeros, zeros) for b, rng in enumerate(rngs)]
         xi = np.concatenate([d[0] for d in draws]) if len(draws) > 1 else draws[0][0]
         eta = np.concatenate([d[1] for d in draws]) if len(draws) > 1 else draws[0][1]
         return xi * self.element_std, eta * self.velocity_std
@@ -78,12 +82,19 @@ class Communication:
     jitter: float = 0.0  #: s, each sample instant late by U(0, jitter)
     jitter_seed: int = 0
     noise: Noise | None = None
+    #: members side by side with sample periods of their own (lcons.plant.Loop.union), one per member,
+    #: each for its block of ``delays``: a link holds its member's samples only; None: every link samples
+    #: at ``sample_period``
+    member_periods: tuple[float, ...] | None = None
 
     def __post_init__(self):
         if self.model not in MODELS:
             raise ValueError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
         if self.noise is not None and self.sample_period is None:
             raise ValueError("measurement noise is drawn at samples: give a sample period")
+        if self.member_periods is not None and (self.jitter > 0 or self.sample_period is None
+                                                or self.delays.size % len(self.member_periods)):
+            raise ValueError("members' own sample periods need sampling without jitter and a block of links each")
 
     @property
     def delayed(self) -> bool:
@@ -93,8 +104,33 @@ class Communication:
     def ideal(self) -> bool:
         return not self.delayed and self.sample_period is None
 
+    def members(self) -> list["Communication"]:
+        """Each member's own links' settings (its block of delays, its sample period), or ``[self]``."""
+        if self.member_periods is None:
+            return [self]
+        per = self.delays.size // len(self.member_periods)
+        return [Communication(self.model, self.delays[b * per:(b + 1) * per], T, noise=None)
+                for b, T in enumerate(self.member_periods)]
+
+    def sample_owners(self, times: Array, t0: float, t_final: float) -> Array | None:
+        """``(S, B)``: which members' instants the union's sample times are (within BREAK_TOLERANCE), or
+        None when every link samples at every instant."""
+        if self.member_periods is None:
+            return None
+        tol = BREAK_TOLERANCE * np.maximum(1.0, np.abs(times))
+        owners = np.zeros((times.size, len(self.member_periods)), dtype=bool)
+        for b, member in enumerate(self.members()):
+            own = member.sample_times(t0, t_final)  # t0 first: never empty
+            at = np.searchsorted(own, times)
+            below, above = own[np.clip(at - 1, 0, own.size - 1)], own[np.clip(at, 0, own.size - 1)]
+            owners[:, b] = np.minimum(np.abs(below - times), np.abs(above - times)) <= tol
+        return owners
+
     def sample_times(self, t0: float, t_final: float) -> Array:
-        """``t0, t0 + T + d_1, t0 + 2T + d_2, ...`` before ``t_final``, ``d_k ~ U(0, jitter)`` (seeded)."""
+        """``t0, t0 + T + d_1, t0 + 2T + d_2, ...`` before ``t_final``, ``d_k ~ U(0, jitter)`` (seeded);
+        members with their own periods: every member's instants, one instant where they meet."""
+        if self.member_periods is not None:
+            return _instants(np.concatenate([m.sample_times(t0, t_final) for m in self.members()]))
         T = self.sample_period
         k = np.arange(int(math.floor((t_final - t0) / T * (1 + 1e-12))) + 1, dtype=float)
         late = np.random.default_rng(self.jitter_seed).uniform(0.0, self.jitter, k.size) if self.jitter > 0 else np.zeros(k.size)
@@ -106,6 +142,8 @@ class Communication:
         """Where the field loses smoothness: sample instants and their deliveries ``t_k + tau``;
         without sampling, ``t0 + j tau`` for ``j = 1..order`` (the method of steps: past the
         method's order the solution is smooth enough not to matter)."""
+        if self.member_periods is not None:  # each member's samples delivered by its own links only
+            return _instants(np.concatenate([m.breaks(t0, t_final, order) for m in self.members()]))
         taus = np.unique(self.delays[self.delays > 0])
         if self.sample_period is not None:
             samples = self.sample_times(t0, t_final)
@@ -114,6 +152,15 @@ class Communication:
             out = [t0 + tau * np.arange(1, order + 1) for tau in taus]
         times = np.unique(np.concatenate(out)) if out else np.empty(0)
         return times[(times > t0) & (times < t_final)]
+
+
+def _instants(times: Array) -> Array:
+    """``times`` sorted, those within BREAK_TOLERANCE of the one before dropped (3 x 0.1 s and 0.3 s
+    differ in the last bit: one instant, the first)."""
+    times = np.unique(times)
+    if times.size < 2:
+        return times
+    return times[np.concatenate([[True], np.diff(times) > BREAK_TOLERANCE * np.maximum(1.0, np.abs(times[1:]))])]
 
 
 class Links:
@@ -135,7 +182,11 @@ class Links:
         self._edges: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # kernel -> its edges here
         self._rng = comm.noise.streams() if comm.noise is not None else None
         self._samples: list[tuple[float, Array, Array, Array | None]] = []  # (t_k, g nodes, v nodes, noise)
+        self._owners: list[Array] = []  # per kept sample, which members' instant it is (members' own periods)
         self._stacked: tuple | None = None  # the kept samples as arrays, rebuilt when a sample is taken
+        members = 1 if comm.member_periods is None else len(comm.member_periods)
+        #: each link's member (its block of edges), whose samples alone it holds
+        self._member = np.arange(self.receiver.size) // max(1, self.receiver.size // members)
 
     def _of(self, kernel) -> tuple[Array, Array, Array, Array, bool]:
         """``kernel``'s receivers, senders, delays, indices among every edge, and whether one delay serves all."""
@@ -150,25 +201,37 @@ class Links:
         return self._edges[kernel]
 
     # -- sampled data --------------------------------------------------------------------------
-    def sample(self, t: float, g_nodes: Array, v_nodes: Array) -> None:
-        """Take the sample at ``t`` (every node's state, and this sample's noise draws, one per link)."""
+    def sample(self, t: float, g_nodes: Array, v_nodes: Array, owners: Array | None = None) -> None:
+        """Take the sample at ``t`` (every node's state, and this sample's noise draws, one per link);
+        ``owners``: the members whose instant it is (members with their own periods), who alone draw."""
         noise = None
         if self._rng is not None:  # exp of each link's draw once per sample, not per evaluation
-            xi, eta = self.comm.noise.draw(self._rng, self.receiver.size)
+            xi, eta = self.comm.noise.draw(self._rng, self.receiver.size, owners)
             noise = (self.group.exp(xi), eta)
         self._samples.append((float(t), np.array(g_nodes), np.array(v_nodes), noise))
-        # keep what a delivery can still need: the samples from the one held by the slowest link
+        self._owners.append(np.ones(1, dtype=bool) if owners is None else np.asarray(owners, dtype=bool))
+        # keep what a delivery can still need: for each member, from its last sample the slowest link holds
         horizon = t - (float(np.max(self.tau)) if self.tau.size else 0.0)
-        while len(self._samples) > 1 and self._samples[1][0] <= horizon:
-            self._samples.pop(0)
+        owned = np.stack(self._owners)
+        times = np.array([s[0] for s in self._samples])
+        held = np.where(owned & (times <= horizon)[:, None], np.arange(times.size)[:, None], -1).max(axis=0)
+        first = int(held.min()) if held.size and held.min() > 0 else 0
+        if first:
+            del self._samples[:first], self._owners[:first]
         kept = self._samples
         self._stacked = (np.array([s[0] for s in kept]), np.stack([s[1] for s in kept]), np.stack([s[2] for s in kept]),
-                         None if noise is None else (np.stack([s[3][0] for s in kept]), np.stack([s[3][1] for s in kept])))
+                         None if noise is None else (np.stack([s[3][0] for s in kept]), np.stack([s[3][1] for s in kept])),
+                         np.stack(self._owners))
 
-    def _held(self, step_start: float, tau: Array) -> Array:
-        """Per edge, the index (into the kept samples) of the one delivered by ``step_start``."""
+    def _held(self, step_start: float, tau: Array, idx: Array) -> Array:
+        """Per edge (``idx`` among every link), the index (into the kept samples) of the last one of its
+        member's delivered by ``step_start``."""
         tol = BREAK_TOLERANCE * max(1.0, abs(step_start))
-        return np.maximum(np.searchsorted(self._stacked[0], step_start - tau + tol, side="right") - 1, 0)
+        times, owners = self._stacked[0], self._stacked[4]
+        if owners.shape[1] == 1:  # every sample every link's
+            return np.maximum(np.searchsorted(times, step_start - tau + tol, side="right") - 1, 0)
+        delivered = (times[:, None] <= step_start - tau + tol) & owners[:, self._member[idx]]
+        return np.maximum(times.size - 1 - np.argmax(delivered[::-1], axis=0), 0) * delivered.any(axis=0)
 
     # -- the ends --------------------------------------------------------------------------------
     def ends(self, kernel, t: float, step_start: float, g_nodes: Array, v_nodes: Array) -> LinkEnds:
@@ -177,8 +240,8 @@ class Links:
         g_recv, v_recv = g_nodes[recv], v_nodes[recv]
         noise = None
         if self.comm.sample_period is not None:
-            which = self._held(step_start, tau)
-            _, g_s, v_s, drawn = self._stacked
+            which = self._held(step_start, tau, idx)
+            _, g_s, v_s, drawn, _ = self._stacked
             g_send, v_send = g_s[which, send], v_s[which, send]
             if self._relative:
                 g_recv, v_recv = g_s[which, recv], v_s[which, recv]

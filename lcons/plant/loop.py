@@ -39,6 +39,7 @@ class Loop:
         self._step_start = 0.0
         self._next_sample = 0
         self._samples = np.empty(0)
+        self._sample_owners = None  #: (S, B): which members' instants the samples are (their own periods)
         self.switched = None  #: the law on every topology of a switching graph (set by for_run)
         self._links_only = self.plant is law.agents and self.actuation.saturation is None and not self.actuation.disturbances
 
@@ -85,8 +86,8 @@ class Loop:
             raise ValueError("members with sample jitter or a hybrid law run one at a time")
         comms = [loop.communication for loop in loops]
         if any((c is None) != (comms[0] is None) for c in comms) or comms[0] is not None and len(
-                {(c.model, c.sample_period, c.noise is None) for c in comms}) > 1:
-            raise ValueError("members of a union share their links' model, sampling and whether they are noisy")
+                {(c.model, c.sample_period is None, c.noise is None) for c in comms}) > 1:
+            raise ValueError("members of a union share their links' model, whether they sample and whether they are noisy")
         sats = [loop.actuation.saturation for loop in loops]
         if any((x is None) != (sats[0] is None) for x in sats) or \
                 any(len(loop.actuation.disturbances) != len(first.actuation.disturbances) for loop in loops):
@@ -115,7 +116,9 @@ class Loop:
                     noise = replace(noise, blocks=seeds)
                 else:
                     noise = type(noise).union(noises, first.law.graph.n_edges, seeds)
-            comm = replace(comm, delays=np.concatenate([loop.communication.delays for loop in loops]), noise=noise)
+            periods = tuple(float(loop.communication.sample_period) for loop in loops) if comm.sample_period else None
+            comm = replace(comm, delays=np.concatenate([loop.communication.delays for loop in loops]), noise=noise,
+                           member_periods=periods if periods and len(set(periods)) > 1 else None)
         sats = [loop.actuation.saturation for loop in loops]
         saturation = sats[0] if all(x is sats[0] for x in sats) else type(sats[0]).union(sats, first.law.agents.n)
         disturbances = []
@@ -230,6 +233,7 @@ class Loop:
         self.links = Links(comm, self.law.group, edges.receiver, edges.sender, history)
         if comm.sample_period is not None:
             self._samples = comm.sample_times(t0, t_final)
+            self._sample_owners = comm.sample_owners(self._samples, t0, t_final)
 
     # -- memory: samples and a hybrid law's links ----------------------------------------------
     def _take_samples(self, t: float, state: State) -> bool:
@@ -237,7 +241,8 @@ class Loop:
         tol = BREAK_TOLERANCE * max(1.0, abs(t))
         while self._next_sample < self._samples.size and self._samples[self._next_sample] <= t + tol:
             g, v = self.law.nodes(t, state)
-            self.links.sample(t, g, v)
+            owners = self._sample_owners
+            self.links.sample(t, g, v, None if owners is None else owners[self._next_sample])
             self._next_sample += 1
             taken = True
         return taken

@@ -107,6 +107,7 @@ UNION_KEYS = (("name",), ("description",), ("agents", "inertia"), ("agents", "al
 WEIGHT_KEYS = (("controller", "P"), ("controller", "position_weight"))
 #: and a real loop's numbers, one per agent or per edge in the union of the loops (lcons.plant.Loop.union)
 LOOP_KEYS = (("actuation", "saturation", "torque"), ("actuation", "saturation", "force"), ("communication", "delay", "seconds"),
+             ("communication", "sample_period_s"),
              *((("communication", "noise", key) for key in ("attitude_deg", "rate_deg_s", "position_m", "velocity_m_s"))))
 
 
