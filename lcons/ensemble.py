@@ -28,7 +28,7 @@ from .integrators.rkmk import State
 from .integrators.tableau import get_tableau
 from .objectives.base import ConsensusLaw
 from .simulate import CHUNK_RECORDS, CHUNK_VALUES, CONSTRAINT_LIMIT, Problem, chunkable, load_stepper, trajectory
-from .switching import SwitchedUnion
+from .switching import KEPT_LAWS, SwitchedUnion
 from .trace.variables import MEMBER_METRICS
 
 if TYPE_CHECKING:
@@ -187,12 +187,16 @@ class _Records:
                  counts: Callable[[], tuple[int, int, int] | None], switched: SwitchedUnion | None = None):
         self.law, self.union, self.members, self.flattened, self.rhs, self.loop = law, union, members, flattened, rhs, loop
         self.switched = switched  #: members that switch together: each record by the union holding at its time
+        self.laws: list[ConsensusLaw] = []  #: a switching graph's: the law of each buffered record
+        self.distinct: dict[int, ConsensusLaw] = {}  #: and the distinct ones
+        self.chunk_laws: list[ConsensusLaw] = []  #: the laws of the chunk being evaluated
         self.counts = counts  #: the integrator's work so far, read as each record is buffered
         self.counts_at_end: tuple[int, int, int] | None = None  #: the work up to the record the run ended at
         self.chunked = chunkable(law, None, loop)
         G = law.group
         # as simulate's chunks: an evaluation holds a few arrays per node and per edge for each record
-        edges = law.graph.n_edges if switched is None else switched.schedule.links.shape[0]  # the largest graph
+        # a switching graph's largest: every link (each undirected one two edges)
+        edges = law.graph.n_edges if switched is None else switched.schedule.links.shape[0] * (1 if law.graph.directed else 2)
         per_record = members * (law.agents.n + 4 * edges) * (G.matrix_dim ** 2 + G.dim)
         self.size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record)) if self.chunked else 1
         self.buffer: list[tuple[int, float, State, tuple | None]] = []
@@ -203,8 +207,15 @@ class _Records:
         self.at_fault = np.zeros(0, dtype=np.int64)
 
     def add(self, step: int, t: float, s: State) -> bool:
-        """Buffer a record; True when the buffer is full."""
+        """Buffer a record; True when the buffer is full, or, on a switching graph, holds the records of
+        KEPT_LAWS topologies (each record's law taken now, while it is built: as simulate._run_chunked)."""
         self.buffer.append((step, t, s, self.counts()))
+        if self.switched is not None:
+            law = self.switched.law_at(t)
+            self.laws.append(law)
+            self.distinct[id(law)] = law
+            if len(self.distinct) >= KEPT_LAWS:
+                return True
         return len(self.buffer) >= self.size
 
     def flush(self) -> bool:
@@ -212,6 +223,7 @@ class _Records:
         if not self.buffer:
             return False
         chunk, self.buffer = self.buffer, []
+        self.chunk_laws, self.laws, self.distinct = self.laws, [], {}
         law, G, B = self.law, self.law.group, self.members
         n, d = law.agents.n, G.matrix_dim
         g = np.stack([s.g for _, _, s, _ in chunk]).reshape(len(chunk), B, n, d, d)
@@ -272,7 +284,7 @@ class _Records:
         N = self.members * self.law.agents.n
         g_flat, v_flat = g.reshape(R, N, *g.shape[-2:]), v.reshape(R, N, shape[-1])
         lyapunov, u = np.empty((R, self.members)), np.empty(shape)
-        laws = [switched.law_at(t) for _, t, _, _ in chunk]
+        laws = self.chunk_laws[:R]
         if self.chunked:
             for each in dict.fromkeys(laws):
                 rows = np.array([k for k, x in enumerate(laws) if x is each])

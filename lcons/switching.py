@@ -15,6 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .graphs import CommunicationGraph
 from .integrators.rkmk import State, StepGrid, cut_steps
 from .objectives.base import ConsensusLaw
 from .objectives.pairs import EdgeKernel
@@ -123,8 +124,11 @@ class SwitchedUnion(SwitchedLaw):
 
     @cached_property
     def _union(self) -> EdgeKernel:
-        """Each member's links ever up, side by side: disagreements per member, ``(..., B)``."""
-        return ConsensusLaw.union([m.base.on_graph(m.schedule.union()) for m in self.parts]).kernel
+        """Each member's links ever up, side by side: disagreements per member, ``(..., B)``. A kernel,
+        not a law: objective III's links ever up may hold a directed cycle (2 -> 3 in one segment,
+        3 -> 2 in another), which a law's solve order refuses and a distance needs no order for."""
+        graph = CommunicationGraph.union([m.schedule.union() for m in self.parts])
+        return EdgeKernel(graph, self.base.psi, len(self.parts))
 
     def cut_off(self, t: float) -> np.ndarray:
         return np.concatenate([m.cut_off(t) for m in self.parts])

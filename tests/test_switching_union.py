@@ -11,6 +11,7 @@ import pytest
 
 from lcons.sweep import load_plan
 from lcons.sweep.members import batch_class, batches, run_member, run_members
+from lcons.switching import SwitchedUnion
 
 ROOT = Path(__file__).resolve().parent.parent
 #: the link 2-3 (objectives I, II) or the arc 1->3 (III) down from 0.2 s to 0.6 s; 0.2 and 0.6 are grid points
@@ -105,6 +106,34 @@ def test_adaptive_members_that_switch_together_are_within_the_tolerance_bound(tm
     assert len({r["rhs_evaluations"] for r in rows}) == 1
 
 
+def test_schedules_that_switch_at_the_same_times_with_other_links_down_part(tmp_path):
+    """The same switch times with another link down (2-3 or 1-2) are other schedules: other batch
+    classes, each its own batch (SwitchedUnion refuses them together)."""
+    cuts = ("[{schedule: [{at: 0, kind: path}, {at: 0.2, kind: edges, edges: [[1, 2], [3, 4]]}, {at: 0.6, kind: path}]},"
+            " {schedule: [{at: 0, kind: path}, {at: 0.2, kind: edges, edges: [[2, 3], [3, 4]]}, {at: 0.6, kind: path}]}]")
+    path = tmp_path / "sweep.yaml"
+    path.write_text(f"name: s\nbase: {ROOT / 'configs' / 'obj1.yaml'}\nset: {{{FIXED}}}\n"
+                    f"grid:\n  graph: {cuts}\n  controller.Kp: [1.0, 2.0]\n")
+    plan = load_plan(path)
+    assert batch_class(plan, 0) == batch_class(plan, 1) != batch_class(plan, 2) == batch_class(plan, 3)
+    assert sorted(batches(plan, list(range(4)))) == [[0, 1], [2, 3]]
+    rows = run_members(plan, list(range(4)))
+    assert [r["batch"] for r in rows] == [2] * 4
+    with pytest.raises(ValueError, match="share their schedule"):
+        SwitchedUnion([plan.build_point(p).problem.switched for p in (0, 2)])
+
+
+def test_objective_iii_members_whose_links_ever_up_hold_a_cycle_still_batch(tmp_path):
+    """Each segment an out-tree from the reference, the links of the whole schedule a directed cycle
+    (2 -> 3 in one segment, 3 -> 2 in the next): the disagreement over them needs no solve order, so
+    the members batch (found by review: the union's law refused the cycle and the batch fell back)."""
+    cycle = ("[{at: 0, kind: edges, directed: true, edges: [[r, 1], [1, 2], [2, 3], [3, 4]]},"
+             " {at: 0.3, kind: edges, directed: true, edges: [[r, 1], [1, 3], [3, 2], [3, 4]]}]")
+    plan = load_plan(sweep(tmp_path, 3, f"{FIXED}, integrator.backend: numpy", "  controller.Kp: [1.0, 3.0]\n",
+                           monte_carlo=False, graph=cycle))
+    rows_against_solo(plan, 2, exact=True)
+
+
 def test_link_failures_share_a_batch_only_where_members_switch_together(tmp_path):
     """Monte Carlo members draw their own failure histories: at a positive rate each runs alone (a batch
     would stop at every member's switches); at rate 0 nothing fails, and they share one. Points
@@ -143,8 +172,8 @@ def test_a_switching_union_records_each_members_disagreement_over_its_links_ever
 
 
 @pytest.mark.parametrize("config", ["switching-obj2.yaml", pytest.param("obj3.yaml", marks=pytest.mark.slow)])
-def test_one_member_as_a_switching_union_records_what_its_run_records(config):
-    """A union of one switched law (the ensemble's records of a switching graph, without the batch):
+def test_a_member_alone_or_beside_a_copy_as_a_switching_union_records_what_its_run_records(config):
+    """A union of one switched law, and of two copies of it (the ensemble's records of a switching graph):
     every recorded Lyapunov value and disagreement equals ``simulate``'s, bit for bit, through the
     switches (objective III: with the reference, record by record)."""
     from lcons.ensemble import simulate_ensemble
@@ -158,9 +187,12 @@ def test_one_member_as_a_switching_union_records_what_its_run_records(config):
     problem = load_scenario(str(ROOT / "configs" / config), changes).problem
     assert problem.schedule is not None and problem.schedule.n_segments == 3
     alone = simulate(problem)
-    switched = SwitchedUnion([problem.switched])
-    batch = simulate_ensemble(problem, problem.g0[None], problem.v0[None], "numpy", switched.base, switched=switched)
-    assert batch.status == alone.status == "completed"
-    np.testing.assert_array_equal(batch.time, alone["time"])
-    np.testing.assert_array_equal(batch.metrics["lyapunov"][:, 0], alone["metrics/lyapunov"])
-    np.testing.assert_array_equal(batch.metrics["disagreement"][:, 0], alone["metrics/disagreement"])
+    for count in (1, 2):  # alone, and side by side with a copy of itself (the union's per-member arrays)
+        switched = SwitchedUnion([problem.switched] * count)
+        batch = simulate_ensemble(problem, np.stack([problem.g0] * count), np.stack([problem.v0] * count), "numpy",
+                                  switched.base, switched=switched)
+        assert batch.status == alone.status == "completed"
+        np.testing.assert_array_equal(batch.time, alone["time"])
+        for b in range(count):
+            np.testing.assert_array_equal(batch.metrics["lyapunov"][:, b], alone["metrics/lyapunov"])
+            np.testing.assert_array_equal(batch.metrics["disagreement"][:, b], alone["metrics/disagreement"])
