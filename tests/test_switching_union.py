@@ -84,16 +84,20 @@ def test_objective_ii_members_that_switch_together_are_within_ulps(tmp_path, bac
     rows_against_solo(plan, 6, exact=False, rel=1e-12, absolute=1e-15)
 
 
+def graph_grid(tmp_path, graphs: str):
+    """Objective I on fixed steps, a grid of ``graphs`` (a YAML list of graph specs) x two Kp values."""
+    path = tmp_path / "sweep.yaml"
+    path.write_text(f"name: s\nbase: {ROOT / 'configs' / 'obj1.yaml'}\nset: {{{FIXED}}}\n"
+                    f"grid:\n  graph: {graphs}\n  controller.Kp: [1.0, 2.0]\n")
+    return load_plan(path)
+
+
 def test_members_on_different_graphs_with_the_same_schedule_keep_their_solo_rows(tmp_path):
     """Explicit schedules over other links (a path and a star) whose segments and masks agree: the union
     takes each member's own edges in each segment."""
     graphs = ("[{schedule: [{at: 0, kind: path}, {at: 0.2, kind: edges, edges: [[1, 2], [3, 4]]}, {at: 0.6, kind: path}]},"
               " {schedule: [{at: 0, kind: star}, {at: 0.2, kind: edges, edges: [[1, 2], [1, 4]]}, {at: 0.6, kind: star}]}]")
-    path = tmp_path / "sweep.yaml"
-    path.write_text(f"name: s\nbase: {ROOT / 'configs' / 'obj1.yaml'}\nset: {{{FIXED}}}\n"
-                    f"grid:\n  graph: {graphs}\n  controller.Kp: [1.0, 2.0]\n")
-    plan = load_plan(path)
-    rows_against_solo(plan, 4, exact=True)
+    rows_against_solo(graph_grid(tmp_path, graphs), 4, exact=True)
 
 
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
@@ -111,10 +115,7 @@ def test_schedules_that_switch_at_the_same_times_with_other_links_down_part(tmp_
     classes, each its own batch (SwitchedUnion refuses them together)."""
     cuts = ("[{schedule: [{at: 0, kind: path}, {at: 0.2, kind: edges, edges: [[1, 2], [3, 4]]}, {at: 0.6, kind: path}]},"
             " {schedule: [{at: 0, kind: path}, {at: 0.2, kind: edges, edges: [[2, 3], [3, 4]]}, {at: 0.6, kind: path}]}]")
-    path = tmp_path / "sweep.yaml"
-    path.write_text(f"name: s\nbase: {ROOT / 'configs' / 'obj1.yaml'}\nset: {{{FIXED}}}\n"
-                    f"grid:\n  graph: {cuts}\n  controller.Kp: [1.0, 2.0]\n")
-    plan = load_plan(path)
+    plan = graph_grid(tmp_path, cuts)
     assert batch_class(plan, 0) == batch_class(plan, 1) != batch_class(plan, 2) == batch_class(plan, 3)
     assert sorted(batches(plan, list(range(4)))) == [[0, 1], [2, 3]]
     rows = run_members(plan, list(range(4)))
