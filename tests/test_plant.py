@@ -937,7 +937,8 @@ def test_points_that_differ_in_sample_periods_run_as_one_batch_with_their_solo_r
 @pytest.mark.slow
 def test_adaptive_points_that_differ_in_sample_periods_run_as_one_batch_within_the_tolerance(tmp_path):
     """Adaptive steps: points of any sample periods share a batch, which lands on every member's samples
-    (each more finely integrated than alone): within 1e-9 of the solo numbers at rtol 1e-9."""
+    (each more finely integrated than alone): within 1e-7 relative (1e-9 absolute) of the solo numbers at
+    rtol 1e-9 (observed: ~1e-14)."""
     from lcons.sweep import load_plan
     from lcons.sweep.members import batches, run_member, run_members
 
@@ -981,6 +982,42 @@ def test_members_own_sample_instants_meet_as_one_and_each_link_holds_its_members
     held = links._held(0.45, np.zeros(4), np.arange(4))
     assert links._stacked[0][held].tolist() == pytest.approx([0.4, 0.4, 0.3, 0.3])
     assert links._stacked[2][held, 0, 0].tolist() == [4.0, 4.0, 3.0, 3.0]  # the velocities sampled then
+    # member 1's links 0.5 s late: none of its samples delivered by 0.45 s, they hold the first
+    late = Links(Communication(delays=np.array([0.0, 0.0, 0.5, 0.5]), sample_period=0.1, member_periods=(0.1, 0.3)),
+                 SO3, np.array([0, 1, 2, 3]), np.array([1, 0, 3, 2]))
+    for k, t in enumerate(times[:5]):
+        late.sample(t, np.broadcast_to(np.eye(3), (4, 3, 3)), np.full((4, 3), float(k)), owners[k])
+    assert late._stacked[0][late._held(0.45, late.tau, np.arange(4))].tolist() == pytest.approx([0.4, 0.4, 0.0, 0.0])
+
+
+def test_members_own_breaks_are_their_samples_delivered_by_their_own_links():
+    """Each member's samples plus its own delays, not every sample plus every delay: member 0's samples
+    (every 0.1 s) delivered 0.05 s late would be breaks no member has (0.15 s), which on fixed steps
+    could cut a grid step that neither member cuts alone."""
+    from lcons.plant.communication import Communication, _instants
+
+    comm = Communication(delays=np.array([0.03, 0.03, 0.05, 0.05]), sample_period=0.1, member_periods=(0.1, 0.3))
+    own = np.concatenate([Communication(delays=np.full(2, 0.03), sample_period=0.1).breaks(0.0, 0.65, 4),
+                          Communication(delays=np.full(2, 0.05), sample_period=0.3).breaks(0.0, 0.65, 4)])
+    np.testing.assert_array_equal(comm.breaks(0.0, 0.65, 4), _instants(own))  # 3 x 0.1 s and 0.3 s: one
+    assert not np.any(np.isclose(comm.breaks(0.0, 0.65, 4), 0.15))
+
+
+def test_kept_samples_are_pruned_by_each_members_slowest_link():
+    """A sample may go once every link of every member that owns it holds a later one of its own: with
+    per-link delays (0.05 s and 0.02 s) the slowest decides; pruning by the fastest would drop the
+    sample the slow link still holds."""
+    from lcons.plant.communication import Communication, Links
+
+    comm = Communication(delays=np.array([0.05, 0.02, 0.02, 0.02]), sample_period=0.02, member_periods=(0.02, 0.04))
+    times = comm.sample_times(0.0, 0.3)
+    owners = comm.sample_owners(times, 0.0, 0.3)
+    links = Links(comm, SO3, np.array([0, 1, 2, 3]), np.array([1, 0, 3, 2]))
+    for k, t in enumerate(times[:8]):  # up to 0.14 s
+        links.sample(t, np.broadcast_to(np.eye(3), (4, 3, 3)), np.full((4, 3), float(k)), owners[k])
+        held = links._held(t, links.tau, np.arange(4))
+        expected = [max(0.0, np.floor(round((t - tau) / T, 9)) * T) for tau, T in zip(links.tau, (0.02, 0.02, 0.04, 0.04))]
+        assert links._stacked[0][held].tolist() == pytest.approx(expected), t
 
 
 @pytest.mark.slow
