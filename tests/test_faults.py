@@ -285,7 +285,9 @@ def test_a_stop_signal_is_prompt_between_sparse_records_of_a_compiled_run(tmp_pa
     out = tmp_path / "out"
     procs.append(proc := start(cfg, out))
     wait_for_partial(proc, out)
-    time.sleep(1.0)  # inside the first record interval (10^7 steps: tens of seconds)
+    # inside the first record interval (10^7 steps: 10-30 s), after the kernels load from the cache (~0.6 s,
+    # over 1 s on a loaded machine: a signal then stops the run before its first record, with no line)
+    time.sleep(3.0)
     sent = time.monotonic()
     proc.send_signal(signal.SIGTERM)
     code, stdout, err = finish(proc)
