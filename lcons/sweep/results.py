@@ -19,6 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
+from ..interrupts import deferred
 from ..trace.placement import same_file
 from .plan import Plan
 
@@ -125,8 +126,13 @@ class SweepDirectory:
         first = min(r["member"] for r in rows)
         name = f"part-{first:09d}-{secrets.token_hex(4)}.parquet"
         tmp = self.results / f".{name}"
-        pq.write_table(pa.Table.from_pylist(rows, schema=self.schema), tmp)
-        os.replace(tmp, self.results / name)
+        try:
+            with deferred():  # a stop signal waits for the rename: the task's rows are kept whole
+                pq.write_table(pa.Table.from_pylist(rows, schema=self.schema), tmp)
+                os.replace(tmp, self.results / name)
+        except BaseException:  # a full disk mid-write: no debris (and the signal held, raised at the end)
+            tmp.unlink(missing_ok=True)
+            raise
         return self.results / name
 
     def close(self) -> None:
