@@ -473,6 +473,45 @@ def alone(t_final: float) -> str:
         + "keep_traces: true\n"
 
 
+@pytest.mark.parametrize("fault", ["SIGTERM", "full disk"])
+def test_a_part_is_written_whole_or_not_at_all(tmp_path, monkeypatch, fault):
+    """A stop signal that lands while a part is written waits for its rename (the rows are kept whole);
+    a write that fails (a full disk) leaves no hidden part behind. Found by CI on a loaded machine: a
+    SIGTERM between the write and the rename left ``.part-*.parquet`` in results/."""
+    import errno
+
+    import pyarrow.parquet as pq
+
+    from lcons.interrupts import Terminated, stop_handlers
+    from lcons.sweep.results import SweepDirectory
+
+    plan = load_plan(write(tmp_path, SWEEP))
+    rows = run_members(plan, [0, 1])
+    write_table = pq.write_table
+
+    def interrupted(table, where):
+        write_table(table, where)
+        if fault == "SIGTERM":
+            os.kill(os.getpid(), signal.SIGTERM)  # the real signal, between the write and the rename
+        else:
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    out = SweepDirectory(tmp_path / "out", plan)
+    monkeypatch.setattr(pq, "write_table", interrupted)
+    try:
+        with stop_handlers(), pytest.raises(Terminated if fault == "SIGTERM" else OSError):
+            out.write_part(rows)
+    finally:
+        out.close()
+    results = tmp_path / "out" / "results"
+    assert not list(results.glob(".*"))
+    parts = list(results.glob("part-*.parquet"))
+    if fault == "SIGTERM":
+        assert len(parts) == 1 and pd.read_parquet(parts[0])["member"].tolist() == [0, 1]
+    else:
+        assert parts == []
+
+
 @pytest.mark.slow
 @pytest.mark.dask
 @pytest.mark.subprocess
