@@ -69,7 +69,7 @@ def _views(law: ConsensusLaw, s: State, members: int, flattened: bool) -> State:
     if not flattened:
         return s
     n, d = law.agents.n, law.group.matrix_dim
-    gd = None if s.g_driven is None else np.broadcast_to(s.g_driven, (members, d, d))
+    gd = None if s.g_driven is None else np.broadcast_to(s.g_driven, (members, d, d))  # (members, d, d) already: their own
     return State(g=s.g.reshape(members, n, d, d), v=s.v.reshape(members, n, law.group.dim), g_driven=gd)
 
 
@@ -125,8 +125,9 @@ def simulate_ensemble(problem: Problem, g0: np.ndarray, v0: np.ndarray, backend:
     if flattened:
         copies = None if loop is None else batched_loop if batched_loop is not None else loop.copies(B, list(seeds))
         run_law = copies.law if copies is not None else batched_law if batched_law is not None else law.copies(B)
+        # the reference every member follows, or, in a union of members with their own, each one's
         state = State(g=g0.reshape(B * n, *g0.shape[2:]), v=v0.reshape(B * n, G.dim),
-                      g_driven=None if ref is None else np.asarray(ref.g0, dtype=float))
+                      g_driven=None if ref is None else np.array(run_law.reference.g0, dtype=float))
         run_problem = dataclasses.replace(problem, law=run_law, g0=state.g, v0=state.v, backend=backend, loop=copies)
         run_loop = None if copies is None else copies.for_run()
     else:

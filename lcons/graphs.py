@@ -57,16 +57,18 @@ class CommunicationGraph:
     receiver: np.ndarray  #: (E,) int, ``i`` of ``a_ij``
     sender: np.ndarray  #: (E,) int, ``j`` of ``a_ij``; ``n_agents`` is the reference
     directed: bool
+    #: reference nodes ``n_agents ..`` when directed: one, or a union's members' own (UnionGraph)
+    references = 1
 
     def __post_init__(self) -> None:
-        n_nodes = self.n_agents + (1 if self.directed else 0)
+        n_nodes = self.n_nodes
         for name in ("receiver", "sender"):
             arr = getattr(self, name)
             if arr.ndim != 1 or arr.dtype.kind not in "iu":
                 raise ValueError(f"{name} must be a 1-D integer array")
             if arr.size and (arr.min() < 0 or arr.max() >= n_nodes):
                 raise ValueError(f"{name} has a node outside 0..{n_nodes - 1}")
-        if np.any(self.receiver == self.n_agents):
+        if np.any(self.receiver >= self.n_agents):
             raise ValueError("the reference receives from no one")
         if np.any(self.receiver == self.sender):
             raise ValueError("self-loops are not allowed")
@@ -115,13 +117,14 @@ class CommunicationGraph:
         return CopiedGraph(self, count)
 
     @staticmethod
-    def union(graphs: "list[CommunicationGraph]") -> "CommunicationGraph":
+    def union(graphs: "list[CommunicationGraph]", own_references: bool = False) -> "CommunicationGraph":
         """The disjoint union of graphs of one agent count (member ``b`` holds agents ``b n .. b n + n - 1``
-        and the ``b``-th block of edges), sharing the reference node (``B n``) when directed: members
-        that differ in their graphs integrated as one problem (lcons.ensemble)."""
+        and the ``b``-th block of edges), sharing the reference node (``B n``) when directed, or with
+        ``own_references`` each member following its own (node ``B n + b``): members that differ in
+        their graphs or references integrated as one problem (lcons.ensemble)."""
         if len(graphs) == 1:
             return graphs[0]
-        return UnionGraph(graphs)
+        return UnionGraph(graphs, own_references)
 
     # -- derived ----------------------------------------------------------------------------
     @property
@@ -131,6 +134,11 @@ class CommunicationGraph:
     @property
     def reference(self) -> int | None:
         return self.n_agents if self.directed else None
+
+    @property
+    def n_nodes(self) -> int:
+        """Agents and reference nodes."""
+        return self.n_agents + (self.references if self.directed else 0)
 
     @cached_property
     def degree(self) -> np.ndarray:
@@ -150,7 +158,7 @@ class CommunicationGraph:
     def to_networkx(self) -> nx.Graph | nx.DiGraph:
         """Undirected ``Graph`` on the agents, or a ``DiGraph`` with arcs sender -> receiver."""
         G = nx.DiGraph() if self.directed else nx.Graph()
-        G.add_nodes_from(range(self.n_agents + (1 if self.directed else 0)))
+        G.add_nodes_from(range(self.n_nodes))
         G.add_edges_from(zip(self.sender.tolist(), self.receiver.tolist()))
         return G
 
@@ -210,7 +218,7 @@ class CommunicationGraph:
         if not nx.is_directed_acyclic_graph(G):
             raise ValueError("the directed graph has a cycle: no agent order can close the loop")
         gens = [np.array(sorted(g), dtype=np.int64) for g in nx.topological_generations(G)]
-        agents = [g[g != self.n_agents] for g in gens]
+        agents = [g[g < self.n_agents] for g in gens]
         return [g for g in agents if g.size]
 
 
@@ -655,14 +663,15 @@ class CopiedGraph(CommunicationGraph):
 class UnionGraph(CommunicationGraph):
     """The disjoint union of ``members`` (see :meth:`CommunicationGraph.union`)."""
 
-    def __init__(self, members: list[CommunicationGraph]):
+    def __init__(self, members: list[CommunicationGraph], own_references: bool = False):
         n = members[0].n_agents
-        if any(g.n_agents != n or g.directed != members[0].directed for g in members):
-            raise ValueError(f"a union of graphs needs one agent count ({n}) and one kind")
+        if any(g.n_agents != n or g.directed != members[0].directed or g.references != 1 for g in members):
+            raise ValueError(f"a union of graphs needs one agent count ({n}), one kind and one reference each")
         count = len(members)
         receiver = np.concatenate([g.receiver + b * n for b, g in enumerate(members)])
-        sender = np.concatenate([np.where(g.sender == n, count * n, g.sender + b * n) if g.directed else g.sender + b * n
-                                 for b, g in enumerate(members)])
+        sender = np.concatenate([np.where(g.sender == n, count * n + (b if own_references else 0), g.sender + b * n)
+                                 if g.directed else g.sender + b * n for b, g in enumerate(members)])
+        object.__setattr__(self, "references", count if own_references and members[0].directed else 1)
         # the members' graphs were validated; their union cannot add repeated edges or self-loops
         object.__setattr__(self, "n_agents", count * n)
         object.__setattr__(self, "receiver", receiver.astype(np.int64))

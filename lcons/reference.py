@@ -1,7 +1,9 @@
 """Reference trajectories of objective III: ``g_r(0)`` and a body velocity ``v_r(t)`` in closed form.
 
 The reference moves by ``g_r' = g_r hat(v_r(t))``; the controllers also need ``v_r'(t)``,
-which each velocity profile gives exactly.
+which each velocity profile gives exactly. Members of a sweep that differ in their references run
+as one problem with each member's side by side (:meth:`Reference.union`): ``g0 (B, d, d)`` and
+profiles whose values are ``(B, m)``, the same numbers per member as alone.
 """
 
 from __future__ import annotations
@@ -26,6 +28,17 @@ class VelocityProfile(abc.ABC):
     def derivative(self, t: float) -> Array:
         """``v'(t)``, shape ``(m,)``."""
 
+    def numbers(self) -> tuple:
+        """The profile's form and parameters, ``(form, arrays...)`` per piece: two profiles are equal
+        when these are, and stack (:meth:`stacked`) when their forms and shapes are."""
+        raise NotImplementedError(f"{type(self).__name__} has no numbers: it runs one member at a time")
+
+    @classmethod
+    def stacked(cls, profiles: "list[VelocityProfile]") -> "VelocityProfile":
+        """``profiles`` (one per member, of one form) side by side: values ``(B, m)``, member ``b``'s
+        ``profiles[b]``'s own numbers (elementwise, as alone)."""
+        raise NotImplementedError(f"{cls.__name__} does not stack")
+
 
 @dataclass(frozen=True)
 class ConstantVelocity(VelocityProfile):
@@ -38,6 +51,13 @@ class ConstantVelocity(VelocityProfile):
 
     def derivative(self, t: float) -> Array:
         return np.zeros_like(np.asarray(self.velocity, dtype=float))
+
+    def numbers(self) -> tuple:
+        return ("constant", np.asarray(self.velocity, dtype=float))
+
+    @classmethod
+    def stacked(cls, profiles):
+        return cls(np.stack([np.asarray(p.velocity, dtype=float) for p in profiles]))
 
 
 @dataclass(frozen=True)
@@ -59,6 +79,14 @@ class SinusoidVelocity(VelocityProfile):
         omega = 2 * np.pi * np.asarray(self.frequency_hz)
         return np.asarray(self.amplitude) * omega * np.cos(omega * t + np.asarray(self.phase))
 
+    def numbers(self) -> tuple:
+        return ("sinusoid", *(np.asarray(x, dtype=float) for x in (self.amplitude, self.frequency_hz, self.phase)))
+
+    @classmethod
+    def stacked(cls, profiles):
+        return cls(*(np.stack([np.asarray(getattr(p, k), dtype=float) for p in profiles])
+                     for k in ("amplitude", "frequency_hz", "phase")))
+
 
 def sinusoid(amplitude: ArrayLike, frequency_hz: ArrayLike, phase: ArrayLike = 0.0) -> SinusoidVelocity:
     """A :class:`SinusoidVelocity`, broadcasting the three parameters to a common length."""
@@ -73,15 +101,75 @@ class StackedVelocity(VelocityProfile):
     parts: tuple[VelocityProfile, ...]
 
     def value(self, t: float) -> Array:
-        return np.concatenate([np.asarray(p.value(t), dtype=float).reshape(-1) for p in self.parts])
+        return np.concatenate([np.atleast_1d(np.asarray(p.value(t), dtype=float)) for p in self.parts], axis=-1)
 
     def derivative(self, t: float) -> Array:
-        return np.concatenate([np.asarray(p.derivative(t), dtype=float).reshape(-1) for p in self.parts])
+        return np.concatenate([np.atleast_1d(np.asarray(p.derivative(t), dtype=float)) for p in self.parts], axis=-1)
+
+    def numbers(self) -> tuple:
+        return ("stacked", *(p.numbers() for p in self.parts))
+
+    @classmethod
+    def stacked(cls, profiles):
+        return cls(tuple(type(part).stacked([p.parts[k] for p in profiles]) for k, part in enumerate(profiles[0].parts)))
 
 
 @dataclass(frozen=True)
 class Reference:
     """The reference of objective III: initial element ``g0`` and body velocity profile."""
 
-    g0: Array
+    g0: Array  #: ``(d, d)``; members' own side by side (:meth:`union`): ``(B, d, d)``
     velocity: VelocityProfile
+
+    @property
+    def count(self) -> int:
+        """How many references: 1, or a union's members' own (node ``B n + b`` is member ``b``'s)."""
+        return 1 if np.ndim(self.g0) == 2 else int(np.shape(self.g0)[0])
+
+    @staticmethod
+    def union(references: "list[Reference]") -> "Reference":
+        """Members' references as one: the one they share when all are equal (one node every member
+        follows, as Monte Carlo members do), else each member's own side by side. ValueError when the
+        members' profiles are not of one form (a constant and a sinusoid, or other shapes)."""
+        first = references[0]
+        if any(r.count != 1 for r in references):
+            raise ValueError("a union of references takes single references")
+        key = _key(first)
+        if all(_key(r) == key for r in references[1:]):
+            return first
+        form = _form(first.velocity.numbers())
+        if any(_form(r.velocity.numbers()) != form or np.shape(r.g0) != np.shape(first.g0) for r in references[1:]):
+            raise ValueError("members' references differ in form: they run apart")
+        return Reference(np.stack([np.asarray(r.g0, dtype=float) for r in references]),
+                         type(first.velocity).stacked([r.velocity for r in references]))
+
+
+def form(reference: Reference) -> tuple | None:
+    """What a reference is made of, without its numbers (its profile's pieces and shapes): members
+    whose references have one form stack (:meth:`Reference.union`); None when its profile has no
+    numbers (a profile of a user's: its member runs with equal references only)."""
+    try:
+        numbers = reference.velocity.numbers()
+    except NotImplementedError:
+        return None
+    return _form(("g0", np.asarray(reference.g0, dtype=float)) + numbers)
+
+
+def _key(reference: Reference) -> str:
+    """What makes two references the same one, exactly (their numbers' bytes; a profile without
+    numbers: its repr)."""
+    try:
+        numbers = reference.velocity.numbers()
+    except NotImplementedError:
+        return repr(reference)
+    return repr(_flat(("g0", np.asarray(reference.g0, dtype=float)) + numbers))
+
+
+def _flat(numbers: tuple) -> tuple:
+    return tuple(_flat(x) if isinstance(x, tuple) else (x.shape, x.tobytes()) if isinstance(x, np.ndarray) else x
+                 for x in numbers)
+
+
+def _form(numbers: tuple) -> tuple:
+    """The pieces' forms and shapes, without their values."""
+    return tuple(_form(x) if isinstance(x, tuple) else np.shape(x) if isinstance(x, np.ndarray) else x for x in numbers)

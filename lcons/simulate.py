@@ -139,12 +139,12 @@ def _check_initial_state(law: ConsensusLaw, state: State) -> None:
             f"initial state must be g {(n, G.matrix_dim, G.matrix_dim)} and v {(n, G.dim)}, "
             f"got {state.g.shape} and {state.v.shape}"
         )
-    elements = state.g if state.g_driven is None else np.concatenate([state.g, state.g_driven[None]])
+    elements = state.g if state.g_driven is None else np.concatenate([state.g, state.g_driven.reshape((-1,) + state.g.shape[1:])])
     if not (np.all(np.isfinite(elements)) and np.all(np.isfinite(state.v))):
         raise ValueError("initial state has non-finite entries")
     off = np.flatnonzero(G.constraint_error(elements) > CONSTRAINT_LIMIT)
     if off.size:
-        who = "the reference" if off[0] == n else f"agent {off[0] + 1}"
+        who = "the reference" if off[0] >= n else f"agent {off[0] + 1}"
         raise ValueError(f"initial element of {who} is not in {G.name} (constraint error > {CONSTRAINT_LIMIT:g})")
 
 

@@ -127,7 +127,8 @@ class SwitchedUnion(SwitchedLaw):
         """Each member's links ever up, side by side: disagreements per member, ``(..., B)``. A kernel,
         not a law: objective III's links ever up may hold a directed cycle (2 -> 3 in one segment,
         3 -> 2 in another), which a law's solve order refuses and a distance needs no order for."""
-        graph = CommunicationGraph.union([m.schedule.union() for m in self.parts])
+        ref = self.base.reference
+        graph = CommunicationGraph.union([m.schedule.union() for m in self.parts], ref is not None and ref.count > 1)
         return EdgeKernel(graph, self.base.psi, len(self.parts))
 
     def cut_off(self, t: float) -> np.ndarray:

@@ -126,12 +126,13 @@ def gradient_law(g, v, law, acc, lo, hi):
 @kernel
 def sigma_rhs(t, g, v, gd, law, b, lo, hi):
     """``b_i`` of the sigma-based loops (II, III), docs/design.md#sigma-loops, for agents ``lo .. hi - 1``;
-    node ``n`` is the reference."""
+    nodes ``n ..`` are the references (``gd (R, d, d)``: one, or a union's members' own)."""
     _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender, _, ref = law[:11]
     k_pos = law[24]
     n, m = v.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
-    v_ref = np.empty(m)
-    reference_velocity(ref, t, v_ref)
+    v_ref = np.empty((ref.shape[0], m))
+    for r in range(ref.shape[0]):
+        reference_velocity(ref[r], t, v_ref[r])
     rel = np.empty_like(g[0])
     grad, wsum, moved_sum, hess = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     moved, w, tmp, sigma, tmp2, gyro = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
@@ -142,8 +143,8 @@ def sigma_rhs(t, g, v, gd, law, b, lo, hi):
         hess[:] = 0.0
         for e in range(offsets[i], offsets[i + 1]):
             j = sender[e]
-            gj = gd if j == n else g[j]
-            vj = v_ref if j == n else v[j]
+            gj = gd[j - n] if j >= n else g[j]
+            vj = v_ref[j - n] if j >= n else v[j]
             if m == 3:  # g_ij = g_j^{-1} g_i, its gradient, Ad(g_i^{-1} g_j) v_j = Ad(g_ij^{-1}) v_j
                 so3_ops.transpose_times(gj, g[i], rel)
                 so3_ops.trace_grad_add(P[e], rel, grad)
@@ -229,7 +230,7 @@ def laplacian_pinv(x, law, y):
 def spatial_targets(t, g, v, law, b, x, lo, hi):
     """Objective II, agents ``lo .. hi - 1``: ``b_i`` and the spatial ``x_i = Ad(g_i) b_i``."""
     m = len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
-    sigma_rhs(t, g, v, g[0], law, b, lo, hi)  # no reference node: g[0] is never read
+    sigma_rhs(t, g, v, g, law, b, lo, hi)  # no reference node: the driven elements (here g) are never read
     for i in range(lo, hi):
         if m == 3:
             so3_ops.act(g[i], b[i], x[i])
@@ -264,8 +265,9 @@ def tracking_solve(t, g, gd, law, b, acc):
     solve order (each agent after its parents: sequential)."""
     degree, offsets, sender, order, ref = law[6], law[7], law[8], law[9], law[10]
     n, m = b.shape[0], len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
-    a_ref = np.empty(m)
-    reference_acceleration(ref, t, a_ref)
+    a_ref = np.empty((ref.shape[0], m))
+    for r in range(ref.shape[0]):
+        reference_acceleration(ref[r], t, a_ref[r])
     tmp, moved = np.empty(m), np.empty(m)
     for q in range(n):
         i = order[q]  # every sender of i is solved before i (generations from the reference)
@@ -273,8 +275,8 @@ def tracking_solve(t, g, gd, law, b, acc):
             acc[i, k] = b[i, k]
         for e in range(offsets[i], offsets[i + 1]):
             j = sender[e]
-            gj = gd if j == n else g[j]
-            aj = a_ref if j == n else acc[j]
+            gj = gd[j - n] if j >= n else g[j]
+            aj = a_ref[j - n] if j >= n else acc[j]
             if m == 3:
                 so3_ops.act(gj, aj, tmp)
                 so3_ops.act_inverse(g[i], tmp, moved)

@@ -79,20 +79,22 @@ def _reference_unsupported(law: ConsensusLaw) -> str | None:
 
 
 def _reference_parameters(law: ConsensusLaw) -> np.ndarray:
-    """``(4, m)``: offset ``c``, amplitude ``A``, angular frequency ``omega``, phase."""
-    out = np.zeros((4, law.group.dim))
+    """``(R, 4, m)``: per reference (one, or a union's members' own) offset ``c``, amplitude ``A``,
+    angular frequency ``omega``, phase."""
+    count = 1 if law.reference is None else law.reference.count
+    out = np.zeros((count, 4, law.group.dim))
     if law.reference is None:
         return out
     start = 0
     for prof in _profiles(law.reference.velocity):
-        size = np.size(prof.value(0.0))
+        size = np.shape(prof.value(0.0))[-1]
         cols = slice(start, start + size)
         if isinstance(prof, ConstantVelocity):
-            out[0, cols] = prof.velocity
+            out[:, 0, cols] = prof.velocity
         else:
-            out[1, cols] = prof.amplitude
-            out[2, cols] = 2 * np.pi * np.asarray(prof.frequency_hz)  # as SinusoidVelocity computes it
-            out[3, cols] = prof.phase
+            out[:, 1, cols] = prof.amplitude
+            out[:, 2, cols] = 2 * np.pi * np.asarray(prof.frequency_hz)  # as SinusoidVelocity computes it
+            out[:, 3, cols] = prof.phase
         start += size
     if start != law.group.dim:
         raise ValueError(f"the reference velocity has {start} components, the group {law.group.dim}")
@@ -147,6 +149,13 @@ def _owned(params: tuple) -> tuple:
     return tuple(np.require(x, requirements=("C", "W")) if isinstance(x, np.ndarray) else x for x in params)
 
 
+def driven_elements(g_driven) -> np.ndarray:
+    """A state's driven elements as the kernels take them, ``(R, d, d)``: one (``(d, d)``), or a
+    union's members' own (``(R, d, d)`` already)."""
+    g_driven = np.ascontiguousarray(g_driven, dtype=float)
+    return g_driven.reshape((-1,) + g_driven.shape[-2:])
+
+
 class CompiledLaw:
     """``law`` evaluated by the compiled kernels: a :data:`~lcons.integrators.rkmk.VectorField`.
 
@@ -154,7 +163,7 @@ class CompiledLaw:
     (the trace weights of the rotation, per receiver-sorted edge: one scenario's repeated, a union's
     each edge's member's), ``R_diss`` (n, m, m), ``I^{-1}`` (n, m, m), ``alpha`` (n,), in-degree
     (n,), receiver offsets (n + 1,) and senders (E,) of the receiver-sorted edge list, the solve
-    order of the agents (n,), the reference velocity (4, m); then, for objective II, component
+    order of the agents (n,), the reference velocities (R, 4, m) (one, or a union's members' own); then, for objective II, component
     labels, inverse component sizes, grounded nodes and the grounded Laplacian's LU factors (CSC
     without diagonal, diagonal, for L and U) and permutations; last, the pose error's position
     weight ``k`` per sorted edge (E,) (SE(3); 0 on SO(3)) and the dimension marker ``(0,) * m``, ``m`` = 3 on SO(3), 6 on
@@ -201,7 +210,7 @@ class CompiledLaw:
             np.ascontiguousarray(law.agents.inertia, dtype=float),
             *_potential(law),
         ))
-        self._no_driven = np.eye(law.group.matrix_dim)
+        self._no_driven = np.eye(law.group.matrix_dim)[None]
 
     @property
     def driven_velocity(self):
@@ -213,7 +222,7 @@ class CompiledLaw:
         v = np.ascontiguousarray(state.v, dtype=float)
         if g.ndim != 3:
             raise ValueError("compiled kernels take one scenario at a time: g must be (n, d, d)")
-        gd = self._no_driven if state.g_driven is None else np.ascontiguousarray(state.g_driven, dtype=float)
+        gd = self._no_driven if state.g_driven is None else driven_elements(state.g_driven)
         acc = np.empty_like(v)
         closed_loops.acceleration(float(t), g, v, gd, self.params, acc)
         return acc

@@ -87,8 +87,10 @@ def _dexpinv(u, w, out, m):
 def _member_rms(x, scale_v, v, driven_x, driven, per, b, pos, rtol, atol, size, ones):
     """``rms`` of ``AdaptiveRKMK.initial_step`` for member ``b`` (agents ``b per .. (b + 1) per - 1``):
     ``x`` (n, m) scaled as positions (``pos``), or, with ``ones``, the positions' own scale (1 each);
-    ``v`` (n, m) as velocities (``atol + rtol |v0|``); the driven element's ``driven_x`` as positions."""
+    ``v`` (n, m) as velocities (``atol + rtol |v0|``); the driven element's ``driven_x`` (R, m) as
+    positions (the shared one, or the member's own when each has one)."""
     m = v.shape[1]
+    r = b if driven_x.shape[0] > 1 else 0
     total = 0.0
     for a in range(b * per, (b + 1) * per):
         for k in range(m):
@@ -98,7 +100,7 @@ def _member_rms(x, scale_v, v, driven_x, driven, per, b, pos, rtol, atol, size, 
             total += (v[a, k] / (atol + rtol * abs(scale_v[a, k]))) ** 2
     if driven:
         for k in range(m):
-            total += ((1.0 if ones else driven_x[k]) / pos) ** 2
+            total += ((1.0 if ones else driven_x[r, k]) / pos) ** 2
     return math.sqrt(total / size)
 
 
@@ -112,9 +114,11 @@ def initial_step(t0, g, v, gd, driven, law, xi0, a0, rtol, atol, max_step, order
     per = n // members
     pos = atol + rtol  # the coordinate scale of SO(3) and SE(3) is 1
     size = 2 * m * per + (m if driven else 0)
-    vd0, vd1, fd = np.zeros(m), np.zeros(m), np.zeros(m)
+    R = gd.shape[0]
+    vd0, vd1, fd = np.zeros((R, m)), np.zeros((R, m)), np.zeros((R, m))
     if driven:
-        reference_velocity(law[10], t0, vd0)
+        for r in range(R):
+            reference_velocity(law[10][r], t0, vd0[r])
     h0 = math.inf
     for b in range(members):
         d0 = _member_rms(xi0, v, v, vd0, driven, per, b, pos, rtol, atol, size, True)
@@ -136,9 +140,10 @@ def initial_step(t0, g, v, gd, driven, law, xi0, a0, rtol, atol, max_step, order
             v1[a, k] = v[a, k] + h0 * a0[a, k]
         _exp_compose(g[a], u, g1[a], m)
     if driven:
-        for k in range(m):
-            u[k] = h0 * vd0[k]
-        _exp_compose(gd, u, gd1, m)
+        for r in range(R):
+            for k in range(m):
+                u[k] = h0 * vd0[r, k]
+            _exp_compose(gd[r], u, gd1[r], m)
     xi1, acc1 = np.empty_like(v), np.empty_like(v)
     _vector_field(t0 + h0, g1, v1, gd1, law, xi1, acc1)
     # f1 - f0: dexpinv(h0 xi0, xi1) - xi0 and acc1 - a0 (in place), and the driven element's
@@ -152,12 +157,13 @@ def initial_step(t0, g, v, gd, driven, law, xi0, a0, rtol, atol, max_step, order
             df[a, k] = w[k] - xi0[a, k]
             acc1[a, k] = acc1[a, k] - a0[a, k]
     if driven:
-        reference_velocity(law[10], t0 + h0, vd1)
-        for k in range(m):
-            u[k] = h0 * vd0[k]
-        _dexpinv(u, vd1, w, m)
-        for k in range(m):
-            fd[k] = w[k] - vd0[k]
+        for r in range(R):
+            reference_velocity(law[10][r], t0 + h0, vd1[r])
+            for k in range(m):
+                u[k] = h0 * vd0[r, k]
+            _dexpinv(u, vd1[r], w, m)
+            for k in range(m):
+                fd[r, k] = w[k] - vd0[r, k]
     h1 = math.inf
     for b in range(members):
         d1 = _member_rms(xi0, v, a0, vd0, driven, per, b, pos, rtol, atol, size, False)
@@ -221,8 +227,9 @@ def adaptive_run(A, c, b, E, dop853, fsal, polynomial, dense_rows, A_extra, c_ex
             counts[5] = 1
         K[0] = first_xi
         L[0] = first_acc
-        if driven:  # FusedRKMK.stages: the driven velocity at t, afresh
-            reference_velocity(law[10], t, KD[0])
+        if driven:  # FusedRKMK.stages: the driven velocities at t, afresh
+            for rd in range(KD.shape[1]):
+                reference_velocity(law[10][rd], t, KD[0, rd])
         for i in range(1, s):
             stage_times[i] = t + c[i] * h
         stage_range(A[1:], stage_times[1:], 1, h, g, v, gd, driven, K, L, KD, law, last_v)

@@ -42,11 +42,11 @@ def _combination(c, count, K, L, a, k):
 
 
 @inline_kernel
-def _driven_combination(c, count, KD, k):
-    """``sum_j c_j KD[j, k]`` over ``j < count``."""
+def _driven_combination(c, count, KD, r, k):
+    """``sum_j c_j KD[j, r, k]`` over ``j < count`` (``r``: which driven element)."""
     s = 0.0
     for j in range(count):
-        s += c[j] * KD[j, k]
+        s += c[j] * KD[j, r, k]
     return s
 
 
@@ -81,24 +81,28 @@ def stage_slopes(u, Yv, acc, Ki, Li, dim, lo, hi):
 
 @kernel
 def driven_state(row, i, h, gd0, KD, ud, gd, dim):
-    """The driven element (objective III's reference) at stage ``i``."""
+    """The driven elements (objective III's reference, a union's members' own: ``gd0 (R, d, d)``) at
+    stage ``i``."""
     m = len(dim)
-    for k in range(m):
-        ud[k] = h * _driven_combination(row, i, KD, k)
-    if m == 3:
-        so3_ops.exp_compose(gd0, ud, gd)
-    else:
-        se3_ops.exp_compose(gd0, ud, gd)
+    for r in range(gd0.shape[0]):
+        for k in range(m):
+            ud[r, k] = h * _driven_combination(row, i, KD, r, k)
+        if m == 3:
+            so3_ops.exp_compose(gd0[r], ud[r], gd[r])
+        else:
+            se3_ops.exp_compose(gd0[r], ud[r], gd[r])
 
 
 @kernel
 def driven_slope(ud, ref, t, vr, KDi, dim):
+    """Each driven element's slope ``dexpinv(u_r, v_r(t))`` (``ref (R, 4, m)``: its velocity's numbers)."""
     m = len(dim)
-    reference_velocity(ref, t, vr)
-    if m == 3:
-        so3_ops.dexpinv(ud, vr, KDi)
-    else:
-        se3_ops.dexpinv(ud, vr, KDi)
+    for r in range(ref.shape[0]):
+        reference_velocity(ref[r], t, vr[r])
+        if m == 3:
+            so3_ops.dexpinv(ud[r], vr[r], KDi[r])
+        else:
+            se3_ops.dexpinv(ud[r], vr[r], KDi[r])
 
 
 @kernel
@@ -147,8 +151,8 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     rows_bxy = n if law[0] == 2 or law[0] == 3 else 0
     b, x, y = np.empty((rows_bxy, m)), np.empty((rows_bxy, m)), np.empty((rows_bxy, m))
     gd = gd0.copy()
-    ud = np.zeros(m)
-    vr = np.empty(m)
+    ud = np.zeros((gd0.shape[0], m))
+    vr = np.empty((gd0.shape[0], m))
     for q in range(rows.shape[0]):
         i = i0 + q
         t = times[q]
@@ -185,7 +189,7 @@ def combine_block(weights, h, g0, v0, K, L, g_out, v_out, dim, lo, hi):
 @kernel
 def combine_driven(weights, h, gd0, KD, gd_out, dim):
     """The driven element at the step's end: :func:`driven_state` with the step's weights."""
-    driven_state(weights, weights.size, h, gd0, KD, np.empty(len(dim)), gd_out, dim)
+    driven_state(weights, weights.size, h, gd0, KD, np.empty((gd0.shape[0], len(dim))), gd_out, dim)
 
 
 @kernel
@@ -198,9 +202,9 @@ def combine(weights, h, g0, v0, gd0, driven, K, L, KD, g_out, v_out, gd_out, dim
 
 
 @kernel
-def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol, a0, a1):
+def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol, a0, a1, r):
     """``sum (x / scale)^2`` of the combination ``e`` of the slopes (AdaptiveRKMK._scales), over
-    agents ``a0 .. a1 - 1`` and the driven element."""
+    agents ``a0 .. a1 - 1`` and the driven element ``r``."""
     s = e.size
     m = v0.shape[1]
     pos = atol + rtol  # coordinate scale of SO(3) and SE(3) is 1
@@ -212,24 +216,27 @@ def _scaled_square(e, K, L, KD, driven, v0, v1, rtol, atol, a0, a1):
             total += (xk / pos) ** 2 + (xl / sc) ** 2
     if driven:
         for k in range(m):
-            total += (_driven_combination(e, s, KD, k) / pos) ** 2
+            total += (_driven_combination(e, s, KD, r, k) / pos) ** 2
     return total
 
 
 @kernel
 def error_norm(E, dop853, h, v0, v1, K, L, KD, driven, rtol, atol, members):
     """The scaled local error norm, as ``AdaptiveRKMK.error_norm`` (rows of ``E``: ``b - b_hat``):
-    the largest over ``members`` equal blocks of agents, each with the shared driven element."""
+    the largest over ``members`` equal blocks of agents, each with the shared driven element or, when
+    there is one per member (``KD (s, members, m)``), its own."""
     per, m = v0.shape[0] // members, v0.shape[1]
     size = 2 * m * per + (m if driven else 0)
+    own = KD.shape[1] == members and members > 1
     worst = 0.0
     for b in range(members):
         a0, a1 = b * per, (b + 1) * per
+        r = b if own else 0
         if not dop853:
-            norm = math.sqrt(h * h * _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol, a0, a1) / size)
+            norm = math.sqrt(h * h * _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol, a0, a1, r) / size)
         else:
-            e5 = _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol, a0, a1)
-            e3 = _scaled_square(E[1], K, L, KD, driven, v0, v1, rtol, atol, a0, a1)
+            e5 = _scaled_square(E[0], K, L, KD, driven, v0, v1, rtol, atol, a0, a1, r)
+            e3 = _scaled_square(E[1], K, L, KD, driven, v0, v1, rtol, atol, a0, a1, r)
             norm = 0.0 if e5 == 0.0 and e3 == 0.0 else abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * size)
         if norm != norm:  # NaN: max() would drop it, and a non-finite step must not look exact
             return norm

@@ -17,7 +17,7 @@ from ..integrators.rkmk import ADVANCE_AGENT_STEPS, RKMK, Slopes, Stages, State
 from ..integrators.tableau import ButcherTableau
 from . import loops
 from . import stages as kernels
-from .law import CompiledLaw
+from .law import CompiledLaw, driven_elements
 
 
 def _slopes(buf: np.ndarray, count: int) -> Slopes:
@@ -67,7 +67,7 @@ class FusedRKMK(RKMK):
         self._A = np.ascontiguousarray(tableau.A, dtype=float)
         self._c = np.asarray(tableau.c, dtype=float)
         self._E = np.array(tableau.error_vectors, dtype=float).reshape(-1, s) if tableau.is_embedded else np.zeros((1, s))
-        self._no_driven = np.eye(law.group.matrix_dim)
+        self._no_driven = np.eye(law.group.matrix_dim)[None]  # the kernels' driven elements are (R, d, d)
         self._m = law.group.dim
 
     def warm_up(self, state: State, adaptive: bool, switching: bool = False) -> None:
@@ -109,7 +109,7 @@ class FusedRKMK(RKMK):
         Yg, Yv, u, acc = np.empty_like(g0), np.empty_like(v0), np.empty((n, m)), np.empty((n, m))
         rows_bxy = n if law[0] in (2, 3) else 0  # objective II's and III's intermediate terms
         b, x, y = np.empty((rows_bxy, m)), np.empty((rows_bxy, m)), np.empty((rows_bxy, m))
-        gd, ud, vr = gd0.copy(), np.zeros(m), np.empty(m)
+        gd, ud, vr = gd0.copy(), np.zeros((gd0.shape[0], m)), np.empty((gd0.shape[0], m))
         for q in range(rows.shape[0]):
             i, t = i0 + q, float(times[q])
             self._on_blocks(kernels.stage_states, rows[q], i, h, g0, v0, K, L, u, Yg, Yv, dim)
@@ -139,7 +139,7 @@ class FusedRKMK(RKMK):
     def _driven(self, state: State) -> tuple[bool, np.ndarray]:
         if state.g_driven is None:
             return False, self._no_driven
-        return True, np.ascontiguousarray(state.g_driven, dtype=float)
+        return True, driven_elements(state.g_driven)
 
     def stages(self, rhs, t, h, state: State, driven_velocity=None, first=None) -> Stages:
         self._field(rhs)
@@ -150,12 +150,12 @@ class FusedRKMK(RKMK):
         driven, gd0 = self._driven(state)
         cap, n = self.capacity, v0.shape[0]
         m = self._m
-        K, L, KD = np.empty((cap, n, m)), np.empty((cap, n, m)), np.zeros((cap, m))
+        K, L, KD = np.empty((cap, n, m)), np.empty((cap, n, m)), np.zeros((cap, gd0.shape[0], m))
         i0 = 0
         if first is not None:
             K[0], L[0] = first
             if driven:
-                KD[0] = self.law.driven_velocity(t)
+                KD[0] = np.reshape(self.law.driven_velocity(t), KD.shape[1:])
             i0 = 1
         s = self.tableau.stages
         last_v = np.empty_like(v0)
@@ -173,7 +173,7 @@ class FusedRKMK(RKMK):
             raise ValueError("FusedRKMK.add_stage evaluates the stage itself")
         driven, gd0 = self._driven(state)
         i = st.l.count
-        kd = st.kd.buf if st.kd.buf is not None else np.zeros_like(st.l.buf[:, 0, :])
+        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], 1, self._m))
         last_v = np.empty_like(np.asarray(state.v, dtype=float))
         self._stage_range(np.asarray(row, dtype=float)[None, :i], np.array([float(ti)]), i, float(h),
                           np.ascontiguousarray(state.g, dtype=float), np.ascontiguousarray(state.v, dtype=float),
@@ -188,11 +188,11 @@ class FusedRKMK(RKMK):
         driven, gd0 = self._driven(state)
         g0 = np.ascontiguousarray(state.g, dtype=float)
         v0 = np.ascontiguousarray(state.v, dtype=float)
-        g, v, gd = np.empty_like(g0), np.empty_like(v0), np.empty_like(self._no_driven)
-        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], self._m))
+        g, v, gd = np.empty_like(g0), np.empty_like(v0), np.empty_like(gd0)
+        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], 1, self._m))
         self._combine(np.ascontiguousarray(weights, dtype=float), float(h), g0, v0, gd0, driven and bool(st.kd),
                       st.k.buf, st.l.buf, kd, g, v, gd, self.law.params[25])
-        return State(g=g, v=v, g_driven=gd if driven and st.kd else state.g_driven)
+        return State(g=g, v=v, g_driven=gd.reshape(np.shape(state.g_driven)) if driven and st.kd else state.g_driven)
 
     def advance(self, rhs, times: np.ndarray, state: State) -> State:
         """``state`` stepped along ``times`` (fixed steps), every step as :meth:`step` takes it, in one
@@ -209,11 +209,11 @@ class FusedRKMK(RKMK):
         v = np.array(state.v, dtype=float)
         gd = np.array(gd0, dtype=float)
         cap, n = self.capacity, v.shape[0]
-        K, L, KD = np.empty((cap, n, self._m)), np.empty((cap, n, self._m)), np.zeros((cap, self._m))
+        K, L, KD = np.empty((cap, n, self._m)), np.empty((cap, n, self._m)), np.zeros((cap, gd.shape[0], self._m))
         s = self.tableau.stages
         loops.advance(self._A[:s, :s].copy(), self._c[:s].copy(), np.ascontiguousarray(self.tableau.b, dtype=float),
                         np.ascontiguousarray(times, dtype=float), g, v, gd, driven, K, L, KD, self.law.params)
-        return State(g=g, v=v, g_driven=gd if driven else state.g_driven)
+        return State(g=g, v=v, g_driven=gd.reshape(np.shape(state.g_driven)) if driven else state.g_driven)
 
     def initial_step(self, integ, rhs, t0: float, state: State, first) -> float:
         """``integ``'s starting step from the field ``first`` at ``t0`` (``AdaptiveRKMK.initial_step``),
@@ -248,7 +248,7 @@ class FusedRKMK(RKMK):
         if start.v.shape[0] % members:
             raise ValueError(f"{start.v.shape[0]} agents do not split into {members} equal members")
         driven = start.g_driven is not None and end.g_driven is not None and bool(st.kd)
-        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], self._m))
+        kd = st.kd.buf if st.kd.buf is not None else np.zeros((st.l.buf.shape[0], 1, self._m))
         return float(kernels.error_norm(self._E, self.tableau.error_kind == "dop853", float(h),
                                         np.ascontiguousarray(start.v), np.ascontiguousarray(end.v),
                                         st.k.buf, st.l.buf, kd, driven, float(rtol), float(atol), int(members)))
@@ -272,13 +272,14 @@ class CompiledAdaptiveLoop:
         self.every = 0 if every is None or outs is not None else int(every)  # output times first, as iterate
         self.outs = np.zeros(0) if outs is None else np.ascontiguousarray(outs, dtype=float)
         self.driven, gd0 = stepper._driven(state)
+        self.driven_shape = np.shape(state.g_driven)  # (d, d), or a union's members' own (R, d, d)
         self.g = np.array(state.g, dtype=float)
         if self.g.ndim != 3:
             raise ValueError("compiled kernels take one scenario at a time: g must be (n, d, d)")
         self.v = np.array(state.v, dtype=float)
         self.gd = np.array(gd0, dtype=float)
         n, m, cap = self.v.shape[0], stepper._m, stepper.capacity
-        self.K, self.L, self.KD = np.empty((cap, n, m)), np.empty((cap, n, m)), np.zeros((cap, m))
+        self.K, self.L, self.KD = np.empty((cap, n, m)), np.empty((cap, n, m)), np.zeros((cap, gd0.shape[0], m))
         self.first_xi = np.array(first[0], dtype=float)
         self.first_acc = np.array(first[1], dtype=float)
         dense = tab.dense
@@ -302,7 +303,8 @@ class CompiledAdaptiveLoop:
 
     def _buffers(self, size: int) -> None:
         n, d, m = self.g.shape[0], self.g.shape[-1], self.v.shape[-1]
-        self.out_g, self.out_v, self.out_gd = np.empty((size, n, d, d)), np.empty((size, n, m)), np.empty((size, d, d))
+        self.out_g, self.out_v = np.empty((size, n, d, d)), np.empty((size, n, m))
+        self.out_gd = np.empty((size,) + self.gd.shape)
         self.out_n, self.out_t = np.empty(size, dtype=np.int64), np.empty(size)
         self.out_counts = np.empty((size, 3), dtype=np.int64)
 
@@ -344,7 +346,8 @@ class CompiledAdaptiveLoop:
             # the Python loop would have then, not the call's last step's
             self._count(self.out_counts[j])
             yield step_of(j), float(self.out_t[j]), State(
-                g=self.out_g[j].copy(), v=self.out_v[j].copy(), g_driven=self.out_gd[j].copy() if self.driven else None)
+                g=self.out_g[j].copy(), v=self.out_v[j].copy(),
+                g_driven=self.out_gd[j].reshape(self.driven_shape).copy() if self.driven else None)
         self._count(final)
         t, h = self.t, float(self.clock[1])
         if status == loops.FULL and int(self.counts[9]) > self.out_v.shape[0]:

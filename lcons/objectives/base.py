@@ -220,8 +220,8 @@ class ConsensusLaw(abc.ABC):
         """Members that differ only in numbers side by side: the same law on the disjoint union of their
         agents and graphs (each graph its own edges, the same count), with their own gains, inertias,
         weights and error-function weights (``P``, ``position_weight``: one per edge, ErrorFunction.on_edges),
-        sharing the reference (lcons.ensemble). What else they share (law, error function,
-        reference, options) must be equal: the caller groups them so (lcons.sweep.members)."""
+        and references (Reference.union: the one they share, or each member's own). What else they
+        share (law, error function, options) must be equal: the caller groups them so (lcons.sweep.members)."""
         first = laws[0]
         if len(laws) == 1:
             return first
@@ -232,7 +232,7 @@ class ConsensusLaw(abc.ABC):
             if law.agents.n != n or law.graph.n_edges != E or law.graph.directed != first.graph.directed:
                 raise ValueError(f"members of a union have {n} agents and {E} edges each")
             if (law.reference is None) != (first.reference is None):
-                raise ValueError("members of a union share their reference")
+                raise ValueError("members of a union all have a reference or none has")
         if first.hybrid or first.user:  # a memory per link, or a user's code that may read gains as numbers
             raise ValueError(f"law {first.law_name} runs each member on its own")
         psi = first.psi
@@ -240,8 +240,10 @@ class ConsensusLaw(abc.ABC):
             psi = psi.on_edges([m.psi for m in laws], E)
             if psi is None:
                 raise ValueError("members of a union share their law, its options and its error function")
-        law = type(first)(Agents.union([m.agents for m in laws]), CommunicationGraph.union([m.graph for m in laws]),
-                          psi, Gains.union([m.gains for m in laws], n), first.reference, segment=True,
+        reference = None if first.reference is None else Reference.union([m.reference for m in laws])
+        own = reference is not None and reference.count > 1  # each member follows its own: node B n + b
+        law = type(first)(Agents.union([m.agents for m in laws]), CommunicationGraph.union([m.graph for m in laws], own),
+                          psi, Gains.union([m.gains for m in laws], n), reference, segment=True,
                           options=first.options, members=len(laws))
         law.law_name = first.law_name
         return law
@@ -302,11 +304,14 @@ class ConsensusLaw(abc.ABC):
         return state.g, state.v
 
     def reference_nodes(self, t: float, state: State) -> tuple[Array, Array]:
-        """The agents' and the reference's (node ``n``) positions and velocities: objective III's nodes."""
+        """The agents' and the reference's (node ``n``; a union's: ``n + b``) positions and velocities:
+        objective III's nodes."""
         if state.g_driven is None:
             raise ValueError("objective 3 integrates the reference: the state needs g_driven")
-        g_r = state.g_driven[..., None, :, :]
-        v_r = np.broadcast_to(self.reference.velocity.value(t), state.v.shape[:-2] + (1, self.group.dim))
+        # a union's members' own references are nodes n .. n + B - 1, g_driven (..., B, d, d)
+        R = self.reference.count
+        g_r = state.g_driven if R > 1 else state.g_driven[..., None, :, :]
+        v_r = np.broadcast_to(self.reference.velocity.value(t), state.v.shape[:-2] + (R, self.group.dim))
         return np.concatenate([state.g, g_r], axis=-3), np.concatenate([state.v, v_r], axis=-2)
 
     def member_total(self, x: Array, axes: int = 1) -> Array:

@@ -118,7 +118,7 @@ class Tracking(GradientLaw):
         if self.reference is None:
             raise ValueError("objective 3 needs a reference")
         n = self.agents.n
-        self._informed_edges = np.flatnonzero(self.graph.sender == n)
+        self._informed_edges = np.flatnonzero(self.graph.sender >= n)  # from a reference node (a union's: n + b)
         self._informed = self.graph.receiver[self._informed_edges]
         self._informed_mask = np.zeros((n, 1))
         self._informed_mask[self._informed] = 1.0
@@ -132,7 +132,8 @@ class Tracking(GradientLaw):
             return u
         e, i = self._informed_edges, self._informed
         v_i = state.v[..., i, :]
-        acc_r = np.broadcast_to(self.reference.velocity.derivative(t), v_i.shape)
+        acc_r = self.reference.velocity.derivative(t)
+        acc_r = np.broadcast_to(acc_r if acc_r.ndim == 1 else acc_r[self.graph.sender[e] - self.agents.n], v_i.shape)
         # d/dt Ad(g_i^-1 g_r) v_r = Ad(g_i^-1 g_r) v_r' - ad(v_i) Ad(g_i^-1 g_r) v_r: what v_i' must be
         follow = self.group.act(pairs.g_back[..., e, :, :], acc_r)
         follow = follow - np.einsum("...ij,...j->...i", self.group.ad(v_i), pairs.transported[..., e, :])

@@ -97,7 +97,7 @@ class _Quaternion(GradientLaw):
             # one memory per link: the directed edges (i, j) and (j, i) share the unordered pair's
             # quaternion, stored for R_ab (a < b); the edge (b, a) sees its conjugate
             r, s = self.graph.receiver, self.graph.sender
-            nodes = self.graph.n_agents + 1
+            nodes = self.graph.n_nodes
             if self.graph.directed:  # only the receiver measures: one memory per edge
                 self._pair_of_edge = np.arange(r.size)
                 self._orient = np.ones((r.size, 1))

@@ -50,7 +50,8 @@ class ReferenceTracking(ConsensusLaw):
         grad_sum, sigma = self.sigma(pairs)
         b = self.sigma_rhs(state, pairs, self.sigma_target(grad_sum, sigma))
         acc = np.empty(v_nodes.shape)
-        acc[..., -1, :] = self.reference.velocity.derivative(t)
+        n = self.agents.n
+        acc[..., n:, :] = self.reference.velocity.derivative(t)  # the reference nodes (a union's: one per member)
         # an agent with no incoming link (possible in a segment of a switching graph) has b_i = 0
         # and nothing to follow: it holds its body velocity (v_i' = 0), not 0 / 0
         delta = np.maximum(self.graph.degree, 1.0)
@@ -62,7 +63,7 @@ class ReferenceTracking(ConsensusLaw):
             moved = np.moveaxis(parts, -2, 0)
             summed = np.moveaxis((S @ moved.reshape(edges.size, -1)).reshape((agents.size,) + moved.shape[1:]), 0, -2)
             acc[..., agents, :] = (b[..., agents, :] + summed) / delta[agents, None]
-        return acc[..., :-1, :], pairs, {"sigma": sigma, "grad_sum": grad_sum}
+        return acc[..., :n, :], pairs, {"sigma": sigma, "grad_sum": grad_sum}
 
     def evaluate(self, t, state: State) -> Evaluation:
         acc, pairs, extra = self._solve(t, state)

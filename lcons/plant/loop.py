@@ -93,6 +93,8 @@ class Loop:
                 any(len(loop.actuation.disturbances) != len(first.actuation.disturbances) for loop in loops):
             raise ValueError("members of a union share whether they saturate and what disturbs them")
         law = ConsensusLaw.union([loop.law for loop in loops])
+        if law.reference is not None and law.reference.count > 1:  # a link's history holds one driven node
+            raise ValueError("members of a union through real loops share their reference")
         mismatch = any(loop.plant is not loop.law.agents for loop in loops)
         plant = Agents.union([loop.plant for loop in loops]) if mismatch else law.agents
         return Loop._side_by_side(loops, member_seeds, law, plant)

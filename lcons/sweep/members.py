@@ -26,6 +26,7 @@ from ..interrupts import interrupt_for
 from ..objectives.base import ConsensusLaw
 from ..objectives.certificates import certificate, certificate_terms
 from ..plant import Loop
+from ..reference import form as reference_form
 from ..runner import run_record, settle_time, utc_now
 from ..simulate import simulate
 from ..switching import SwitchedUnion
@@ -105,6 +106,9 @@ UNION_KEYS = (("name",), ("description",), ("agents", "inertia"), ("agents", "al
               ("graph",), ("controller", "Kp"), ("controller", "KD"), ("controller", "R_diss"))
 #: and the error function's weights, where the function takes one per edge (ErrorFunction.edge_weights)
 WEIGHT_KEYS = (("controller", "P"), ("controller", "position_weight"))
+#: and, without a real loop (whose links' histories hold one reference), objective III's reference:
+#: its initial element and its velocity's numbers, each member's own node (Reference.union)
+REFERENCE_KEYS = (("reference",),)
 #: and a real loop's numbers, one per agent or per edge in the union of the loops (lcons.plant.Loop.union)
 LOOP_KEYS = (("actuation", "saturation", "torque"), ("actuation", "saturation", "force"), ("communication", "delay", "seconds"),
              ("communication", "sample_period_s"),
@@ -138,11 +142,13 @@ def _batch_class(plan: Plan, point: int) -> tuple | None:
     # an error function with weights per edge is described by its class (members' weights differ), any
     # other by itself (its weights included: members with other weights run apart)
     per_edge = bool(law.psi.weights_per_edge())
-    keys = UNION_KEYS + (WEIGHT_KEYS if per_edge else ()) + (LOOP_KEYS if problem.loop is not None else ())
+    reference = None if law.reference is None or problem.loop is not None else reference_form(law.reference)
+    keys = (UNION_KEYS + (WEIGHT_KEYS if per_edge else ()) + (LOOP_KEYS if problem.loop is not None else ())
+            + (REFERENCE_KEYS if reference is not None else ()))
     data = _without(plan.point_dump(point), keys)
     psi = f"{type(law.psi).__module__}.{type(law.psi).__qualname__}" if per_edge else repr(law.psi)
     text = json.dumps([data, law.agents.n, law.graph.n_edges, plan.backend(built), psi, _loop_shape(problem),
-                       _schedule_shape(problem.schedule)], sort_keys=True, default=str)
+                       _schedule_shape(problem.schedule), reference], sort_keys=True, default=str)
     return ("shared", hashlib.sha256(text.encode()).hexdigest())
 
 
