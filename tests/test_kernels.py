@@ -346,27 +346,44 @@ def test_simulate_records_the_backend_and_both_backends_agree(rng):
         close(results["compiled"][key], results["numpy"][key], rel=1e-10)
 
 
+def own_references(laws, rng):
+    """``laws`` (objective III) as one union whose members follow their own references, and a random
+    state of it: each member's agents and its own driven element ``(B, d, d)``."""
+    union = ConsensusLaw.union(laws)
+    assert union.reference.count == len(laws)
+    states = [random_state(law, law.agents.n, rng) for law in laws]
+    return union, State(np.concatenate([s.g for s in states]), np.concatenate([s.v for s in states]),
+                        np.stack([s.g_driven for s in states]))
+
+
 @pytest.mark.parametrize("group", SETUPS)
-@pytest.mark.parametrize("driven", [False, True])
+@pytest.mark.parametrize("driven", [False, True, "own references"])
 @pytest.mark.parametrize("method", ["dopri5", "dop853"])
 def test_compiled_error_norm_matches(method, driven, group, rng):
     """On random stage slopes (no cancellation, every part of the same size) the compiled norm
-    equals the numpy one: a part left out or scaled wrongly shows at ~1/(2n + 1)."""
-    n, tab = 3, get_tableau(method)
-    law = make_law(ReferenceTracking if driven else PositionConsensus, dag(n) if driven else graphs.path(n), n, rng,
-                   group=group)
+    equals the numpy one: a part left out or scaled wrongly shows at ~1/(2n + 1). Members with their
+    own references: each member's norm takes its own driven element's slopes (the largest is the
+    member whose reference's slopes are scaled up here, so another member's would show)."""
+    n, tab, members = 3, get_tableau(method), 3 if driven == "own references" else 1
+    cls, graph = (ReferenceTracking, dag(n)) if driven else (PositionConsensus, graphs.path(n))
+    laws = [make_law(cls, graph, n, rng, group=group) for _ in range(members)]
+    law, state = own_references(laws, rng) if members > 1 else (laws[0], None)
     fused = FusedRKMK(CompiledLaw(law), tab)
-    st = fused.stages(fused.law.rhs, 0.0, 0.01, random_state(law, n, rng))
+    st = fused.stages(fused.law.rhs, 0.0, 0.01, state or random_state(law, n, rng))
     for buf in (st.k.buf, st.l.buf, st.kd.buf):
         buf[:] = rng.normal(size=buf.shape)
-    start, end = random_state(law, n, rng), random_state(law, n, rng)
-    numpy_integ = AdaptiveRKMK(law.group, tab, rtol=1e-3, atol=1e-2)
-    close(fused.error_norm(0.3, start, end, st, 1e-3, 1e-2), numpy_integ.error_norm(0.3, start, end, st))
+    if members > 1:
+        st.kd.buf[:, 1] *= 30.0  # member 1's reference dominates its norm and the largest
+        start, end = own_references(laws, rng)[1], own_references(laws, rng)[1]
+    else:
+        start, end = random_state(law, n, rng), random_state(law, n, rng)
+    numpy_integ = AdaptiveRKMK(law.group, tab, rtol=1e-3, atol=1e-2, members=members)
+    close(fused.error_norm(0.3, start, end, st, 1e-3, 1e-2, members), numpy_integ.error_norm(0.3, start, end, st))
 
 
 @pytest.mark.parametrize("group", SETUPS)
 @pytest.mark.parametrize("members", [1, 2])
-@pytest.mark.parametrize("case", ["I", "II", "III", "I at rest", "III, one member at rest"])
+@pytest.mark.parametrize("case", ["I", "II", "III", "I at rest", "III, one member at rest", "III, own references"])
 def test_compiled_starting_step_is_the_numpy_one(case, members, group, rng):
     """``AdaptiveRKMK.initial_step`` on the compiled stepper (loops.initial_step, which a switching graph
     calls at every switch) against the numpy definition: Hairer's guesses from ``|y0|``, ``|f0|`` and
@@ -377,8 +394,8 @@ def test_compiled_starting_step_is_the_numpy_one(case, members, group, rng):
     cls, graph = {"I": (PositionConsensus, graphs.path(n)), "II": (VelocityConsensus, graphs.path(n)),
                   "III": (ReferenceTracking, dag(n))}[case.split(",")[0].split(" ")[0]]
     laws = [make_law(cls, graph, n, rng, group=group)]
-    laws += [make_law(cls, graph, n, rng, reference=laws[0].reference, group=group)  # a union shares it
-             for _ in range(members - 1)]
+    shared = None if case.endswith("own references") else laws[0].reference  # a union shares it, or each its own
+    laws += [make_law(cls, graph, n, rng, reference=shared, group=group) for _ in range(members - 1)]
     law = ConsensusLaw.union(laws)
     states = [random_state(member, n, rng) for member in laws]
     at_rest = [case == "I at rest" or (case.endswith("at rest") and k == members - 1) for k in range(members)]
@@ -386,7 +403,8 @@ def test_compiled_starting_step_is_the_numpy_one(case, members, group, rng):
         if at_rest[k]:  # agreed at the identity and at rest: no field at all, to the last bit
             identity = np.broadcast_to(np.eye(G.matrix_dim), states[k].g.shape).copy()
             states[k] = State(identity, np.zeros_like(states[k].v), states[k].g_driven)
-    gd = None if law.reference is None else states[0].g_driven
+    gd = None if law.reference is None else states[0].g_driven if law.reference.count == 1 else \
+        np.stack([s.g_driven for s in states])
     state = State(np.concatenate([s.g for s in states]), np.concatenate([s.v for s in states]), gd)
     driven = None if gd is None else law.reference.velocity.value
     numpy_integ = AdaptiveRKMK(G, tab, rtol=1e-6, atol=1e-8, members=members)

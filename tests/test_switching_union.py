@@ -78,6 +78,17 @@ def test_fixed_step_members_that_switch_together_keep_their_solo_rows(tmp_path, 
 
 
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("compiled", marks=pytest.mark.slow)])
+def test_objective_iii_members_with_their_own_references_that_switch_together_keep_their_solo_rows(tmp_path, backend):
+    """Points that differ in the reference (its initial element, its amplitude): each member follows
+    its own reference node in every segment's union, and its disagreement over the links ever up is
+    measured against it (lcons.switching.SwitchedUnion._union): solo rows bit for bit."""
+    grid = "  reference.euler_deg: [[0, 0, 0], [10, -20, 5]]\n  reference.omega_deg_s.amplitude: [[10, 10, 10], [20, 5, 10]]\n"
+    plan = load_plan(sweep(tmp_path, 3, f"{FIXED}, integrator.backend: {backend}", grid, monte_carlo=False))
+    rows = rows_against_solo(plan, 4, exact=True)
+    assert len({r["final_disagreement"] for r in rows}) == 4
+
+
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("compiled", marks=pytest.mark.slow)])
 def test_objective_ii_members_that_switch_together_are_within_ulps(tmp_path, backend):
     """Objective II: the Laplacian solve of the union (block-diagonal) rounds apart from the member's."""
     plan = load_plan(sweep(tmp_path, 2, f"{FIXED}, integrator.backend: {backend}", "  controller.KD: [1.0, 2.5]\n"))
