@@ -163,8 +163,8 @@ class CompiledLaw:
     (the trace weights of the rotation, per receiver-sorted edge: one scenario's repeated, a union's
     each edge's member's), ``R_diss`` (n, m, m), ``I^{-1}`` (n, m, m), ``alpha`` (n,), in-degree
     (n,), receiver offsets (n + 1,) and senders (E,) of the receiver-sorted edge list, the solve
-    order of the agents (n,), the reference velocities (R, 4, m) (one, or a union's members' own); then, for objective II, component
-    labels, inverse component sizes, grounded nodes and the grounded Laplacian's LU factors (CSC
+    order of the agents (n,), the reference velocities (R, 4, m) (one, or a union's members' own);
+    then, for objective II, component labels, inverse component sizes, grounded nodes and the grounded Laplacian's LU factors (CSC
     without diagonal, diagonal, for L and U) and permutations; last, the pose error's position
     weight ``k`` per sorted edge (E,) (SE(3); 0 on SO(3)) and the dimension marker ``(0,) * m``, ``m`` = 3 on SO(3), 6 on
     SE(3): its length is a compile-time constant to numba, so every group gets its own compiled
