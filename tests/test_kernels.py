@@ -523,3 +523,30 @@ def test_cache_state_is_read_before_anything_compiles(tmp_path, rng):
     assert lcons.kernels.cache_is_warm(True, switching=True) is True
     # per group: each has its own compiled loops (no group of dimension 7 was ever compiled)
     assert lcons.kernels.cache_is_warm(True, 7) is False
+
+
+def test_the_kernels_cache_is_keyed_by_every_kernel_source(tmp_path, monkeypatch):
+    """numba checks a cached function against its own file only, and a kernel's compiled code holds
+    the kernels it calls from other files: a change to stages.py alone must move every kernel to a
+    new cache directory, or loops.advance keeps running the old stages (it did). Directories of
+    other sources are removed once an hour old, not sooner (another process may be using one)."""
+    import shutil
+
+    from lcons.kernels import closed_loops, jit, loops, stages
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    for dispatcher in (loops.advance, stages.stage_range, closed_loops.acceleration, so3_ops.exp_compose):
+        assert dispatcher._cache._cache_path.startswith(jit.CACHE_DIRECTORY)
+    assert Path(jit.CACHE_DIRECTORY).name == f"lcons-kernels-{jit.sources_digest(Path(jit.__file__).parent)}"
+    copy = tmp_path / "kernels"
+    shutil.copytree(Path(jit.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = jit.cache_directory(copy)
+    assert before == str(copy / "__pycache__" / f"lcons-kernels-{jit.sources_digest(copy)}")
+    old, recent = copy / "__pycache__" / "lcons-kernels-old", copy / "__pycache__" / "lcons-kernels-recent"
+    old.mkdir()
+    recent.mkdir()
+    os.utime(old, (1.0, 1.0))
+    (copy / "stages.py").write_text((copy / "stages.py").read_text() + "\n# one more line\n")
+    after = jit.cache_directory(copy)
+    assert after != before and Path(after).is_dir()
+    assert not old.exists() and recent.exists() and Path(before).exists()  # before: written a moment ago
