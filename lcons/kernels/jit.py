@@ -5,7 +5,7 @@ reports the run as diverged) instead of raising inside compiled code. No ``fastm
 let the compiler reorder sums, and the two paths must agree. ``nogil=True``: blocks of agents run
 on Python threads at once (``integrator.threads``).
 
-``cache=True``, in a directory named by a hash of every kernel source (:func:`cache_directory`).
+``cache=True``, in a directory named by a hash of the kernel sources (:func:`cache_directory`).
 numba checks a cached function against its own file only, and a kernel's compiled code includes
 the kernels it calls from other files: with the cache beside the sources, a change to
 ``stages.py`` alone left ``loops.advance`` running the old stages (found while breaking the code
@@ -29,11 +29,14 @@ STALE_CACHE_SECONDS = 3600.0
 
 
 def sources_digest(directory: Path) -> str:
-    """A hash of the kernel sources in ``directory`` (names and contents)."""
+    """A hash of the kernel sources in ``directory``: this file and every file that compiles with it
+    (names and contents; the Python around the kernels, law.py or stepper.py, compiles nothing)."""
     digest = hashlib.sha256()
     for source in sorted(directory.glob("*.py")):
-        digest.update(source.name.encode())
-        digest.update(source.read_bytes())
+        text = source.read_bytes()
+        if source.name == "jit.py" or b"from .jit import" in text:
+            digest.update(source.name.encode())
+            digest.update(text)
     return digest.hexdigest()[:16]
 
 

@@ -1,0 +1,58 @@
+"""Compile (or load from the cache) every kernel entry point a group's runs call, ahead of use.
+
+``python -m lcons.kernels.warm`` compiles every compiled group's kernels, one process per group at
+once (``python -m lcons.kernels.warm K``: the ``K``-th of :data:`GROUPS` alone); the test suite runs
+it before its workers start, which otherwise each compiled the same kernels (a fresh clone spent
+minutes of every worker doing so).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+from ..groups import SE3, SO3
+
+#: the groups the kernels compute (lcons.kernels.COMPILED_GROUPS), one instance each
+GROUPS = (SO3, SE3)
+
+
+def warm(G) -> None:
+    """One small law per compiled loop (objectives I, II and III: the baselines share objective I's and
+    II's argument types, tests/test_kernels.py), each on the fixed-step loop, the adaptive loop and
+    a switching graph's segments."""
+    from ..graphs import path
+    from ..integrators import State, get_tableau
+    from ..mechanics import Agents
+    from ..objectives import PositionConsensus, ReferenceTracking, VelocityConsensus
+    from ..objectives.base import Gains
+    from ..reference import Reference, sinusoid
+    from .law import CompiledLaw
+    from .stepper import FusedRKMK
+
+    n, m = 3, G.dim
+    rng = np.random.default_rng(0)
+    reference = Reference(np.eye(G.matrix_dim), sinusoid(np.full(m, 0.1), np.full(m, 0.2)))
+    for cls, graph in ((PositionConsensus, path(n)), (VelocityConsensus, path(n)), (ReferenceTracking, path(n, True))):
+        law = cls(Agents.build(G, n, np.eye(m)), graph, cls.potential(G), Gains.build(m, 1.0, 1.0),
+                  reference if cls is ReferenceTracking else None)
+        state = State(G.exp(0.1 * rng.normal(size=(n, m))), 0.1 * rng.normal(size=(n, m)),
+                      np.eye(G.matrix_dim) if law.reference is not None else None)
+        FusedRKMK(CompiledLaw(law), get_tableau("rk4")).warm_up(state, adaptive=False)
+        FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(state, adaptive=True, switching=True)
+
+
+def warm_in_parallel() -> None:
+    """:func:`warm` for each of :data:`GROUPS` in a process of its own, all at once (numba compiles on one core)."""
+    procs = [subprocess.Popen([sys.executable, "-m", "lcons.kernels.warm", str(k)]) for k in range(len(GROUPS))]
+    for proc in procs:
+        proc.wait()
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1:
+        warm(GROUPS[int(sys.argv[1])])
+    else:
+        warm_in_parallel()
