@@ -15,6 +15,22 @@ settings.register_profile(
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 
+def pytest_configure(config):
+    """A whole run (no test named, no -k) on a cold numba cache compiles every kernel first, one process
+    per group at once (lcons.kernels.warm): otherwise each xdist worker compiled the same kernels
+    itself, about 2.5 min of each worker's time on a fresh clone. A warm cache is only read."""
+    whole = config.args_source == pytest.Config.ArgsSource.TESTPATHS and not config.option.keyword
+    if hasattr(config, "workerinput") or not whole:
+        return
+    try:
+        from lcons.kernels import cache_is_warm
+        from lcons.kernels.warm import GROUPS, warm_in_parallel
+    except ImportError:  # no numba: the compiled tests say so themselves
+        return
+    if not all(cache_is_warm(True, G.dim, switching=True) and cache_is_warm(False, G.dim) for G in GROUPS):
+        warm_in_parallel()
+
+
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist (``--dist loadgroup``), every test on the session's Dask cluster runs in one
     worker, so the run starts one cluster, not one per worker."""

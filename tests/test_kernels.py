@@ -546,6 +546,8 @@ def test_the_kernels_cache_is_keyed_by_every_kernel_source(tmp_path, monkeypatch
     old.mkdir()
     recent.mkdir()
     os.utime(old, (1.0, 1.0))
+    (copy / "stepper.py").write_text((copy / "stepper.py").read_text() + "\n# Python around the kernels\n")
+    assert jit.cache_directory(copy) == before  # compiles nothing: the compiled code stays valid
     (copy / "stages.py").write_text((copy / "stages.py").read_text() + "\n# one more line\n")
     after = jit.cache_directory(copy)
     assert after != before and Path(after).is_dir()
