@@ -52,9 +52,8 @@ def position_consensus(g, v, law, acc, lo, hi):
     k_pos = law[24]
     m = len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
     rel = np.empty_like(g[0])
-    grad = np.empty(m)
-    force = np.empty(m)
-    damp = np.empty(m)
+    work = np.empty((3, m))  # one allocation for the scratch vectors: a small problem's stage is ~1 us
+    grad, force, damp = work[0], work[1], work[2]
     for i in range(lo, hi):
         grad[:] = 0.0
         for e in range(offsets[i], offsets[i + 1]):
@@ -84,8 +83,9 @@ def gradient_law(g, v, law, acc, lo, hi):
     relative = loop == 5
     m = len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
     rel = np.empty_like(g[0])
-    grad, d, moved = np.empty(m), np.empty(m), np.empty(m)
-    damp, momentum, gyro, force = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    work = np.empty((7, m))  # one allocation for the scratch vectors
+    grad, d, moved = work[0], work[1], work[2]
+    damp, momentum, gyro, force = work[3], work[4], work[5], work[6]
     for i in range(lo, hi):
         grad[:] = 0.0
         if relative:
@@ -134,8 +134,9 @@ def sigma_rhs(t, g, v, gd, law, b, lo, hi):
     for r in range(ref.shape[0]):
         reference_velocity(ref[r], t, v_ref[r])
     rel = np.empty_like(g[0])
-    grad, wsum, moved_sum, hess = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
-    moved, w, tmp, sigma, tmp2, gyro = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    work = np.empty((10, m))  # one allocation for the scratch vectors, not ten (called at every stage)
+    grad, wsum, moved_sum, hess = work[0], work[1], work[2], work[3]
+    moved, w, tmp, sigma, tmp2, gyro = work[4], work[5], work[6], work[7], work[8], work[9]
     for i in range(lo, hi):
         grad[:] = 0.0
         wsum[:] = 0.0
@@ -268,7 +269,8 @@ def tracking_solve(t, g, gd, law, b, acc):
     a_ref = np.empty((ref.shape[0], m))
     for r in range(ref.shape[0]):
         reference_acceleration(ref[r], t, a_ref[r])
-    tmp, moved = np.empty(m), np.empty(m)
+    work = np.empty((2, m))
+    tmp, moved = work[0], work[1]
     for q in range(n):
         i = order[q]  # every sender of i is solved before i (generations from the reference)
         for k in range(m):

@@ -144,15 +144,15 @@ def stage_range(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v):
     dim = law[25]
     Yg = np.empty_like(g0)
     Yv = np.empty_like(v0)
-    u = np.empty((n, m))
-    acc = np.empty((n, m))
-    # objective II's and III's intermediate terms (none otherwise: 3 n m values a call, measured 20 %
-    # of objective I's stage at 10^4 agents)
+    # u, the accelerations and objective II's and III's intermediate terms b, x, y in one allocation
+    # (none of b, x, y otherwise: 3 n m values a call, measured 20 % of objective I's stage at 10^4 agents)
     rows_bxy = n if law[0] == 2 or law[0] == 3 else 0
-    b, x, y = np.empty((rows_bxy, m)), np.empty((rows_bxy, m)), np.empty((rows_bxy, m))
+    work = np.empty((2 * n + 3 * rows_bxy, m))
+    u, acc = work[:n], work[n:2 * n]
+    b, x, y = work[2 * n:2 * n + rows_bxy], work[2 * n + rows_bxy:2 * n + 2 * rows_bxy], work[2 * n + 2 * rows_bxy:]
     gd = gd0.copy()
-    ud = np.zeros((gd0.shape[0], m))
-    vr = np.empty((gd0.shape[0], m))
+    driven_work = np.zeros((2, gd0.shape[0], m))
+    ud, vr = driven_work[0], driven_work[1]
     for q in range(rows.shape[0]):
         i = i0 + q
         t = times[q]
