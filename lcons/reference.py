@@ -84,8 +84,11 @@ class SinusoidVelocity(VelocityProfile):
 
     @classmethod
     def stacked(cls, profiles):
-        return cls(*(np.stack([np.asarray(getattr(p, k), dtype=float) for p in profiles])
-                     for k in ("amplitude", "frequency_hz", "phase")))
+        # each member's parameters to their common shape first: a scalar frequency beside a vector
+        # amplitude would broadcast across members once stacked
+        own = [np.broadcast_arrays(*(np.asarray(getattr(p, k), dtype=float) for k in ("amplitude", "frequency_hz", "phase")))
+               for p in profiles]
+        return cls(*(np.stack([member[k] for member in own]) for k in range(3)))
 
 
 def sinusoid(amplitude: ArrayLike, frequency_hz: ArrayLike, phase: ArrayLike = 0.0) -> SinusoidVelocity:
@@ -137,9 +140,9 @@ class Reference:
         key = _key(first)
         if all(_key(r) == key for r in references[1:]):
             return first
-        form = _form(first.velocity.numbers())
-        if any(_form(r.velocity.numbers()) != form or np.shape(r.g0) != np.shape(first.g0) for r in references[1:]):
-            raise ValueError("members' references differ in form: they run apart")
+        shape = form(first)
+        if shape is None or any(form(r) != shape for r in references[1:]):
+            raise ValueError("members' references differ in form (or have no numbers to stack): they run apart")
         return Reference(np.stack([np.asarray(r.g0, dtype=float) for r in references]),
                          type(first.velocity).stacked([r.velocity for r in references]))
 

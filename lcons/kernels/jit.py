@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -29,15 +30,26 @@ STALE_CACHE_SECONDS = 3600.0
 
 
 def sources_digest(directory: Path) -> str:
-    """A hash of the kernel sources in ``directory``: this file and every file that compiles with it
-    (names and contents; the Python around the kernels, law.py or stepper.py, compiles nothing)."""
+    """A hash of the kernel sources in ``directory``: this file, every file that compiles with it, and
+    the modules those import from outside (numba compiles their constants in: se3_ops takes its series
+    cut-offs from groups/se3.py); names and contents. The Python around the kernels (law.py,
+    stepper.py) compiles nothing."""
     digest = hashlib.sha256()
     for source in sorted(directory.glob("*.py")):
         text = source.read_bytes()
         if source.name == "jit.py" or b"from .jit import" in text:
-            digest.update(source.name.encode())
-            digest.update(text)
+            imported = sorted(set(re.findall(rb"^from \.\.([\w.]+) import", text, flags=re.MULTILINE)))
+            for path in [source] + [_module_file(directory.parent, name.decode()) for name in imported]:
+                if path.is_file():  # (a kernels directory copied alone has no groups beside it)
+                    digest.update(path.name.encode())
+                    digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
+
+
+def _module_file(package: Path, dotted: str) -> Path:
+    """The source of ``dotted`` (``groups.se3``) under ``package``: a module's file or a package's __init__."""
+    path = package.joinpath(*dotted.split("."))
+    return path.with_suffix(".py") if path.with_suffix(".py").is_file() else path / "__init__.py"
 
 
 def cache_directory(directory: Path = Path(__file__).parent) -> str | None:
@@ -46,8 +58,9 @@ def cache_directory(directory: Path = Path(__file__).parent) -> str | None:
     ``~/.cache``): the first writable. None if none is (numba's own places are then used)."""
     name = f"lcons-kernels-{sources_digest(directory)}"
     env = os.environ.get("NUMBA_CACHE_DIR")
-    user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "lcons"
-    for base in ([Path(env)] if env else [directory / "__pycache__", user]):
+    for base in ([Path(env)] if env else [directory / "__pycache__", _user_cache()]):
+        if base is None:
+            continue
         path = base / name
         try:
             path.mkdir(parents=True, exist_ok=True)
@@ -58,6 +71,14 @@ def cache_directory(directory: Path = Path(__file__).parent) -> str | None:
         _remove_stale(base, name)
         return str(path)
     return None
+
+
+def _user_cache() -> Path | None:
+    """``$XDG_CACHE_HOME/lcons`` or ``~/.cache/lcons``; None without a home (an arbitrary container user)."""
+    try:
+        return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "lcons"
+    except RuntimeError:
+        return None
 
 
 def _remove_stale(base: Path, current: str) -> None:

@@ -149,11 +149,15 @@ def _owned(params: tuple) -> tuple:
     return tuple(np.require(x, requirements=("C", "W")) if isinstance(x, np.ndarray) else x for x in params)
 
 
-def driven_elements(g_driven) -> np.ndarray:
+def driven_elements(g_driven, count: int) -> np.ndarray:
     """A state's driven elements as the kernels take them, ``(R, d, d)``: one (``(d, d)``), or a
-    union's members' own (``(R, d, d)`` already)."""
+    union's members' own (``(R, d, d)`` already); ``count`` the law's references (the kernels index
+    them by node, unchecked)."""
     g_driven = np.ascontiguousarray(g_driven, dtype=float)
-    return g_driven.reshape((-1,) + g_driven.shape[-2:])
+    out = g_driven.reshape((-1,) + g_driven.shape[-2:])
+    if out.shape[0] != count:
+        raise ValueError(f"the state has {out.shape[0]} driven elements, the law {count} references")
+    return out
 
 
 class CompiledLaw:
@@ -222,7 +226,7 @@ class CompiledLaw:
         v = np.ascontiguousarray(state.v, dtype=float)
         if g.ndim != 3:
             raise ValueError("compiled kernels take one scenario at a time: g must be (n, d, d)")
-        gd = self._no_driven if state.g_driven is None else driven_elements(state.g_driven)
+        gd = self._no_driven if state.g_driven is None else driven_elements(state.g_driven, self.params[10].shape[0])
         acc = np.empty_like(v)
         closed_loops.acceleration(float(t), g, v, gd, self.params, acc)
         return acc

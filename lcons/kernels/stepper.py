@@ -139,7 +139,7 @@ class FusedRKMK(RKMK):
     def _driven(self, state: State) -> tuple[bool, np.ndarray]:
         if state.g_driven is None:
             return False, self._no_driven
-        return True, driven_elements(state.g_driven)
+        return True, driven_elements(state.g_driven, self.law.params[10].shape[0])
 
     def stages(self, rhs, t, h, state: State, driven_velocity=None, first=None) -> Stages:
         self._field(rhs)

@@ -22,7 +22,7 @@ GROUPS = (SO3, SE3)
 def warm(G) -> None:
     """One small law per compiled loop (objectives I, II and III: the baselines share objective I's and
     II's argument types, tests/test_kernels.py), each on the fixed-step loop, the adaptive loop and
-    a switching graph's segments."""
+    a switching graph's segments, on one thread and on two."""
     from ..graphs import path
     from ..integrators import State, get_tableau
     from ..mechanics import Agents
@@ -40,8 +40,9 @@ def warm(G) -> None:
                   reference if cls is ReferenceTracking else None)
         state = State(G.exp(0.1 * rng.normal(size=(n, m))), 0.1 * rng.normal(size=(n, m)),
                       np.eye(G.matrix_dim) if law.reference is not None else None)
-        FusedRKMK(CompiledLaw(law), get_tableau("rk4")).warm_up(state, adaptive=False)
-        FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(state, adaptive=True, switching=True)
+        for threads in (1, 2):  # on threads the stages' pieces are called one by one: entry points of their own
+            FusedRKMK(CompiledLaw(law), get_tableau("rk4"), threads).warm_up(state, adaptive=False)
+            FusedRKMK(CompiledLaw(law), get_tableau("dop853"), threads).warm_up(state, adaptive=True, switching=True)
 
 
 def warm_in_parallel() -> None:

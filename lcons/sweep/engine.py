@@ -223,11 +223,12 @@ class _Tasks:
 
     def finished(self, rows: list[dict], together: bool) -> None:
         counts = self.counts
-        counts.parts.append(self.directory.write_part(rows))
+        with deferred():  # a stop while the part is written waits for it and its rows' counts (the summary's)
+            counts.parts.append(self.directory.write_part(rows))
+            for row in rows:
+                status = row["status"] if row["status"] in ("completed", "diverged") else "failed"
+                setattr(counts, status, getattr(counts, status) + 1)
         timed = [row["wall_time_s"] for row in rows if row.get("wall_time_s")]
-        for row in rows:
-            status = row["status"] if row["status"] in ("completed", "diverged") else "failed"
-            setattr(counts, status, getattr(counts, status) + 1)
         if timed:  # a failed task's rows have no times: keep the last estimate, do not size the next at 4096
             self.per_member[together] = sum(timed) / len(timed)
         if self.on_progress is not None:
