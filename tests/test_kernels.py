@@ -552,3 +552,27 @@ def test_the_kernels_cache_is_keyed_by_every_kernel_source(tmp_path, monkeypatch
     after = jit.cache_directory(copy)
     assert after != before and Path(after).is_dir()
     assert not old.exists() and recent.exists() and Path(before).exists()  # before: written a moment ago
+
+
+def test_the_kernels_cache_key_covers_the_constants_they_import_and_needs_no_home(tmp_path, monkeypatch):
+    """se3_ops compiles in groups/se3.py's series cut-offs: a change there must move the cache (found
+    by review: the cached SE(3) kernels kept the old cut-off). Without a home directory (an arbitrary
+    container user) the package's own __pycache__ still serves (it raised on import)."""
+    import shutil
+
+    from lcons.kernels import jit
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    package = tmp_path / "lcons"
+    shutil.copytree(Path(jit.__file__).parent.parent, package, ignore=shutil.ignore_patterns("__pycache__"))
+    before = jit.sources_digest(package / "kernels")
+    (package / "groups" / "se3.py").write_text((package / "groups" / "se3.py").read_text() + "\n# a new constant\n")
+    assert jit.sources_digest(package / "kernels") != before
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+
+    monkeypatch.setattr(Path, "home", staticmethod(no_home))
+    assert jit._user_cache() is None
+    assert jit.cache_directory(package / "kernels").startswith(str(package / "kernels" / "__pycache__"))

@@ -13,7 +13,7 @@ import pytest
 from lcons.ensemble import simulate_ensemble
 from lcons.kernels.law import CompiledLaw
 from lcons.objectives.base import ConsensusLaw
-from lcons.reference import ConstantVelocity, Reference, StackedVelocity, sinusoid
+from lcons.reference import ConstantVelocity, Reference, SinusoidVelocity, StackedVelocity, sinusoid
 from lcons.scenario.build import load_scenario
 from lcons.simulate import simulate
 from lcons.sweep import load_plan
@@ -64,6 +64,33 @@ def test_references_stack_into_each_members_own_numbers():
     stacked = Reference.union(twist)
     assert stacked.velocity.value(1.0).tolist() == [[0.5, 0.0, 0.25], [0.2, 0.0, -0.1]]
     assert stacked.velocity.derivative(1.0).shape == (2, 3)
+    # a scalar frequency and phase beside vector amplitudes (found by review: stacked as (B,), they
+    # broadcast across members): each member's parameters take their common shape first
+    scalars = [Reference(np.eye(3), SinusoidVelocity(np.array([0.1, 0.2, 0.3]) * k, 0.2 * k, 0.1 * k)) for k in (1, 2, 3)]
+    for members in (scalars, scalars[:2]):
+        both = Reference.union(members)
+        for b, own in enumerate(members):
+            assert np.array_equal(both.velocity.value(0.7)[b], own.velocity.value(0.7))
+            assert np.array_equal(both.velocity.derivative(0.7)[b], own.velocity.derivative(0.7))
+
+    class Mine(ConstantVelocity):  # a user's profile without numbers: equal ones share, others refuse
+        def numbers(self):
+            raise NotImplementedError
+
+    with pytest.raises(ValueError, match="no numbers"):
+        Reference.union([Reference(np.eye(3), Mine(np.ones(3))), Reference(np.eye(3), Mine(np.zeros(3)))])
+
+
+def test_the_kernels_refuse_a_state_with_another_count_of_driven_elements():
+    """The kernels index the driven elements by node, unchecked: a union of members with their own
+    references given one driven element is refused, not read past its end."""
+    problems = members(FIXED)
+    union = ConsensusLaw.union([p.law for p in problems])
+    from lcons.integrators.rkmk import State
+
+    one = State(np.concatenate([p.g0 for p in problems]), np.concatenate([p.v0 for p in problems]), np.eye(3))
+    with pytest.raises(ValueError, match="1 driven elements, the law 4 references"):
+        CompiledLaw(union).acceleration(0.0, one)
 
 
 def test_a_union_evaluates_each_member_against_its_own_reference():
@@ -101,12 +128,13 @@ def test_fixed_step_members_with_their_own_references_equal_their_solo_runs(back
     assert len({float(batch.metrics["disagreement"][-1, b]) for b in range(len(problems))}) == len(problems)
 
 
-@pytest.mark.parametrize("backend", ["compiled", pytest.param("numpy", marks=pytest.mark.slow)])
-def test_adaptive_members_with_their_own_references_are_within_the_tolerance_bound(backend):
+def test_adaptive_members_with_their_own_references_are_within_the_tolerance_bound():
     """The union steps as its hardest member needs, each member's error norm over its agents and its
-    own reference: within ``5 rtol (1 + |x|)`` of its run at rtol 1e-12 (tests/test_ensemble.py)."""
-    problems = members(ADAPTIVE, backend=backend)
-    batch = batch_of(problems, backend)
+    own reference: within ``5 rtol (1 + |x|)`` of its run at rtol 1e-12 (tests/test_ensemble.py). On
+    the compiled loop; numpy's per-member norm and starting step equal the compiled ones
+    (tests/test_kernels.py, "own references"), and its run took 18-33 s here."""
+    problems = members(ADAPTIVE, backend="compiled")
+    batch = batch_of(problems, "compiled")
     for b, p in enumerate(problems):
         exact = simulate(dataclasses.replace(p, rtol=1e-12, atol=1e-15))
         assert np.array_equal(exact["time"], batch.time)
