@@ -38,17 +38,28 @@ def _scenario(config: str) -> dict:
 ADAPTIVE_RTOL, ADAPTIVE_ATOL = 1e-6, 1e-6
 
 #: config -> its decimating override (as scripts/regen_references.py made the reference), backend, tolerances
-CASES = [(name, "output.every=100", backend, RTOL, ATOL)
-         for name in ("obj1", "obj2", "obj3") for backend in ("numpy", "compiled")]
-CASES += [("switching-obj2", "output.every=100", backend, RTOL, ATOL) for backend in ("numpy", "compiled")]
-CASES += [("so2-obj1", "output.every=100", "numpy", RTOL, ATOL),
-          ("se3-obj2", "output.dt=0.5", "numpy", ADAPTIVE_RTOL, ADAPTIVE_ATOL),
-          ("se2-obj3", "output.dt=0.5", "numpy", ADAPTIVE_RTOL, ADAPTIVE_ATOL)]
+EVERY_CASE = [(name, "output.every=100", backend, RTOL, ATOL)
+              for name in ("obj1", "obj2", "obj3") for backend in ("numpy", "compiled")]
+EVERY_CASE += [("switching-obj2", "output.every=100", backend, RTOL, ATOL) for backend in ("numpy", "compiled")]
+EVERY_CASE += [("so2-obj1", "output.every=100", "numpy", RTOL, ATOL),
+               ("se3-obj2", "output.dt=0.5", "numpy", ADAPTIVE_RTOL, ADAPTIVE_ATOL),
+               ("se2-obj3", "output.dt=0.5", "numpy", ADAPTIVE_RTOL, ADAPTIVE_ATOL)]
+#: the suite's: every compiled case, objective I on numpy, and what only numpy runs; the numpy runs of
+#: obj2, obj3 and switching-obj2 (10-49 s each on 2 cores) are in scripts/check_references.py, which
+#: runs EVERY_CASE: their formulas are the compiled cases' (the kernels are tested against the numpy
+#: laws at random states, tests/test_kernels.py) and their records the numpy law's in both
+NUMPY_IN_SCRIPT = ("obj2", "obj3", "switching-obj2")
+CASES = [c for c in EVERY_CASE if not (c[2] == "numpy" and c[0] in NUMPY_IN_SCRIPT)]
 
 #: the numpy runs are slow (0.6-13 s each on 2 cores), the compiled ones ~0.5 s
 @pytest.mark.parametrize("name, decimate, backend, rtol, atol", [
     pytest.param(*c, id=f"{c[0]}-{c[2]}", marks=pytest.mark.slow if c[2] == "numpy" else ()) for c in CASES])
 def test_shipped_config_matches_its_reference_trace(name, decimate, backend, rtol, atol, tmp_path):
+    check_reference(name, decimate, backend, rtol, atol, tmp_path)
+
+
+def check_reference(name, decimate, backend, rtol, atol, tmp_path):
+    """``lcons run`` of the shipped config into ``tmp_path``, its trace against the reference."""
     args = ["run", str(ROOT / "configs" / f"{name}.yaml"), "-o", str(tmp_path), "--set", decimate,
             "--set", f"integrator.backend={backend}"]
     result = CliRunner().invoke(app, args)
