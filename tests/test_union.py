@@ -139,12 +139,18 @@ def test_adaptive_union_members_are_within_the_tolerance_bound():
     union = ConsensusLaw.union([p.law for p in problems])
     batch = simulate_ensemble(problems[0], np.stack([p.g0 for p in problems]), np.stack([p.v0 for p in problems]),
                               "compiled", union)
+    within_the_bound(batch, problems, 1e-8)
+
+
+def within_the_bound(batch, problems, rtol: float) -> None:
+    """Each member of an adaptive ``batch`` within ``5 rtol (1 + |x|)`` of its run at rtol 1e-12, at the
+    same record times (tests/test_ensemble.py derives the 5)."""
     for b, p in enumerate(problems):
         exact = simulate(dataclasses.replace(p, rtol=1e-12, atol=1e-15))
         assert np.array_equal(exact["time"], batch.time)
         for key in ("lyapunov", "disagreement"):
             x = exact[f"metrics/{key}"]
-            assert np.all(np.abs(batch.metrics[key][:, b] - x) <= 5 * 1e-8 * (1 + np.abs(x))), (key, b)
+            assert np.all(np.abs(batch.metrics[key][:, b] - x) <= 5 * rtol * (1 + np.abs(x))), (key, b)
 
 
 def test_a_union_refuses_members_that_differ_in_more_than_numbers():

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_union import within_the_bound
 
 from lcons.ensemble import simulate_ensemble
 from lcons.kernels.law import CompiledLaw
@@ -134,13 +135,7 @@ def test_adaptive_members_with_their_own_references_are_within_the_tolerance_bou
     the compiled loop; numpy's per-member norm and starting step equal the compiled ones
     (tests/test_kernels.py, "own references"), and its run took 18-33 s here."""
     problems = members(ADAPTIVE, backend="compiled")
-    batch = batch_of(problems, "compiled")
-    for b, p in enumerate(problems):
-        exact = simulate(dataclasses.replace(p, rtol=1e-12, atol=1e-15))
-        assert np.array_equal(exact["time"], batch.time)
-        for key in ("lyapunov", "disagreement"):
-            x = exact[f"metrics/{key}"]
-            assert np.all(np.abs(batch.metrics[key][:, b] - x) <= 5 * 1e-8 * (1 + np.abs(x))), (key, b)
+    within_the_bound(batch_of(problems, "compiled"), problems, 1e-8)
 
 
 def test_se2_members_with_their_own_twists_equal_their_solo_runs():
