@@ -512,6 +512,37 @@ def test_a_part_is_written_whole_or_not_at_all(tmp_path, monkeypatch, fault):
         assert parts == []
 
 
+def test_a_stop_while_a_part_is_written_waits_for_its_rows_to_be_counted(tmp_path, monkeypatch):
+    """The interrupted sweep's summary counts the rows of a part written under a stop signal (found by
+    review: the signal held for the rename was raised before the task's rows were counted)."""
+    from collections import deque
+
+    import pyarrow.parquet as pq
+
+    from lcons.interrupts import Terminated, stop_handlers
+    from lcons.sweep.engine import SweepCounts, _Tasks
+    from lcons.sweep.results import SweepDirectory
+
+    plan = load_plan(write(tmp_path, SWEEP))
+    rows = run_members(plan, [0, 1])
+    write_table = pq.write_table
+
+    def interrupted(table, where):
+        write_table(table, where)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    out = SweepDirectory(tmp_path / "out", plan)
+    counts = SweepCounts(total=len(plan))
+    tasks = _Tasks(plan, out, deque(), counts, None)
+    monkeypatch.setattr(pq, "write_table", interrupted)
+    try:
+        with stop_handlers(), pytest.raises(Terminated):
+            tasks.finished(rows, False)
+    finally:
+        out.close()
+    assert len(counts.parts) == 1 and counts.completed + counts.diverged == 2
+
+
 @pytest.mark.slow
 @pytest.mark.dask
 @pytest.mark.subprocess
