@@ -151,21 +151,23 @@ def form(reference: Reference) -> tuple | None:
     """What a reference is made of, without its numbers (its profile's pieces and shapes): members
     whose references have one form stack (:meth:`Reference.union`); None when its profile has no
     numbers (a profile of a user's: its member runs with equal references only)."""
-    try:
-        numbers = reference.velocity.numbers()
-    except NotImplementedError:
-        return None
-    return _form(("g0", np.asarray(reference.g0, dtype=float)) + numbers)
+    numbers = _numbers(reference)
+    return None if numbers is None else _form(numbers)
 
 
 def _key(reference: Reference) -> str:
     """What makes two references the same one, exactly (their numbers' bytes; a profile without
     numbers: its repr)."""
+    numbers = _numbers(reference)
+    return repr(reference) if numbers is None else repr(_flat(numbers))
+
+
+def _numbers(reference: Reference) -> tuple | None:
+    """The initial element and the profile's numbers, or None when the profile has none."""
     try:
-        numbers = reference.velocity.numbers()
+        return ("g0", np.asarray(reference.g0, dtype=float)) + reference.velocity.numbers()
     except NotImplementedError:
-        return repr(reference)
-    return repr(_flat(("g0", np.asarray(reference.g0, dtype=float)) + numbers))
+        return None
 
 
 def _flat(numbers: tuple) -> tuple:
