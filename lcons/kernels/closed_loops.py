@@ -193,7 +193,7 @@ def _center(m, x, labels, inv_size, sums):
             x[a, k] -= sums[labels[a], k] * inv_size[labels[a]]
 
 
-@kernel
+@inline_kernel  # with spatial_targets and body_accelerations: see stages.stage_accelerations
 def laplacian_pinv(x, law, y):
     """``y = L^+ x`` from the grounded Laplacian's sparse LU (``lcons.objectives.laplacian``).
 
@@ -227,7 +227,7 @@ def laplacian_pinv(x, law, y):
     _center(m, y, labels, inv_size, sums)
 
 
-@kernel
+@inline_kernel
 def spatial_targets(t, g, v, law, b, x, lo, hi):
     """Objective II, agents ``lo .. hi - 1``: ``b_i`` and the spatial ``x_i = Ad(g_i) b_i``."""
     m = len(law[25])  # m: a compile-time constant (see law.CompiledLaw)
@@ -239,7 +239,7 @@ def spatial_targets(t, g, v, law, b, x, lo, hi):
             se3_ops.act(g[i], b[i], x[i])
 
 
-@kernel
+@inline_kernel
 def body_accelerations(g, y, acc, lo, hi):
     """Objective II, agents ``lo .. hi - 1``: ``v_i' = Ad(g_i^{-1}) y_i``."""
     m = y.shape[1]

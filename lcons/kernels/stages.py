@@ -105,7 +105,11 @@ def driven_slope(ud, ref, t, vr, KDi, dim):
             se3_ops.dexpinv(ud[r], vr[r], KDi[r])
 
 
-@kernel
+# the two dispatchers and objective II's small pieces are inlined: a call that passes the law's
+# ~26-array tuple costs ~0.2 us (each array's reference counted), four of them a stage of objective II
+# (inlined: 10.3 -> 6.6 us a step of the paper's V.1 run, objective I 7.3 -> 4.6; compile time
+# unchanged, while inlining sigma_rhs and position_consensus as well doubled it for ~1 us more)
+@inline_kernel
 def stage_accelerations(t, Yg, Yv, gd, law, acc, b, x, y, lo, hi):
     """The per-agent part of the law's accelerations, agents ``lo .. hi - 1`` (all of them on objective
     I and the baselines; objective II: the spatial targets ``x``; objective III: the ``b_i``)."""
@@ -120,7 +124,7 @@ def stage_accelerations(t, Yg, Yv, gd, law, acc, b, x, y, lo, hi):
         gradient_law(Yg, Yv, law, acc, lo, hi)
 
 
-@kernel
+@inline_kernel
 def solve_accelerations(t, Yg, gd, law, acc, b, x, y):
     """The sequential part of the law's accelerations: objective II's Laplacian solve (then
     :func:`body_accelerations` per agent), objective III's solve in generations; nothing otherwise."""
