@@ -274,7 +274,8 @@ def test_an_interrupt_while_a_chunk_is_stored_stores_no_record_twice():
 
 def test_compiled_steps_go_in_calls_of_bounded_work_with_the_same_numbers(monkeypatch):
     """A call of the compiled fixed-step loop holds the main thread (where signals are handled), so
-    it is at most ADVANCE_AGENT_STEPS agent-steps; splitting a record interval changes no number."""
+    it is at most ADVANCE_AGENT_STEPS agent-steps, and it holds at most the stepper's record capacity;
+    splitting the steps or the records differently changes no number."""
     import lcons.integrators.rkmk as rkmk
     from lcons.kernels.stepper import FusedRKMK
 
@@ -282,18 +283,53 @@ def test_compiled_steps_go_in_calls_of_bounded_work_with_the_same_numbers(monkey
                                                     "integrator.backend=compiled"]).problem
     whole = simulate(problem)
     calls = []
-    real = FusedRKMK.advance
+    real = FusedRKMK.advance_recording
 
-    def counted(self, rhs, times, state):
-        calls.append(len(times) - 1)
-        return real(self, rhs, times, state)
+    def counted(self, rhs, times, state, marks):
+        calls.append((len(times) - 1, list(marks)))
+        return real(self, rhs, times, state, marks)
 
-    monkeypatch.setattr(FusedRKMK, "advance", counted)
-    monkeypatch.setattr(rkmk, "ADVANCE_AGENT_STEPS", 40)  # 10 steps of 4 agents a call
-    split = simulate(problem)
-    assert [c for c in calls if c > 1] == [10] * 10
+    monkeypatch.setattr(FusedRKMK, "advance_recording", counted)  # (1, []) below: loading the kernels
+    with monkeypatch.context() as short:
+        short.setattr(rkmk, "ADVANCE_AGENT_STEPS", 40)  # 10 steps of 4 agents a call
+        split = simulate(problem)
+    assert [c for c in calls if c != (1, [])] == [(10, [])] * 4 + [(10, [10])] + [(10, [])] * 4 + [(10, [10])]
     for key in whole.datasets:
         assert np.array_equal(whole[key], split[key]), key
+    calls.clear()
+    monkeypatch.setattr(FusedRKMK, "record_capacity", lambda self, state: 3)
+    every_step = load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=0.01", "output.every=1",
+                                                       "integrator.backend=compiled"]).problem
+    few = simulate(every_step)
+    assert [c for c in calls if c != (1, [])] == [(3, [1, 2, 3])] * 3 + [(1, [1])] and few.attrs["n_records"] == 11
+    monkeypatch.setattr(FusedRKMK, "record_capacity", lambda self, state: 256)
+    many = simulate(every_step)
+    for key in few.datasets:
+        assert np.array_equal(few[key], many[key]), key
+
+
+@pytest.mark.parametrize("config", ["obj2", "obj3"])
+def test_the_states_recorded_on_the_way_are_the_stepper_s_states_at_those_steps(config):
+    """``advance_recording`` copies the state after each marked step out of the compiled loop: each is
+    the state ``step`` reaches there, bit for bit (objective III's driven reference too)."""
+    problem = load_scenario(CONFIGS / f"{config}.yaml", [*FIXED, "integrator.t_final=0.05"]).problem
+    stepper, rhs = stepper_for(problem.law, get_tableau(problem.method), "compiled")
+    ref = problem.law.reference
+    start = State(problem.g0, problem.v0, None if ref is None else np.asarray(ref.g0, dtype=float))
+    grid = StepGrid(problem.t0, problem.t_final, problem.dt)
+    marks = [1, 2, 7, 20, len(grid) - 1]
+    recorded, end = stepper.advance_recording(rhs, grid.span(0, len(grid) - 1), start, np.array(marks))
+    one, seen = start, {}
+    for k in range(len(grid) - 1):
+        one = stepper.step(rhs, grid[k], grid[k + 1] - grid[k], one, None if ref is None else ref.velocity.value)
+        seen[k + 1] = one
+    assert len(recorded) == len(marks)
+    for mark, state in zip(marks, recorded):
+        assert np.array_equal(state.g, seen[mark].g) and np.array_equal(state.v, seen[mark].v), mark
+        if ref is not None:
+            assert np.array_equal(state.g_driven, seen[mark].g_driven) and state.g_driven.shape == (3, 3)
+    assert np.array_equal(end.g, one.g) and np.array_equal(end.v, one.v)
+    assert not np.shares_memory(recorded[-1].g, end.g)  # a record is not the state the run carries on from
 
 
 ADAPTIVE = ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",

@@ -341,19 +341,26 @@ def iterate(
     if memory is not None:
         memory.start(float(times[0]), state)
     yield 0, float(times[0]), state
-    advance = getattr(stepper, "advance", None)
-    if advance is not None and memory is None:  # the compiled stepper: the steps between records in one call
+    recording = getattr(stepper, "advance_recording", None)
+    if recording is not None and memory is None:  # the compiled stepper: many steps and records a call
         # a call holds the main thread, where signals are handled: at most ADVANCE_AGENT_STEPS agent-steps
-        # (~0.1 s) per call keeps a stop prompt
+        # (~0.1 s) per call keeps a stop prompt; and at most the stepper's record capacity
         most = max(1, ADVANCE_AGENT_STEPS // max(1, np.shape(state.v)[0]))
+        capacity = stepper.record_capacity(state)
         n = 0
         while n < last:
-            k = min((n // record_every + 1) * record_every, last, n + most)
+            k = min(n + most, last)
+            marks = list(range((n // record_every + 1) * record_every, k + 1, record_every))
+            if k == last and (not marks or marks[-1] != last):
+                marks.append(last)
+            if len(marks) > capacity:
+                del marks[capacity:]
+                k = marks[-1]
             span = times.span(n, k) if isinstance(times, StepGrid) else np.array([times[i] for i in range(n, k + 1)])
-            state = advance(rhs, span, state)
+            recorded, state = recording(rhs, span, state, np.array(marks, dtype=np.int64) - n)
             n = k
-            if n % record_every == 0 or n == last:
-                yield n, float(times[n]), state
+            for index, each in zip(marks, recorded):
+                yield index, float(times[index]), each
         return
     for n in range(last):
         state = stepper.step(rhs, float(times[n]), float(times[n + 1] - times[n]), state, driven_velocity)

@@ -20,14 +20,17 @@ from .stages import combine, error_norm, stage_range
 
 
 @kernel
-def advance(A, c, b, times, g, v, gd, driven, K, L, KD, law):
+def advance(A, c, b, times, marks, g, v, gd, driven, K, L, KD, law, out_g, out_v, out_gd):
     """Fixed steps along ``times`` from ``(g, v, gd)``, in place: each step what ``FusedRKMK.step`` does
-    (``stage_range`` at ``t + c h``, then ``combine`` with ``b``), with no Python between the steps.
-    ``K``, ``L``, ``KD`` are the stages' buffers (``KD`` zero when nothing is driven)."""
+    (``stage_range`` at ``t + c h``, then ``combine`` with ``b``), with no Python between the steps;
+    the state after step ``marks[j]`` (increasing, 1 .. ``times.size - 1``) is copied to ``out_*[j]``
+    (records: a small problem's records then cost no call each). ``K``, ``L``, ``KD`` are the stages'
+    buffers (``KD`` zero when nothing is driven)."""
     s = b.size
     g1, v1, gd1 = np.empty_like(g), np.empty_like(v), np.empty_like(gd)
     last_v = np.empty_like(v)
     stage_times = np.empty(s)
+    j = 0
     for q in range(times.size - 1):
         t = times[q]
         h = times[q + 1] - times[q]
@@ -39,7 +42,11 @@ def advance(A, c, b, times, g, v, gd, driven, K, L, KD, law):
         v[:] = v1
         if driven:
             gd[:] = gd1
-
+        if j < marks.size and marks[j] == q + 1:
+            out_g[j] = g
+            out_v[j] = v
+            out_gd[j] = gd
+            j += 1
 
 
 @inline_kernel

@@ -66,6 +66,7 @@ class FusedRKMK(RKMK):
         self.capacity = s + extra  # room for DOP853's dense-output stages
         self._A = np.ascontiguousarray(tableau.A, dtype=float)
         self._c = np.asarray(tableau.c, dtype=float)
+        self._fixed_tables = (self._A[:s, :s].copy(), self._c[:s].copy(), np.ascontiguousarray(tableau.b, dtype=float))
         self._E = np.array(tableau.error_vectors, dtype=float).reshape(-1, s) if tableau.is_embedded else np.zeros((1, s))
         self._no_driven = np.eye(law.group.matrix_dim)[None]  # the kernels' driven elements are (R, d, d)
         self._m = law.group.dim
@@ -198,22 +199,42 @@ class FusedRKMK(RKMK):
         """``state`` stepped along ``times`` (fixed steps), every step as :meth:`step` takes it, in one
         compiled call: a small problem's steps then cost microseconds, not Python's tens (on threads,
         a large problem's steps run one call each: Python's share is small there)."""
+        return self.advance_recording(rhs, times, state, np.zeros(0, dtype=np.int64))[1]
+
+    def record_capacity(self, state: State) -> int:
+        """The most records one :meth:`advance_recording` call is given (``lcons.integrators.rkmk.iterate``):
+        :data:`RECORDS_PER_CALL`, fewer when they would hold over :data:`RECORD_VALUES` values."""
+        return max(1, min(RECORDS_PER_CALL, RECORD_VALUES // max(1, np.size(state.g) + np.size(state.v))))
+
+    def advance_recording(self, rhs, times: np.ndarray, state: State, marks: np.ndarray) -> tuple[list[State], State]:
+        """:meth:`advance`, and the states after steps ``marks`` (increasing, 1 .. ``len(times) - 1``)
+        copied out on the way: a run's records between two calls cost no call each."""
         self._field(rhs)
+        marks = np.ascontiguousarray(marks, dtype=np.int64)
         if self.threads > 1:
+            states, j = [], 0
             for q in range(len(times) - 1):
                 state = self.step(rhs, float(times[q]), float(times[q + 1] - times[q]), state,
                                   self.law.driven_velocity)
-            return state
+                if j < marks.size and marks[j] == q + 1:
+                    states.append(state)
+                    j += 1
+            return states, state
         driven, gd0 = self._driven(state)
         g = np.array(state.g, dtype=float)
         v = np.array(state.v, dtype=float)
         gd = np.array(gd0, dtype=float)
-        cap, n = self.capacity, v.shape[0]
+        cap, n, count = self.capacity, v.shape[0], marks.size
         K, L, KD = np.empty((cap, n, self._m)), np.empty((cap, n, self._m)), np.zeros((cap, gd.shape[0], self._m))
-        s = self.tableau.stages
-        loops.advance(self._A[:s, :s].copy(), self._c[:s].copy(), np.ascontiguousarray(self.tableau.b, dtype=float),
-                        np.ascontiguousarray(times, dtype=float), g, v, gd, driven, K, L, KD, self.law.params)
-        return State(g=g, v=v, g_driven=gd.reshape(np.shape(state.g_driven)) if driven else state.g_driven)
+        out_g, out_v, out_gd = np.empty((count,) + g.shape), np.empty((count,) + v.shape), np.empty((count,) + gd.shape)
+        loops.advance(*self._fixed_tables, np.ascontiguousarray(times, dtype=float), marks, g, v, gd, driven, K, L, KD,
+                      self.law.params, out_g, out_v, out_gd)
+        shape = np.shape(state.g_driven)
+
+        def as_state(g, v, gd) -> State:
+            return State(g=g, v=v, g_driven=gd.reshape(shape) if driven else state.g_driven)
+
+        return [as_state(out_g[j], out_v[j], out_gd[j]) for j in range(count)], as_state(g, v, gd)
 
     def initial_step(self, integ, rhs, t0: float, state: State, first) -> float:
         """``integ``'s starting step from the field ``first`` at ``t0`` (``AdaptiveRKMK.initial_step``),
