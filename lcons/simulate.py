@@ -432,7 +432,7 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
             ev, extra = loop.record(t, s)
         if effort is not None:
             effort.add(t, ev.torque, s.v)
-        record = _record(t, s, ev, constraint, parts.derived(s.g) if views else {})
+        record = _record(_nominal_time(t), s, ev, constraint, parts.derived(s.g) if views else {})
         if extra:
             record.update(extra)
         if switched is not None:
@@ -456,12 +456,17 @@ def chunkable(law, switched, loop) -> bool:
     return loop is None and law.reference is None and not (law.user or law.hybrid)
 
 
-def _record(t: float, s: State, ev, constraint, derived: dict) -> dict:
-    """One record's datasets from its state, the law's evaluation there and the readable views."""
+def _nominal_time(t: float) -> np.float64:
+    """A record's time as the trace holds it: n dt and k output_dt differ in the last bit (0.001 * 150
+    is not 0.05 * 3); rounding to 1 ps makes traces of different integrators comparable exactly."""
+    return np.float64(round(t, 12))
+
+
+def _record(time, s: State, ev, constraint, derived: dict) -> dict:
+    """One record's datasets from its state (``time``: :func:`_nominal_time`), the law's evaluation
+    there and the readable views; or many records' along a leading axis, each entry's being its own."""
     record = {
-        # nominal grid time: n dt and k output_dt differ in the last bit (0.001 * 150 is not
-        # 0.05 * 3); rounding to 1 ps makes traces of different integrators comparable exactly
-        "time": np.float64(round(t, 12)),
+        "time": time,
         "agents/g": s.g,
         "agents/v": s.v,
         "agents/u": ev.torque,
@@ -529,18 +534,19 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         bad = np.flatnonzero(~(finite & (constraint <= CONSTRAINT_LIMIT)))
         good = int(bad[0]) if bad.size else len(chunk)
         if good:
-            evaluations, torque = _evaluate_chunk(law, chunk_laws[:good] if switched is not None else None,
-                                                  chunk_times[:good], g[:good], v[:good])
-            derived = G.parts.derived(g[:good]) if views else {}
-            extra = _switched_extras(switched, chunk_times[:good], g[:good]) if switched is not None else None
+            ev = _evaluate_chunk(law, chunk_laws[:good] if switched is not None else None, chunk_times[:good],
+                                 g[:good], v[:good])
+            torque = ev.torque
+            nominal = np.array([_nominal_time(t) for t in chunk_times[:good]])
+            columns = _record(nominal, State(g[:good], v[:good], None), ev, constraint[:good],
+                              G.parts.derived(g[:good]) if views else {})
+            if switched is not None:
+                columns.update(_switched_extras(switched, chunk_times[:good], g[:good]))
+            columns = {key: np.asarray(x, dtype=float) for key, x in columns.items()}
             before = len(summary["time"])
-            try:
+            try:  # each record the chunk's columns at its index: what evaluating it alone gives (tested)
                 for k in range(good):
-                    record = _record(chunk_times[k], chunk[k], evaluations[k], constraint[k],
-                                     {key: x[k] for key, x in derived.items()})
-                    if extra is not None:
-                        record.update({key: x[k] for key, x in extra.items()})
-                    _store(record, sink, summary, on_record, chunk_times[k])
+                    _store({key: x[k] for key, x in columns.items()}, sink, summary, on_record, chunk_times[k])
             finally:  # the records stored, an interrupted write's included (_store)
                 stored = len(summary["time"]) - before
                 if effort is not None and stored:
@@ -591,20 +597,23 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
 
 
 def _evaluate_chunk(law, record_laws: list | None, times: list[float], g: np.ndarray, v: np.ndarray):
-    """Each record's evaluation and the torques ``(records, n, m)``: by ``law`` at once (it reads no
-    time), or, when the graph switches, by each record's law (``record_laws``), at once per law."""
+    """The evaluation of the records ``(g, v)`` along their leading axis: by ``law`` at once (it reads
+    no time), or, when the graph switches, by each record's law (``record_laws``), at once per law."""
     if record_laws is None:
-        ev = law.evaluate(times[0], State(g, v, None))
-        return [_record_slice(ev, k) for k in range(len(times))], ev.torque
-    evaluations: list = [None] * len(times)
-    torque = np.empty(v.shape)
+        return law.evaluate(times[0], State(g, v, None))
+    columns: dict = {}
     for each in dict.fromkeys(record_laws):
         rows = np.array([k for k, x in enumerate(record_laws) if x is each])
         ev = each.evaluate(times[rows[0]], State(g[rows], v[rows], None))
-        torque[rows] = ev.torque
-        for j, row in enumerate(rows):
-            evaluations[row] = _record_slice(ev, j)
-    return evaluations, torque
+        for f in dataclasses.fields(ev):
+            value = getattr(ev, f.name)
+            if value is None:
+                columns.setdefault(f.name, None)
+                continue
+            if columns.get(f.name) is None:
+                columns[f.name] = np.empty((len(times),) + np.shape(value)[1:])
+            columns[f.name][rows] = value
+    return type(ev)(**columns)
 
 
 def _switched_extras(switched: SwitchedLaw, times: list[float], g: np.ndarray) -> dict[str, np.ndarray]:
@@ -615,7 +624,3 @@ def _switched_extras(switched: SwitchedLaw, times: list[float], g: np.ndarray) -
             "metrics/disagreement": switched.disagreement_of(g)}
 
 
-def _record_slice(ev, k: int):
-    """Record ``k`` of an evaluation of many records (the leading axis)."""
-    return type(ev)(**{f.name: None if getattr(ev, f.name) is None else getattr(ev, f.name)[k]
-                       for f in dataclasses.fields(ev)})
