@@ -129,6 +129,20 @@ class Reference:
         """How many references: 1, or a union's members' own (node ``B n + b`` is member ``b``'s)."""
         return 1 if np.ndim(self.g0) == 2 else int(np.shape(self.g0)[0])
 
+    def velocity_at(self, t) -> Array:
+        """Each reference's body velocity ``v_r(t)``, ``(count, m)``; at record times ``t (T,)``,
+        ``(T, count, m)``, each record's the profile's own at its time (records evaluated together)."""
+        return self._at(self.velocity.value, t)
+
+    def acceleration_at(self, t) -> Array:
+        """``v_r'(t)`` as :meth:`velocity_at` gives ``v_r``."""
+        return self._at(self.velocity.derivative, t)
+
+    def _at(self, profile, t) -> Array:
+        if np.ndim(t) == 0:
+            return np.reshape(profile(t), (self.count, -1))
+        return np.stack([np.reshape(profile(float(x)), (self.count, -1)) for x in np.asarray(t)])
+
     @staticmethod
     def union(references: "list[Reference]") -> "Reference":
         """Members' references as one: the one they share when all are equal (one node every member

@@ -414,7 +414,7 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
          effort: Effort | None = None, loop: Loop | None = None) -> tuple[str, str]:
     """Evaluate and record each state of ``trajectory`` (by the law holding at its time when the
     graph switches); return ``(status, message)``."""
-    if chunkable(law, switched, loop):
+    if chunkable(law, switched, loop, True):
         return _run_chunked(law, trajectory, sink, summary, on_record, effort, switched)
     G, ref = law.group, law.reference
     parts = G.parts
@@ -449,11 +449,14 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
     return "completed", "reached t = {:g} s".format(t)
 
 
-def chunkable(law, switched, loop) -> bool:
-    """Whether records may be evaluated many at once: the law's evaluation reads no time (no
-    reference, loop, memory or user code) but through its graph, when the graph switches (the
-    records of each topology are then evaluated together, by its law)."""
-    return loop is None and law.reference is None and not (law.user or law.hybrid)
+def chunkable(law, switched, loop, record_times: bool = False) -> bool:
+    """Whether records may be evaluated many at once: the law's evaluation reads no time (no loop,
+    memory or user code) but through its graph, when the graph switches (the records of each topology
+    are then evaluated together, by its law), and through its reference when ``record_times`` (the
+    caller hands the law each record's time: simulate's chunks, on a fixed graph)."""
+    if loop is not None or law.user or law.hybrid:
+        return False
+    return law.reference is None or (record_times and switched is None)
 
 
 def _nominal_time(t: float) -> np.float64:
@@ -497,8 +500,8 @@ def _store(record: dict, sink, summary, on_record, t: float) -> None:
 
 def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | None,
                  switched: SwitchedLaw | None = None) -> tuple[str, str]:
-    """:func:`_run` for a law of relative states alone (no reference, loop, memory or user code: its
-    evaluation reads no time but through a switching graph), evaluating up to CHUNK_RECORDS records
+    """:func:`_run` for a law that reads the time only through a switching graph or its reference (no
+    loop, memory or user code; :func:`chunkable`), evaluating up to CHUNK_RECORDS records
     at once along a leading axis, those of one topology together: a small problem's records then cost
     microseconds each, not a hundred numpy calls. The laws are batched over leading axes, so each
     record's numbers are the ones evaluating it alone gives (tested); a record is stored only once
@@ -508,8 +511,10 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
     # an evaluation holds a few arrays per node and per edge for each record (pair errors, gradients,
     # transported velocities): the chunk is bounded in all of them, not in the states alone
     edges = law.graph.n_edges if switched is None else switched.schedule.union().n_edges  # the largest graph
-    per_record = (law.agents.n + 4 * edges) * (G.matrix_dim ** 2 + G.dim)
+    nodes = law.agents.n + (0 if law.reference is None else law.reference.count)
+    per_record = (nodes + 4 * edges) * (G.matrix_dim ** 2 + G.dim)
     size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record))
+    ref = law.reference
     times: list[float] = []
     states: list[State] = []
     record_laws: list = []  # a switching graph's: the law holding at each record
@@ -528,20 +533,25 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         laws.clear()
         g = np.stack([s.g for s in chunk])
         v = np.stack([s.v for s in chunk])
+        gd = None if ref is None else np.stack([s.g_driven for s in chunk])
         finite = np.isfinite(g).all(axis=(-3, -2, -1)) & np.isfinite(v).all(axis=(-2, -1))
         with np.errstate(invalid="ignore"):
             constraint = np.max(G.constraint_error(g), axis=-1)
         bad = np.flatnonzero(~(finite & (constraint <= CONSTRAINT_LIMIT)))
         good = int(bad[0]) if bad.size else len(chunk)
         if good:
-            ev = _evaluate_chunk(law, chunk_laws[:good] if switched is not None else None, chunk_times[:good],
-                                 g[:good], v[:good])
+            reached = State(g[:good], v[:good], None if gd is None else gd[:good])
+            ev = _evaluate_chunk(law, chunk_laws[:good] if switched is not None else None, chunk_times[:good], reached)
             torque = ev.torque
             nominal = np.array([_nominal_time(t) for t in chunk_times[:good]])
-            columns = _record(nominal, State(g[:good], v[:good], None), ev, constraint[:good],
-                              G.parts.derived(g[:good]) if views else {})
+            columns = _record(nominal, reached, ev, constraint[:good], G.parts.derived(reached.g) if views else {})
             if switched is not None:
-                columns.update(_switched_extras(switched, chunk_times[:good], g[:good]))
+                columns.update(_switched_extras(switched, chunk_times[:good], reached.g))
+            if ref is not None:  # as _run adds them, each record's reference at its time
+                columns["reference/g"] = reached.g_driven
+                columns["reference/v"] = np.stack([ref.velocity.value(t) for t in chunk_times[:good]])
+                if views:
+                    columns.update({f"reference/{k}": x for k, x in G.parts.derived(reached.g_driven).items()})
             columns = {key: np.asarray(x, dtype=float) for key, x in columns.items()}
             before = len(summary["time"])
             try:  # each record the chunk's columns at its index: what evaluating it alone gives (tested)
@@ -596,11 +606,13 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
     return stop if stop is not None else ("completed", "reached t = {:g} s".format(t))
 
 
-def _evaluate_chunk(law, record_laws: list | None, times: list[float], g: np.ndarray, v: np.ndarray):
-    """The evaluation of the records ``(g, v)`` along their leading axis: by ``law`` at once (it reads
-    no time), or, when the graph switches, by each record's law (``record_laws``), at once per law."""
+def _evaluate_chunk(law, record_laws: list | None, times: list[float], state: State):
+    """The evaluation of the records ``state`` along its leading axis: by ``law`` at once (it reads no
+    time but its reference's, read at each record's), or, when the graph switches, by each record's
+    law (``record_laws``), at once per law."""
     if record_laws is None:
-        return law.evaluate(times[0], State(g, v, None))
+        return law.evaluate(times[0] if law.reference is None else np.asarray(times), state)
+    g, v = state.g, state.v
     columns: dict = {}
     for each in dict.fromkeys(record_laws):
         rows = np.array([k for k, x in enumerate(record_laws) if x is each])

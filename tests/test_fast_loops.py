@@ -9,7 +9,7 @@ import pytest
 
 import lcons.simulate as simulate_module
 from lcons.effort import Effort
-from lcons.integrators.rkmk import State, StepGrid
+from lcons.integrators.rkmk import State, StepGrid, record_stride
 from lcons.integrators.tableau import get_tableau
 from lcons.scenario.build import load_scenario
 from lcons.simulate import simulate, stepper_for
@@ -56,6 +56,13 @@ CASES += [("switching-obj2", ["integrator.t_final=5"]),
                     "output.every=null", "output.dt=0.05"]),
           pytest.param("obj2", [*FAILURES, "integrator.backend=numpy", "output.every=20"], marks=pytest.mark.slow),
           ("se3-obj2", [*FIXED, "graph.failures={rate_hz: 3.0, mean_outage_s: 0.3, seed: 1}"])]
+#: objective III: the reference is read at each record's time (Reference.velocity_at), on each backend,
+#: the tracking baseline's feedforward too
+TRACKING = [("obj3", []), ("obj3", ["integrator.backend=numpy", "integrator.dt=0.01", "output.every=1"]),
+            ("obj3", ["controller.law=chordal"]), ("se2-obj3", []),
+            ("obj3", ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8",
+                      "output.every=null", "output.dt=0.05"])]
+CASES += TRACKING
 
 
 @pytest.mark.parametrize("config, changes", CASES)
@@ -77,17 +84,34 @@ def test_records_evaluated_together_equal_records_evaluated_one_by_one(config, c
         assert together.attrs.get(key) == alone.attrs.get(key), key
 
 
-@pytest.mark.parametrize("config, changes", CASES[:3])
+def _record_times(problem) -> np.ndarray:
+    """A run's record times as it reached them: its output times, or every ``record_every``-th grid time
+    and the last."""
+    if problem.adaptive and problem.output_dt is not None:
+        return problem.output_times()
+    grid = StepGrid(problem.t0, problem.t_final, problem.dt)
+    every = problem.record_every if problem.output_dt is None else record_stride(problem.output_dt, problem.dt)
+    steps = list(range(0, len(grid) - 1, every))
+    return np.array([grid[k] for k in steps + [len(grid) - 1]])
+
+
+@pytest.mark.parametrize("config, changes", CASES[:3] + TRACKING[2:4])
 def test_each_record_is_the_laws_evaluation_of_its_state(config, changes, monkeypatch):
     """Against the law itself: each recorded input, Lyapunov value, rate, residual and view is what the
-    law evaluates at that record's state alone."""
+    law evaluates at that record's state alone (and objective III's reference at that record's time)."""
     monkeypatch.setattr(simulate_module, "CHUNK_RECORDS", 7)
     problem = load_scenario(CONFIGS / f"{config}.yaml", ["integrator.t_final=2", *changes]).problem
     result = simulate(problem)
-    law, G = problem.law, problem.law.group
+    law, G, ref = problem.law, problem.law.group, problem.law.reference
     g, v, times = np.asarray(result["agents/g"]), np.asarray(result["agents/v"]), np.asarray(result["time"])
+    exact = _record_times(problem)  # the trace holds them rounded to 1 ps; the law reads them exact
+    assert np.array_equal(times, np.round(exact, 12))
     for k in range(len(times)):
-        ev = law.evaluate(float(times[k]), State(g[k], v[k]))
+        t = float(exact[k])
+        gd = None if ref is None else result["reference/g"][k]
+        ev = law.evaluate(t, State(g[k], v[k], gd))
+        if ref is not None:
+            assert np.array_equal(result["reference/v"][k], ref.velocity.value(t))
         assert np.array_equal(result["agents/u"][k], ev.torque)
         assert result["metrics/lyapunov"][k] == ev.lyapunov and result["metrics/disagreement"][k] == ev.disagreement
         assert result["metrics/constraint"][k] == np.max(G.constraint_error(g[k]))
@@ -139,8 +163,9 @@ def test_a_run_that_leaves_the_group_inside_a_chunk_stops_at_the_record_before(m
 
 
 def test_records_go_chunked_only_where_no_time_is_read():
-    """A reference (objective III), a loop or a user's law evaluate record by record; a switching
-    graph's records go in chunks (each record by its topology's law)."""
+    """A loop, a user's law or a reference on a switching graph evaluate record by record; a switching
+    graph's records go in chunks (each record by its topology's law), and so do objective III's on a
+    fixed graph (the reference read at each record's time)."""
     calls = []
     real = simulate_module._run_chunked
 
@@ -153,9 +178,13 @@ def test_records_go_chunked_only_where_no_time_is_read():
         simulate(load_scenario(CONFIGS / "obj2.yaml", ["integrator.t_final=0.05"]).problem)
         assert calls == [1]
         simulate(load_scenario(CONFIGS / "obj3.yaml", ["integrator.t_final=0.05"]).problem)
-        assert calls == [1]
-        simulate(load_scenario(CONFIGS / "switching-obj2.yaml", ["integrator.t_final=5", "integrator.dt=0.01"]).problem)
         assert calls == [1, 1]
+        failing = load_scenario(CONFIGS / "obj3.yaml", ["integrator.t_final=1", *FAILURES]).problem
+        assert failing.schedule is not None
+        simulate(failing)
+        assert calls == [1, 1]
+        simulate(load_scenario(CONFIGS / "switching-obj2.yaml", ["integrator.t_final=5", "integrator.dt=0.01"]).problem)
+        assert calls == [1, 1, 1]
     finally:
         simulate_module._run_chunked = real
 

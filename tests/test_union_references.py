@@ -215,3 +215,19 @@ def test_a_union_through_real_loops_refuses_members_with_their_own_references():
         Loop.union(loops, [0, 1])
     same = [p.loop for p in members(["communication.delay.seconds=0.02", *FIXED], variants=[[], ["controller.Kp=3"]])]
     assert Loop.union(same, [0, 1]).law.reference.count == 1
+
+
+def test_a_reference_read_at_record_times_is_read_at_each_time_alone():
+    """``Reference.velocity_at`` / ``acceleration_at``: ``(count, m)`` at a time, ``(T, count, m)`` at record
+    times (simulate's chunks), each row the profile at its time alone, for one reference and a union's."""
+    one = Reference(np.eye(3), sinusoid([0.1, 0.2, 0.3], [0.5, 0.25, 1.0], [0.0, 1.0, 2.0]))
+    other = Reference(np.eye(3), sinusoid([0.3, 0.1, 0.2], [0.2, 0.5, 0.75], [1.0, 0.0, 0.5]))
+    times = np.array([0.0, 0.1, 0.7, 1.0 / 3.0, 12.5])
+    for ref in (one, Reference.union([one, other])):
+        for at, profile in ((ref.velocity_at, ref.velocity.value), (ref.acceleration_at, ref.velocity.derivative)):
+            assert at(0.3).shape == (ref.count, 3) and np.array_equal(at(0.3).ravel(), np.ravel(profile(0.3)))
+            many = at(times)
+            assert many.shape == (times.size, ref.count, 3)
+            for k, t in enumerate(times):
+                assert np.array_equal(many[k], at(float(t)))
+            assert not np.array_equal(many[1], many[2])

@@ -303,15 +303,15 @@ class ConsensusLaw(abc.ABC):
         """Positions and velocities of the graph's nodes (agents, then the reference if any)."""
         return state.g, state.v
 
-    def reference_nodes(self, t: float, state: State) -> tuple[Array, Array]:
+    def reference_nodes(self, t, state: State) -> tuple[Array, Array]:
         """The agents' and the reference's (node ``n``; a union's: ``n + b``) positions and velocities:
-        objective III's nodes."""
+        objective III's nodes (``t``: a time, or each record's along the state's leading axis)."""
         if state.g_driven is None:
             raise ValueError("objective 3 integrates the reference: the state needs g_driven")
         # a union's members' own references are nodes n .. n + B - 1, g_driven (..., B, d, d)
         R = self.reference.count
         g_r = state.g_driven if R > 1 else state.g_driven[..., None, :, :]
-        v_r = np.broadcast_to(self.reference.velocity.value(t), state.v.shape[:-2] + (R, self.group.dim))
+        v_r = np.broadcast_to(self.reference.velocity_at(t), state.v.shape[:-2] + (R, self.group.dim))
         return np.concatenate([state.g, g_r], axis=-3), np.concatenate([state.v, v_r], axis=-2)
 
     def member_total(self, x: Array, axes: int = 1) -> Array:
