@@ -25,7 +25,7 @@ from .groups.base import Array
 from .integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall, default_atol
 from .integrators.rkmk import RKMK, State, StepGrid, iterate, record_stride, step_times
 from .integrators.tableau import get_tableau
-from .interrupts import signal_of
+from .interrupts import deferred, signal_of
 from .objectives.base import ConsensusLaw
 from .plant import Loop, adaptive_steps, fixed_steps
 from .schedule import GraphSchedule
@@ -127,6 +127,11 @@ class MemoryRecorder:
     def append(self, record: dict[str, np.ndarray]) -> None:
         for key, value in record.items():
             self.rows.setdefault(key, []).append(value)
+
+    def append_records(self, columns: dict[str, np.ndarray], count: int) -> None:
+        """``count`` records at once (the record axis first): as many :meth:`append` calls of the rows."""
+        for key, column in columns.items():
+            self.rows.setdefault(key, []).extend(column[:count])
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {**{k: np.asarray(v) for k, v in self.rows.items()}, **self.static}
@@ -498,6 +503,15 @@ def _store(record: dict, sink, summary, on_record, t: float) -> None:
         on_record(t)
 
 
+def _store_records(columns: dict, count: int, append_records, summary) -> None:
+    """The first ``count`` records of ``columns`` (the record axis first) in the summary and the sink
+    at once: a stop signal is held until both have them all (lcons.interrupts), so the two agree."""
+    with deferred():
+        for key, values in summary.items():
+            values.extend(columns[key][:count].tolist())
+        append_records(columns, count)
+
+
 def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | None,
                  switched: SwitchedLaw | None = None) -> tuple[str, str]:
     """:func:`_run` for a law that reads the time only through a switching graph or its reference (no
@@ -554,9 +568,13 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
                     columns.update({f"reference/{k}": x for k, x in G.parts.derived(reached.g_driven).items()})
             columns = {key: np.asarray(x, dtype=float) for key, x in columns.items()}
             before = len(summary["time"])
+            many = getattr(sink, "append_records", None) if on_record is None else None
             try:  # each record the chunk's columns at its index: what evaluating it alone gives (tested)
-                for k in range(good):
-                    _store({key: x[k] for key, x in columns.items()}, sink, summary, on_record, chunk_times[k])
+                if many is not None:  # nobody hears of each record: the chunk goes in at once, whole
+                    _store_records(columns, good, many, summary)
+                else:
+                    for k in range(good):
+                        _store({key: x[k] for key, x in columns.items()}, sink, summary, on_record, chunk_times[k])
             finally:  # the records stored, an interrupted write's included (_store)
                 stored = len(summary["time"]) - before
                 if effort is not None and stored:

@@ -208,8 +208,14 @@ def test_chunks_are_bounded_in_the_values_an_evaluation_holds(monkeypatch, agent
         events.append("store")
         return real_store(*args)
 
+    def store_records(columns, count, *args):  # a chunk at once, when no caller hears of each record
+        events.extend(["store"] * count)
+        return real_store_records(columns, count, *args)
+
+    real_store_records = simulate_module._store_records
     monkeypatch.setattr(simulate_module, "_run_chunked", chunked)
     monkeypatch.setattr(simulate_module, "_store", store)
+    monkeypatch.setattr(simulate_module, "_store_records", store_records)
     problem = load_scenario(CONFIGS / "obj1.yaml", [f"agents.count={agents}", "agents.initial={random: {seed: 1}}",
                                                     "graph.kind=random_tree", "graph.seed=0", "integrator.t_final=0.05",
                                                     "output.every=1", "integrator.dt=0.001"]).problem
@@ -230,6 +236,13 @@ def test_a_switching_graphs_chunks_are_bounded_by_its_largest_graph(monkeypatch)
     def store(*args):
         flushes.append(len(sizes))
         return real_store(*args)
+
+    def store_records(columns, count, *args):
+        flushes.extend([len(sizes)] * count)
+        return real_store_records(columns, count, *args)
+
+    real_store_records = simulate_module._store_records
+    monkeypatch.setattr(simulate_module, "_store_records", store_records)
 
     def chunked(law, trajectory, *args):
         def counted():
@@ -270,13 +283,16 @@ def test_a_state_gone_non_finite_ends_the_run_at_once(monkeypatch):
 
 
 class _Interrupting:
-    """A memory recorder whose ``n``-th append is interrupted after it stored (a signal raised at the
-    end of a write, as lcons.interrupts.deferred does)."""
+    """A memory recorder whose write that reaches ``n`` records is interrupted after it stored (a signal
+    raised at the end of a write, as lcons.interrupts.deferred does); records one at a time only, or
+    a chunk at once too (``whole_chunks``)."""
 
-    def __init__(self, n):
+    def __init__(self, n, whole_chunks=False):
         from lcons.simulate import MemoryRecorder
 
         self.inner, self.n, self.count = MemoryRecorder(), n, 0
+        if not whole_chunks:
+            self.append_records = None  # a recorder of append alone (the Recorder protocol's least)
 
     def __getattr__(self, name):
         return getattr(self.inner, name)
@@ -287,14 +303,22 @@ class _Interrupting:
         if self.count == self.n:
             raise KeyboardInterrupt
 
+    def append_records(self, columns, count):
+        self.inner.append_records(columns, count)
+        self.count += count
+        if self.count >= self.n:
+            raise KeyboardInterrupt
 
-def test_an_interrupt_while_a_chunk_is_stored_stores_no_record_twice():
+
+@pytest.mark.parametrize("whole_chunks", [False, True])
+def test_an_interrupt_while_a_chunk_is_stored_stores_no_record_twice(whole_chunks):
     problem = load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=6"]).problem
-    recorder = _Interrupting(5)
+    recorder = _Interrupting(5, whole_chunks)
     result = simulate(problem, recorder=recorder)
     assert result.status == "interrupted"
     times = np.asarray(result["time"])
-    assert len(times) == recorder.count == 5 and np.all(np.diff(times) > 0)
+    assert len(times) == recorder.count == (len(recorder.inner.rows["time"]) if whole_chunks else 5)
+    assert len(times) > (5 if whole_chunks else 4) and np.all(np.diff(times) > 0)
     stored = recorder.inner.arrays()
     effort = Effort(problem.law.group)
     effort.add_records(np.asarray(stored["time"]), stored["agents/u"], stored["agents/v"])  # the records kept

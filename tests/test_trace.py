@@ -394,3 +394,28 @@ def test_deferred_holds_signals_until_the_outermost_block_ends():
             for _ in range(1000):
                 pass
     assert sig.getsignal(sig.SIGTERM) is not None and sig.getsignal(sig.SIGINT) is not None
+
+
+@pytest.mark.parametrize("config", ["obj2", "obj3"])
+def test_a_trace_written_a_chunk_at_a_time_is_the_trace_written_record_by_record(tmp_path, monkeypatch, config):
+    """Without a progress callback a chunk's records go into the trace at once
+    (``TraceWriter.append_records``); the file holds the same datasets, values, shapes and attributes
+    (the wall time aside) as records appended one by one, across the writer's buffer flushes."""
+    from lcons.runner import run
+    from lcons.scenario.build import load_scenario
+
+    monkeypatch.setattr(hdf5_module, "_BUFFER_BYTES", 4096)  # flushes inside chunks
+    root = Path(__file__).resolve().parent.parent
+    built = load_scenario(root / "configs" / f"{config}.yaml", ["integrator.t_final=1.5", "output.every=3"])
+    run(built, tmp_path / "whole", "s.yaml")
+    heard = []
+    run(built, tmp_path / "each", "s.yaml", on_record=heard.append)
+    assert len(heard) == 501
+    with h5py.File(tmp_path / "whole" / "trace.h5") as a, h5py.File(tmp_path / "each" / "trace.h5") as b:
+        names = []
+        a.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) else None)
+        assert "agents/u" in names and (config != "obj3" or "reference/v" in names)
+        for name in names:
+            assert a[name].shape == b[name].shape and np.array_equal(a[name][()], b[name][()]), name
+            assert dict(a[name].attrs).keys() == dict(b[name].attrs).keys(), name
+        assert a.attrs["n_records"] == b.attrs["n_records"] == 501
