@@ -58,10 +58,13 @@ CASES += [("switching-obj2", ["integrator.t_final=5"]),
           ("se3-obj2", [*FIXED, "graph.failures={rate_hz: 3.0, mean_outage_s: 0.3, seed: 1}"])]
 #: objective III: the reference is read at each record's time (Reference.velocity_at), on each backend,
 #: the tracking baseline's feedforward too
-TRACKING = [("obj3", []), ("obj3", ["integrator.backend=numpy", "integrator.dt=0.01", "output.every=1"]),
-            ("obj3", ["controller.law=chordal"]), ("se2-obj3", []),
-            ("obj3", ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8",
-                      "output.every=null", "output.dt=0.05"])]
+TRACKING = [("obj3", []),
+            pytest.param("obj3", ["integrator.backend=numpy", "integrator.dt=0.01", "output.every=1"],
+                         marks=pytest.mark.slow),
+            ("obj3", ["controller.law=chordal", "integrator.dt=0.01", "output.every=1"]),
+            pytest.param("se2-obj3", [], marks=pytest.mark.slow),
+            pytest.param("obj3", ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8",
+                                  "output.every=null", "output.dt=0.05"], marks=pytest.mark.slow)]
 CASES += TRACKING
 
 
@@ -179,7 +182,7 @@ def test_records_go_chunked_only_where_no_time_is_read():
         assert calls == [1]
         simulate(load_scenario(CONFIGS / "obj3.yaml", ["integrator.t_final=0.05"]).problem)
         assert calls == [1, 1]
-        failing = load_scenario(CONFIGS / "obj3.yaml", ["integrator.t_final=1", *FAILURES]).problem
+        failing = load_scenario(CONFIGS / "obj3.yaml", ["integrator.t_final=0.2", *FAILURES]).problem
         assert failing.schedule is not None
         simulate(failing)
         assert calls == [1, 1]

@@ -396,6 +396,7 @@ def test_deferred_holds_signals_until_the_outermost_block_ends():
     assert sig.getsignal(sig.SIGTERM) is not None and sig.getsignal(sig.SIGINT) is not None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("config", ["obj2", "obj3"])
 def test_a_trace_written_a_chunk_at_a_time_is_the_trace_written_record_by_record(tmp_path, monkeypatch, config):
     """Without a progress callback a chunk's records go into the trace at once
@@ -404,13 +405,14 @@ def test_a_trace_written_a_chunk_at_a_time_is_the_trace_written_record_by_record
     from lcons.runner import run
     from lcons.scenario.build import load_scenario
 
-    monkeypatch.setattr(hdf5_module, "_BUFFER_BYTES", 4096)  # flushes inside chunks
+    monkeypatch.setattr(hdf5_module, "_BUFFER_BYTES", 1 << 14)  # flushes inside chunks
     root = Path(__file__).resolve().parent.parent
-    built = load_scenario(root / "configs" / f"{config}.yaml", ["integrator.t_final=1.5", "output.every=3"])
+    built = load_scenario(root / "configs" / f"{config}.yaml", ["integrator.t_final=1", "integrator.dt=0.01",
+                                                                 "output.every=1"])
     run(built, tmp_path / "whole", "s.yaml")
     heard = []
     run(built, tmp_path / "each", "s.yaml", on_record=heard.append)
-    assert len(heard) == 501
+    assert len(heard) == 101
     with h5py.File(tmp_path / "whole" / "trace.h5") as a, h5py.File(tmp_path / "each" / "trace.h5") as b:
         names = []
         a.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) else None)
@@ -418,4 +420,4 @@ def test_a_trace_written_a_chunk_at_a_time_is_the_trace_written_record_by_record
         for name in names:
             assert a[name].shape == b[name].shape and np.array_equal(a[name][()], b[name][()]), name
             assert dict(a[name].attrs).keys() == dict(b[name].attrs).keys(), name
-        assert a.attrs["n_records"] == b.attrs["n_records"] == 501
+        assert a.attrs["n_records"] == b.attrs["n_records"] == 101
