@@ -139,9 +139,10 @@ class Reference:
         return self._at(self.velocity.derivative, t)
 
     def _at(self, profile, t) -> Array:
+        # each value copied as it comes: a profile may hand back one buffer it writes at every call
         if np.ndim(t) == 0:
-            return np.reshape(profile(t), (self.count, -1))
-        return np.stack([np.reshape(profile(float(x)), (self.count, -1)) for x in np.asarray(t)])
+            return np.array(profile(t), dtype=float).reshape(self.count, -1)
+        return np.stack([np.array(profile(float(x)), dtype=float).reshape(self.count, -1) for x in np.asarray(t)])
 
     @staticmethod
     def union(references: "list[Reference]") -> "Reference":

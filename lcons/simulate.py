@@ -447,7 +447,7 @@ def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None
                 record["metrics/cut_off"] = switched.cut_off(t).astype(float)
         if ref is not None:
             record["reference/g"] = s.g_driven
-            record["reference/v"] = ref.velocity.value(t)
+            record["reference/v"] = np.array(ref.velocity.value(t), dtype=float)  # a copy: a profile may reuse its buffer
             if views:
                 record.update({f"reference/{k}": v for k, v in parts.derived(s.g_driven).items()})
         _store(record, sink, summary, on_record, t)
@@ -494,11 +494,12 @@ def _record(time, s: State, ev, constraint, derived: dict) -> dict:
 
 
 def _store(record: dict, sink, summary, on_record, t: float) -> None:
-    # the summary first: a stop signal is raised at the end of the sink's write (lcons.interrupts),
-    # after which the record is in both
-    for key, values in summary.items():
-        values.append(float(record[key]))
-    sink.append({k: np.asarray(v, dtype=float) for k, v in record.items()})
+    # a stop signal is held until the record is in the summary and the sink both (lcons.interrupts);
+    # the callback (a progress bar, or a test's interrupt) hears of it after
+    with deferred():
+        for key, values in summary.items():
+            values.append(float(record[key]))
+        sink.append({k: np.asarray(v, dtype=float) for k, v in record.items()})
     if on_record is not None:
         on_record(t)
 
@@ -563,7 +564,7 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
                 columns.update(_switched_extras(switched, chunk_times[:good], reached.g))
             if ref is not None:  # as _run adds them, each record's reference at its time
                 columns["reference/g"] = reached.g_driven
-                columns["reference/v"] = np.stack([ref.velocity.value(t) for t in chunk_times[:good]])
+                columns["reference/v"] = np.stack([np.array(ref.velocity.value(t), dtype=float) for t in chunk_times[:good]])
                 if views:
                     columns.update({f"reference/{k}": x for k, x in G.parts.derived(reached.g_driven).items()})
             columns = {key: np.asarray(x, dtype=float) for key, x in columns.items()}

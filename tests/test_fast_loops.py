@@ -2,6 +2,8 @@
 (``FusedRKMK.advance``) takes every step ``FusedRKMK.step`` takes, and records evaluated many at a
 time (``simulate._run_chunked``) are the law's evaluation of each record alone -- bit for bit."""
 
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +87,40 @@ def test_records_evaluated_together_equal_records_evaluated_one_by_one(config, c
         assert np.array_equal(together[key], alone[key]), key
     for key in ("peak_input", "control_effort", "path_length_deg", "n_records", "backend", "rhs_evaluations"):
         assert together.attrs.get(key) == alone.attrs.get(key), key
+
+
+class _OneBuffer:
+    """A user's reference profile that writes every value into one buffer it hands back (the
+    VelocityProfile contract allows it): records read at many times must copy each value."""
+
+    def __init__(self):
+        self.buffer = np.empty(3)
+
+    def value(self, t):
+        self.buffer[:] = [0.1 * np.sin(t), 0.2 * np.cos(t), 0.05]
+        return self.buffer
+
+    def derivative(self, t):
+        self.buffer[:] = [0.1 * np.cos(t), -0.2 * np.sin(t), 0.0]
+        return self.buffer
+
+
+def test_a_profile_that_reuses_its_buffer_is_read_at_each_record_time(monkeypatch):
+    from lcons.reference import Reference, VelocityProfile
+
+    profile = type("OneBuffer", (_OneBuffer, VelocityProfile), {})()
+    problem = load_scenario(CONFIGS / "obj3.yaml", ["integrator.t_final=1", "integrator.backend=numpy",
+                                                    "integrator.dt=0.01", "output.every=1"]).problem
+    problem.law.reference = Reference(problem.law.reference.g0, profile)
+    with monkeypatch.context() as alone:
+        alone.setattr(simulate_module, "chunkable", lambda *args: False)
+        one_by_one = simulate(problem)
+    together = simulate(problem)
+    assert together.status == one_by_one.status == "completed"
+    for key in one_by_one.datasets:
+        assert np.array_equal(together[key], one_by_one[key]), key
+    exact = _record_times(problem)
+    assert np.array_equal(together["reference/v"], [np.array(profile.value(t)) for t in exact])
 
 
 def _record_times(problem) -> np.ndarray:
@@ -286,9 +322,8 @@ def test_a_state_gone_non_finite_ends_the_run_at_once(monkeypatch):
 
 
 class _Interrupting:
-    """A memory recorder whose write that reaches ``n`` records is interrupted after it stored (a signal
-    raised at the end of a write, as lcons.interrupts.deferred does); records one at a time only, or
-    a chunk at once too (``whole_chunks``)."""
+    """A memory recorder to which a stop signal (a real SIGINT) arrives while its write that reaches
+    ``n`` records is under way; records one at a time only, or a chunk at once too (``whole_chunks``)."""
 
     def __init__(self, n, whole_chunks=False):
         from lcons.simulate import MemoryRecorder
@@ -300,28 +335,32 @@ class _Interrupting:
     def __getattr__(self, name):
         return getattr(self.inner, name)
 
+    def _signal_if_reached(self, count):
+        before, self.count = self.count, self.count + count
+        if before < self.n <= self.count:
+            os.kill(os.getpid(), signal.SIGINT)  # before the write: it must still land whole, in both
+
     def append(self, record):
+        self._signal_if_reached(1)
         self.inner.append(record)
-        self.count += 1
-        if self.count == self.n:
-            raise KeyboardInterrupt
 
     def append_records(self, columns, count):
+        self._signal_if_reached(count)
         self.inner.append_records(columns, count)
-        self.count += count
-        if self.count >= self.n:
-            raise KeyboardInterrupt
 
 
 @pytest.mark.parametrize("whole_chunks", [False, True])
 def test_an_interrupt_while_a_chunk_is_stored_stores_no_record_twice(whole_chunks):
+    """A stop signal while records are stored is held until they are in the summary and the recorder
+    both (lcons.interrupts.deferred): the run ends there, every record once, the two agreeing."""
     problem = load_scenario(CONFIGS / "obj1.yaml", ["integrator.t_final=6"]).problem
     recorder = _Interrupting(5, whole_chunks)
     result = simulate(problem, recorder=recorder)
-    assert result.status == "interrupted"
+    assert result.status == "interrupted" and "SIGINT" in result.message
     times = np.asarray(result["time"])
-    assert len(times) == recorder.count == (len(recorder.inner.rows["time"]) if whole_chunks else 5)
-    assert len(times) > (5 if whole_chunks else 4) and np.all(np.diff(times) > 0)
+    assert len(times) == len(recorder.inner.rows["time"]) == recorder.count
+    assert recorder.count == 5 if not whole_chunks else recorder.count > 5
+    assert np.all(np.diff(times) > 0)
     stored = recorder.inner.arrays()
     effort = Effort(problem.law.group)
     effort.add_records(np.asarray(stored["time"]), stored["agents/u"], stored["agents/v"])  # the records kept

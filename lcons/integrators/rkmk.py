@@ -349,8 +349,9 @@ def iterate(
         capacity = stepper.record_capacity(state)
         n = 0
         while n < last:
-            k = min(n + most, last)
-            marks = list(range((n // record_every + 1) * record_every, k + 1, record_every))
+            first = (n // record_every + 1) * record_every
+            k = min(n + most, last, first + (capacity - 1) * record_every)  # no more marks than the capacity
+            marks = list(range(first, k + 1, record_every))
             if k == last and (not marks or marks[-1] != last):
                 marks.append(last)
             if len(marks) > capacity:
