@@ -105,10 +105,10 @@ def driven_slope(ud, ref, t, vr, KDi, dim):
             se3_ops.dexpinv(ud[r], vr[r], KDi[r])
 
 
-# the two dispatchers and objective II's small pieces are inlined: a call that passes the law's
-# ~26-array tuple costs ~0.2 us (each array's reference counted), four of them a stage of objective II
-# (inlined: 10.3 -> 6.6 us a step of the paper's V.1 run, objective I 7.3 -> 4.6; compile time
-# unchanged, while inlining sigma_rhs and position_consensus as well doubled it for ~1 us more)
+# the two dispatchers and objective II's small pieces are inlined: a kernel call from the stage loop
+# costs ~0.2 us over inlined code, four of them a stage of objective II (inlined: 10.3 -> 6.6 us a
+# step of the paper's V.1 run, objective I 7.3 -> 4.6; compile time unchanged, while inlining
+# sigma_rhs and position_consensus as well doubled it for ~1 us more; docs/decisions.md)
 @inline_kernel
 def stage_accelerations(t, Yg, Yv, gd, law, acc, b, x, y, lo, hi):
     """The per-agent part of the law's accelerations, agents ``lo .. hi - 1`` (all of them on objective
