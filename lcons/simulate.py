@@ -128,10 +128,10 @@ class MemoryRecorder:
         for key, value in record.items():
             self.rows.setdefault(key, []).append(value)
 
-    def append_records(self, columns: dict[str, np.ndarray], count: int) -> None:
-        """``count`` records at once (the record axis first): as many :meth:`append` calls of the rows."""
+    def append_records(self, columns: dict[str, np.ndarray]) -> None:
+        """Many records at once (the record axis first): as many :meth:`append` calls of the rows."""
         for key, column in columns.items():
-            self.rows.setdefault(key, []).extend(column[:count])
+            self.rows.setdefault(key, []).extend(column)
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {**{k: np.asarray(v) for k, v in self.rows.items()}, **self.static}
@@ -504,13 +504,13 @@ def _store(record: dict, sink, summary, on_record, t: float) -> None:
         on_record(t)
 
 
-def _store_records(columns: dict, count: int, append_records, summary) -> None:
-    """The first ``count`` records of ``columns`` (the record axis first) in the summary and the sink
-    at once: a stop signal is held until both have them all (lcons.interrupts), so the two agree."""
+def _store_records(columns: dict, append_records, summary) -> None:
+    """The records of ``columns`` (the record axis first) in the summary and the sink at once: a stop
+    signal is held until both have them all (lcons.interrupts), so the two agree."""
     with deferred():
         for key, values in summary.items():
-            values.extend(columns[key][:count].tolist())
-        append_records(columns, count)
+            values.extend(columns[key].tolist())
+        append_records(columns)
 
 
 def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | None,
@@ -572,7 +572,7 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
             many = getattr(sink, "append_records", None) if on_record is None else None
             try:  # each record the chunk's columns at its index: what evaluating it alone gives (tested)
                 if many is not None:  # nobody hears of each record: the chunk goes in at once, whole
-                    _store_records(columns, good, many, summary)
+                    _store_records(columns, many, summary)
                 else:
                     for k in range(good):
                         _store({key: x[k] for key, x in columns.items()}, sink, summary, on_record, chunk_times[k])

@@ -247,9 +247,9 @@ def test_chunks_are_bounded_in_the_values_an_evaluation_holds(monkeypatch, agent
         events.append("store")
         return real_store(*args)
 
-    def store_records(columns, count, *args):  # a chunk at once, when no caller hears of each record
-        events.extend(["store"] * count)
-        return real_store_records(columns, count, *args)
+    def store_records(columns, *args):  # a chunk at once, when no caller hears of each record
+        events.extend(["store"] * len(columns["time"]))
+        return real_store_records(columns, *args)
 
     real_store_records = simulate_module._store_records
     monkeypatch.setattr(simulate_module, "_run_chunked", chunked)
@@ -276,9 +276,9 @@ def test_a_switching_graphs_chunks_are_bounded_by_its_largest_graph(monkeypatch)
         flushes.append(len(sizes))
         return real_store(*args)
 
-    def store_records(columns, count, *args):
-        flushes.extend([len(sizes)] * count)
-        return real_store_records(columns, count, *args)
+    def store_records(columns, *args):
+        flushes.extend([len(sizes)] * len(columns["time"]))
+        return real_store_records(columns, *args)
 
     real_store_records = simulate_module._store_records
     monkeypatch.setattr(simulate_module, "_store_records", store_records)
@@ -344,9 +344,9 @@ class _Interrupting:
         self._signal_if_reached(1)
         self.inner.append(record)
 
-    def append_records(self, columns, count):
-        self._signal_if_reached(count)
-        self.inner.append_records(columns, count)
+    def append_records(self, columns):
+        self._signal_if_reached(len(columns["time"]))
+        self.inner.append_records(columns)
 
 
 @pytest.mark.parametrize("whole_chunks", [False, True])

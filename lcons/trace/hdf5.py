@@ -116,14 +116,15 @@ class TraceWriter:
         if self._buffered_bytes >= _BUFFER_BYTES:
             self.flush()
 
-    def append_records(self, columns: dict[str, np.ndarray], count: int) -> None:
-        """``count`` records at once, each array with the record axis first: as many :meth:`append`
-        calls of the rows (buffered alike), without a call each."""
+    def append_records(self, columns: dict[str, np.ndarray]) -> None:
+        """Many records at once, each array with the record axis first: as many :meth:`append` calls
+        of the rows (buffered alike), without a call each."""
         for key, column in columns.items():
             arr = np.asarray(column)
-            self._buffer.setdefault(key, []).extend(arr[:count])
-            self._buffered_bytes += arr[:count].nbytes
-        self.n_records += count
+            self._buffer.setdefault(key, []).extend(arr)
+            self._buffered_bytes += arr.nbytes
+        if columns:
+            self.n_records += len(next(iter(columns.values())))
         if self._buffered_bytes >= _BUFFER_BYTES:
             self.flush()
 
