@@ -193,7 +193,7 @@ def _center(m, x, labels, inv_size, sums):
             x[a, k] -= sums[labels[a], k] * inv_size[labels[a]]
 
 
-@inline_kernel  # with spatial_targets and body_accelerations: see stages.stage_accelerations
+@kernel
 def laplacian_pinv(x, law, y):
     """``y = L^+ x`` from the grounded Laplacian's sparse LU (``lcons.objectives.laplacian``).
 
@@ -228,10 +228,9 @@ def laplacian_pinv(x, law, y):
 
 
 @inline_kernel
-def spatial_targets(t, g, v, law, b, x, lo, hi):
-    """Objective II, agents ``lo .. hi - 1``: ``b_i`` and the spatial ``x_i = Ad(g_i) b_i``."""
-    m = law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    sigma_rhs(t, g, v, g, law, b, lo, hi)  # no reference node: the driven elements (here g) are never read
+def spatial_targets(g, b, x, lo, hi):
+    """Objective II, agents ``lo .. hi - 1``: the spatial ``x_i = Ad(g_i) b_i`` of ``sigma_rhs``'s ``b_i``."""
+    m = b.shape[1]
     for i in range(lo, hi):
         if m == 3:
             so3_ops.act(g[i], b[i], x[i])
@@ -255,7 +254,8 @@ def velocity_consensus(t, g, v, law, acc):
     """Objective II: spatial accelerations ``y = L^+ D b``, ``v_i' = Ad(g_i^{-1}) y_i`` (errata 3)."""
     n, m = v.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
     b, x, y = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
-    spatial_targets(t, g, v, law, b, x, 0, n)
+    sigma_rhs(t, g, v, g, law, b, 0, n)  # no reference node: the driven elements (here g) are never read
+    spatial_targets(g, b, x, 0, n)
     laplacian_pinv(x, law, y)
     body_accelerations(g, y, acc, 0, n)
 

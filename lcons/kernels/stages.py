@@ -107,36 +107,6 @@ def driven_slope(ud, ref, t, vr, KDi, dim):
             se3_ops.dexpinv(ud[r], vr[r], KDi[r])
 
 
-# the two dispatchers and objective II's small pieces are inlined: a kernel call from the stage loop
-# costs ~0.2 us over inlined code, four of them a stage of objective II (inlined: 10.3 -> 6.6 us a
-# step of the paper's V.1 run, objective I 7.3 -> 4.6; compile time unchanged, while inlining
-# sigma_rhs and position_consensus as well doubled it for ~1 us more; docs/decisions.md)
-@inline_kernel
-def stage_accelerations(t, Yg, Yv, gd, law, acc, b, x, y, lo, hi):
-    """The per-agent part of the law's accelerations, agents ``lo .. hi - 1`` (all of them on objective
-    I and the baselines; objective II: the spatial targets ``x``; objective III: the ``b_i``)."""
-    loop = law[0]
-    if loop == 1:
-        position_consensus(Yg, Yv, law, acc, lo, hi)
-    elif loop == 2:
-        spatial_targets(t, Yg, Yv, law, b, x, lo, hi)
-    elif loop == 3:
-        sigma_rhs(t, Yg, Yv, gd, law, b, lo, hi)
-    else:
-        gradient_law(Yg, Yv, law, acc, lo, hi)
-
-
-@inline_kernel
-def solve_accelerations(t, Yg, gd, law, acc, b, x, y):
-    """The sequential part of the law's accelerations: objective II's Laplacian solve (then
-    :func:`body_accelerations` per agent), objective III's solve in generations; nothing otherwise."""
-    loop = law[0]
-    if loop == 2:
-        laplacian_pinv(x, law, y)
-    elif loop == 3:
-        tracking_solve(t, Yg, gd, law, b, acc)
-
-
 @inline_kernel  # the body of stage_range (one block) and of stage_range_threads (a block a thread)
 def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, last_v, blocks):
     """Stages ``i0 .. i0 + len(rows) - 1``; stage ``i0 + q`` uses ``rows[q, :i0 + q]`` at ``times[q]``.
@@ -149,12 +119,12 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
     crosses agents inside a piece: the numbers do not depend on the blocks.
     """
     n, m = v0.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    dim = law[25]
+    dim, loop = law[25], law[0]
     Yg = np.empty_like(g0)
     Yv = np.empty_like(v0)
     # u, the accelerations and objective II's and III's intermediate terms b, x, y in one allocation
     # (none of b, x, y otherwise: 3 n m values a call, measured 20 % of objective I's stage at 10^4 agents)
-    rows_bxy = n if law[0] == 2 or law[0] == 3 else 0
+    rows_bxy = n if loop == 2 or loop == 3 else 0
     work = np.empty((2 * n + 3 * rows_bxy, m))
     u, acc = work[:n], work[n:2 * n]
     b, x, y = work[2 * n:2 * n + rows_bxy], work[2 * n + rows_bxy:2 * n + 2 * rows_bxy], work[2 * n + 2 * rows_bxy:]
@@ -169,12 +139,29 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
             stage_states(row, i, h, g0, v0, K, L, u, Yg, Yv, dim, p * n // blocks, (p + 1) * n // blocks)
         if driven:
             driven_state(row, i, h, gd0, KD, ud, gd, dim)
+        # the law's accelerations: the per-agent part on blocks (objective II: the spatial targets x,
+        # III: the b_i), then the sequential part (II's Laplacian solve, III's solve in generations).
+        # Dispatched here, not in an inlined function taking the law: numba copies an inlined
+        # function's arguments, and each copy of the ~27-array tuple cost an atomic reference count
+        # up and down per array (~60 a stage, ~5 ns each), a third of a small problem's stage (measured
+        # in the compiled IR and timed: docs/decisions.md)
         for p in prange(blocks):
-            stage_accelerations(t, Yg, Yv, gd, law, acc, b, x, y, p * n // blocks, (p + 1) * n // blocks)
-        solve_accelerations(t, Yg, gd, law, acc, b, x, y)
-        if law[0] == 2:
+            lo, hi = p * n // blocks, (p + 1) * n // blocks
+            if loop == 1:
+                position_consensus(Yg, Yv, law, acc, lo, hi)
+            elif loop == 2:
+                sigma_rhs(t, Yg, Yv, Yg, law, b, lo, hi)  # no reference node: the driven elements never read
+                spatial_targets(Yg, b, x, lo, hi)
+            elif loop == 3:
+                sigma_rhs(t, Yg, Yv, gd, law, b, lo, hi)
+            else:
+                gradient_law(Yg, Yv, law, acc, lo, hi)
+        if loop == 2:
+            laplacian_pinv(x, law, y)
             for p in prange(blocks):
                 body_accelerations(Yg, y, acc, p * n // blocks, (p + 1) * n // blocks)
+        elif loop == 3:
+            tracking_solve(t, Yg, gd, law, b, acc)
         for p in prange(blocks):
             stage_slopes(u, Yv, acc, Ki, Li, dim, p * n // blocks, (p + 1) * n // blocks)
         if driven:
