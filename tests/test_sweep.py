@@ -330,6 +330,24 @@ def test_a_task_taken_while_the_server_starts_holds_at_most_its_limit(tmp_path):
     assert tasks.take(1, first_alone=1) == ([2, 3, 4, 5], False)  # then the rest (fewer than MIN_TAIL_MEMBERS)
 
 
+def test_a_task_holds_members_of_one_kind(tmp_path):
+    """A task sized by what a batched member costs stops where members start to run alone (the
+    link-failure study: its static point batches, the others draw their own failures), and the next
+    task is the others'."""
+    from collections import deque
+
+    from lcons.sweep.engine import SweepCounts, _Tasks
+
+    plan = load_plan(ROOT / "configs/sweeps/link-failures-obj1.yaml")
+    directory = dataclasses.make_dataclass("Directory", ["traces"])(tmp_path / "traces")
+    tasks = _Tasks(plan, directory, deque(range(len(plan))), SweepCounts(total=len(plan)), None)
+    tasks.per_member[True] = 1e-4  # a task of TASK_SECONDS would hold every member
+    assert tasks.take(1, limit=10**6) == (list(range(plan.count)), True)
+    tasks.per_member[False] = 1e-4
+    ids, together = tasks.take(1, first_alone=1, limit=3)
+    assert (ids, together) == ([plan.count, plan.count + 1, plan.count + 2], False)
+
+
 @pytest.mark.slow
 @pytest.mark.dask
 def test_local_workers_are_forked_from_a_server_that_loaded_lcons(dask_scheduler):

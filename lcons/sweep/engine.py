@@ -199,7 +199,10 @@ class _Tasks:
 
     def together(self) -> bool:
         """Whether the next member runs in a batch."""
-        return self.batched and batch_class(self.plan, self.todo[0] // self.plan.count) is not None
+        return self._together(self.todo[0] // self.plan.count)
+
+    def _together(self, point: int) -> bool:
+        return self.batched and batch_class(self.plan, point) is not None
 
     def floor(self) -> int:
         """The fewest members the next task holds: a first batch's (batches of fewer cost about as much
@@ -209,7 +212,10 @@ class _Tasks:
         return max(FIRST_TASK_MEMBERS, min(FIRST_BATCH_MEMBERS, batch_size(self.plan, self.todo[0] // self.plan.count)))
 
     def take(self, workers: int, first_alone: int = FIRST_TASK_MEMBERS, limit: int | None = None) -> tuple[list[int], bool]:
-        """The next task's member ids (at most ``limit``), and whether they run in batches."""
+        """The next task's member ids (at most ``limit``), and whether they run in batches: members of
+        one kind, the first's (a task is sized by what a member of its kind costs: in the link-failure
+        study a task sized by the static point's batched members, 2.5 ms each, ran 326 members alone
+        after them, ~17 ms each, and held this process 6 s while the workers waited)."""
         together = self.together()
         # a first task of a few members alone (their cost is unknown), or one small batch
         first = self.floor() if together else first_alone
@@ -219,7 +225,16 @@ class _Tasks:
         size = task_size(self.per_member.get(together), first, first if together else 1, len(self.todo), workers, together)
         if limit is not None:
             size = min(size, limit)
-        return [self.todo.popleft() for _ in range(min(size, len(self.todo)))], together
+        ids: list[int] = []
+        point = None
+        while self.todo and len(ids) < size:
+            here = self.todo[0] // self.plan.count
+            if here != point:
+                if ids and self._together(here) != together:
+                    break
+                point = here
+            ids.append(self.todo.popleft())
+        return ids, together
 
     def finished(self, rows: list[dict], together: bool) -> None:
         counts = self.counts
@@ -263,7 +278,8 @@ def run_here(tasks: _Tasks) -> None:
         limit = None
         if ready is not None:
             per, left = cost.get(tasks.together()), ready - time.perf_counter()
-            limit = int(left / per) if per is not None and left > 0 else 0
+            # a kind not run here yet: one member alone measures it (a batch's first is too long to guess)
+            limit = 0 if left <= 0 else 1 if per is None else int(left / per)
             if limit < tasks.floor():
                 break
         task_started = time.perf_counter()
