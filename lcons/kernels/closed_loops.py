@@ -193,7 +193,7 @@ def _center(m, x, labels, inv_size, sums):
             x[a, k] -= sums[labels[a], k] * inv_size[labels[a]]
 
 
-@kernel
+@inline_kernel  # a call copied the law's arrays' reference counts: ~8 % of a V.1 step
 def laplacian_pinv(x, law, y):
     """``y = L^+ x`` from the grounded Laplacian's sparse LU (``lcons.objectives.laplacian``).
 
