@@ -10,6 +10,8 @@ graphs, and random link failures, each link a two-state Markov process (up -> do
 
 from __future__ import annotations
 
+import bisect
+
 import math
 from dataclasses import dataclass
 
@@ -80,6 +82,7 @@ class GraphSchedule:
         first = np.unique(self.topology_of, return_index=True)[1]
         self._topology_masks = self.masks[first]
         self._graph_cache: dict[int, CommunicationGraph] = {}
+        self._start_list = self.starts.tolist()  # segment_at's bisection: a record reads it (~0.3 us, not 5)
 
     # -- builders ----------------------------------------------------------------------------
     @classmethod
@@ -163,7 +166,11 @@ class GraphSchedule:
 
     def segment_at(self, t: float) -> int:
         """The segment holding at ``t`` (right-continuous: at a switch, the new segment)."""
-        return max(int(np.searchsorted(self.starts, t, side="right")) - 1, 0)
+        return max(bisect.bisect_right(self._start_list, t) - 1, 0)  # np.searchsorted(side="right")'s
+
+    def topology_key(self, topology: int) -> tuple:
+        """What makes a topology's graph, hashable: equal keys, equal graphs (of any schedule)."""
+        return self.n_agents, self.directed, self.links[self._topology_masks[topology]].tobytes()
 
     def graph(self, topology: int) -> CommunicationGraph:
         """The communication graph of a topology (built on demand; the last few are kept: random

@@ -248,7 +248,7 @@ def stepper_for(law: ConsensusLaw, tableau, backend: str, threads: int | None = 
         from .kernels.law import CompiledLaw
         from .kernels.stepper import FusedRKMK
 
-        compiled = CompiledLaw(law)
+        compiled = CompiledLaw.of(law)
         return FusedRKMK(compiled, tableau, threads), compiled.rhs
     return RKMK(law.group, tableau), law.rhs
 

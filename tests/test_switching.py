@@ -217,6 +217,37 @@ def test_numpy_and_compiled_agree_across_switches_and_topologies_are_built_once(
         np.testing.assert_allclose(runs["compiled"][key], runs["numpy"][key], rtol=0, atol=1e-10)
 
 
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_runs_on_one_base_law_share_its_segment_laws(backend, rng):
+    """A sweep's members of one point run on their point's law, each with its own link failures:
+    the laws (and compiled layouts) of the topologies they meet are built once for all of them, and
+    each run is the one it is with laws of its own, bit for bit."""
+    from lcons.kernels.law import CompiledLaw
+
+    n = 4
+    base = graphs.path(n)
+    law = law_on(PositionConsensus, SO3, base, n, rng)
+    g0, v0 = initial(SO3, n, rng)
+    runs, problems = [], []
+    for seed in (1, 2):
+        schedule = GraphSchedule.link_failures(base, 2.0, 0.5, seed=seed, t0=0.0, t_final=4.0)
+        problems.append(Problem(law, g0, v0, method="rk4", dt=DT, t_final=4.0, record_every=8, schedule=schedule,
+                                backend=backend))
+        runs.append(simulate(problems[-1]))
+    first, second = (p.switched for p in problems)
+    keys = {first.schedule.topology_key(k): k for k in range(first.schedule.n_topologies)}
+    common = [(keys[key], k) for k in range(second.schedule.n_topologies)
+              if (key := second.schedule.topology_key(k)) in keys]
+    assert len(common) >= 2
+    for k1, k2 in common:
+        assert first.law(k1) is second.law(k2)
+        if backend == "compiled":
+            assert CompiledLaw.of(first.law(k1)) is CompiledLaw.of(second.law(k2))
+    own = law._remade(law.agents, law.graph, False)  # the same law, nothing built from it yet
+    assert not own.memo
+    assert_same_run(runs[1], simulate(dataclasses.replace(problems[1], law=own)))
+
+
 @pytest.mark.slow
 def test_many_topologies_keep_a_bounded_number_of_laws(rng):
     """Random failures make a new graph at nearly every switch: laws are built as needed and only

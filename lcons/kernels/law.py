@@ -218,6 +218,15 @@ class CompiledLaw:
         ))
         self._no_driven = np.eye(law.group.matrix_dim)[None]
 
+    @classmethod
+    def of(cls, law: ConsensusLaw) -> "CompiledLaw":
+        """``CompiledLaw(law)``, built once per law object (a law is not changed once built): the
+        segment laws a sweep's link-failure members share (lcons.switching) are laid out once."""
+        made = law.memo.get(cls)
+        if made is None:
+            made = law.memo[cls] = cls(law)
+        return made
+
     @property
     def driven_velocity(self):
         return None if self.law.reference is None else self.law.reference.velocity.value

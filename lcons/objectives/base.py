@@ -248,6 +248,13 @@ class ConsensusLaw(abc.ABC):
         law.law_name = first.law_name
         return law
 
+    @cached_property
+    def memo(self) -> dict:
+        """What other modules build from this law once and keep with it, by their own keys (a law is
+        not changed once built): its compiled layout (lcons.kernels.law.CompiledLaw.of) and its laws
+        on a switching graph's topologies (lcons.switching), shared by a sweep's members of one point."""
+        return {}
+
     def on_graph(self, graph: CommunicationGraph) -> "ConsensusLaw":
         """The same law on another graph of the same agents, which may be disconnected: one
         segment of a switching graph (lcons.switching)."""
