@@ -603,8 +603,8 @@ def test_records_of_a_switching_graph_evaluated_together_build_no_law_again(back
         made = []
         problem = scenario()
 
-        def counting(cache, key, make):
-            return kept(cache, key, lambda: made.append(key) or make())
+        def counting(cache, key, make, most=None):  # a run's own caches and its base law's shared one
+            return kept(cache, key, lambda: made.append(key) or make(), most)
 
         with monkeypatch.context() as m:
             m.setattr(switching_module, "_kept", counting)
