@@ -294,6 +294,27 @@ def test_after_the_hand_off_members_alone_start_in_tasks_of_a_few(tmp_path, monk
     assert sum(sizes) == 6
 
 
+@pytest.mark.parametrize("early, parts_before", [(50, [0]), (10**6, [])], ids=["large", "small"])
+def test_a_large_sweep_starts_the_workers_server_before_its_first_task(tmp_path, monkeypatch, early, parts_before):
+    """From EARLY_SERVER_MEMBERS members the workers' fork server starts before anything is measured
+    (its imports take seconds a cluster would wait for), whether or not the estimate then asks for
+    a cluster; a smaller sweep starts it only on the estimate (never, here: all of it runs here)."""
+    from lcons.sweep import engine
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.setattr(engine, "HERE_SECONDS", 1e9)
+    monkeypatch.setattr(engine, "EARLY_SERVER_MEMBERS", early)
+    path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
+    parts = []  # the parts written when the server was started
+    monkeypatch.setattr(engine, "start_worker_server",
+                        lambda: parts.append(len(list((out / "results").glob("part-*.parquet")))) or 60.0)
+    monkeypatch.setattr(engine, "connect", _no_cluster)
+    result = invoke("sweep", path, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    assert parts == parts_before
+    assert sorted(pd.read_parquet(out / "results")["member"]) == list(range(60))
+
+
 def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tmp_path, monkeypatch):
     """Once the rest is estimated longer than HERE_SECONDS, the workers' fork server starts and this
     process goes on while it does, with the tasks whose cost (measured here, by kind) fits in the time

@@ -262,14 +262,24 @@ HERE_SECONDS = 4.0
 SERVER_START_SECONDS = 3.5
 
 
+#: members from which the local workers' fork server starts with the sweep, before any estimate: at a
+#: few ms a member (the cheapest measured, batched) their work passes HERE_SECONDS, and a server that
+#: is not needed costs a core's background imports, no wall time (the link-failure study's 700:
+#: the cluster took over 1.1 s sooner)
+EARLY_SERVER_MEMBERS = 512
+
+
 def run_here(tasks: _Tasks) -> None:
     """Run tasks in this process while the members left are estimated at :data:`HERE_SECONDS` or less
     (from what the tasks run here cost: kernel loading and point building included, so the estimate
     errs towards a cluster). The first task is one member alone or one first batch, so that a sweep of
     long members does not run two of them on one core before its cluster starts. Once the rest is
-    estimated longer, the local workers' fork server starts (:func:`start_worker_server`) and this
+    estimated longer, the local workers' fork server starts (:func:`start_worker_server`; from
+    :data:`EARLY_SERVER_MEMBERS` members it was started with the sweep, and is ready sooner) and this
     process goes on with the tasks that fit in the time it takes to be ready, by what a member of
     that kind (in batches, alone) cost here in its last task."""
+    if len(tasks.todo) >= EARLY_SERVER_MEMBERS:
+        start_worker_server()  # ready sooner if the estimate below asks for it (a sweep this large mostly does)
     _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
     started, ran = time.perf_counter(), 0
     ready = None  # when the fork server will have loaded lcons, once the rest goes to a cluster
