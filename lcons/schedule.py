@@ -11,7 +11,6 @@ graphs, and random link failures, each link a two-state Markov process (up -> do
 from __future__ import annotations
 
 import bisect
-
 import math
 from dataclasses import dataclass
 
