@@ -165,7 +165,8 @@ class GraphSchedule:
 
     def segment_at(self, t: float) -> int:
         """The segment holding at ``t`` (right-continuous: at a switch, the new segment)."""
-        return max(bisect.bisect_right(self._start_list, t) - 1, 0)  # np.searchsorted(side="right")'s
+        # np.searchsorted(side="right")'s, compared as float64 (a float32 time would compare otherwise)
+        return max(bisect.bisect_right(self._start_list, float(t)) - 1, 0)
 
     def topology_key(self, topology: int) -> tuple:
         """What makes a topology's graph, hashable: equal keys, equal graphs (of any schedule)."""

@@ -24,10 +24,10 @@ from .schedule import GraphSchedule
 #: laws (and their steppers) kept built: a periodic schedule revisits a few topologies, which stay;
 #: random failures make thousands, each used once, which must not all stay in memory
 KEPT_LAWS = 8
-#: segment laws kept with a base law for every run on it, up to this many agents (a sweep's members of
-#: one point share their point's law, and a small graph's failures make a few of its 2^links
-#: topologies over and over; a large one's build is a small part of its run, and not kept past it)
-SHARED_LAWS, SHARED_MAX_AGENTS = 64, 64
+#: segment laws kept with a small base law for every run on it (ConsensusLaw.remembered: a sweep's
+#: members of one point share their point's law, and a small graph's failures make a few of its
+#: 2^links topologies over and over)
+SHARED_LAWS = 64
 
 
 def _kept(cache: dict, key, make, most: int | None = None):
@@ -56,12 +56,9 @@ class SwitchedLaw:
             return self.base if np.array_equal(graph.edges(), self.base.graph.edges()) else self.base.on_graph(graph)
 
         def shared():
-            # one law per topology for every run on this base law (laws are not changed once built, and
-            # the compiled form is kept with each: CompiledLaw.of); not for a memory (hybrid) or a
-            # user's law, which are each run's own, nor past SHARED_MAX_AGENTS
-            if self.base.hybrid or self.base.user or self.schedule.n_agents > SHARED_MAX_AGENTS:
-                return make()
-            laws = self.base.memo.setdefault(SwitchedLaw, {})  # kept with the base law, gone with it
+            # one law per topology for every run on a small base law, kept with it (with its compiled
+            # form: CompiledLaw.of); a large, hybrid or user's law's are each run's own (a new dict)
+            laws = self.base.remembered(SwitchedLaw, dict)
             return _kept(laws, self.schedule.topology_key(topology), make, SHARED_LAWS)
 
         return _kept(self._laws, topology, shared)

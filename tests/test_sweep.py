@@ -294,16 +294,16 @@ def test_after_the_hand_off_members_alone_start_in_tasks_of_a_few(tmp_path, monk
     assert sum(sizes) == 6
 
 
-@pytest.mark.parametrize("early, parts_before", [(50, [0]), (10**6, [])], ids=["large", "small"])
+@pytest.mark.parametrize("early, parts_before", [(True, [0]), (False, [])], ids=["large", "small"])
 def test_a_large_sweep_starts_the_workers_server_before_its_first_task(tmp_path, monkeypatch, early, parts_before):
-    """From EARLY_SERVER_MEMBERS members the workers' fork server starts before anything is measured
-    (its imports take seconds a cluster would wait for), whether or not the estimate then asks for
-    a cluster; a smaller sweep starts it only on the estimate (never, here: all of it runs here)."""
+    """A sweep that ``early_server`` calls large starts the workers' fork server before anything is
+    measured (its imports take seconds a cluster would wait for), whether or not the estimate then
+    asks for a cluster; a smaller one starts it only on the estimate (never, here: all of it runs here)."""
     from lcons.sweep import engine
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 1e9)
-    monkeypatch.setattr(engine, "EARLY_SERVER_MEMBERS", early)
+    monkeypatch.setattr(engine, "early_server", lambda tasks: early)
     path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
     parts = []  # the parts written when the server was started
     monkeypatch.setattr(engine, "start_worker_server",
@@ -315,6 +315,55 @@ def test_a_large_sweep_starts_the_workers_server_before_its_first_task(tmp_path,
     assert sorted(pd.read_parquet(out / "results")["member"]) == list(range(60))
 
 
+def test_a_kind_not_yet_run_here_is_measured_on_one_member_while_the_server_starts(tmp_path, monkeypatch):
+    """While the workers' server starts, this process runs what fits in the time left by what a
+    member of the next task's kind cost here; the first member of a kind not run here yet runs alone,
+    to be measured (a static point batched, then members with their own link failures)."""
+    from lcons.sweep import engine
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
+    monkeypatch.setattr(engine, "early_server", lambda tasks: False)
+    monkeypatch.setattr(engine, "start_worker_server", lambda: 60.0)
+    monkeypatch.setattr(engine, "connect", _no_cluster)
+    text = (f"name: failures\nbase: {ROOT / 'configs' / 'obj1.yaml'}\n"
+            "set: {graph.failures: {rate_hz: 0.0, mean_outage_s: 0.5, seed: 0}, integrator.method: rkmk-dop853,"
+            " integrator.dt: null, integrator.rtol: 1.0e-6, integrator.t_final: 2.0, output.every: null, output.dt: 0.5}\n"
+            "grid:\n  graph.failures.rate_hz: [0.0, 2.0]\n"
+            "monte_carlo: {count: 6, seed: 0, initial: {distribution: haar, max_angle_deg: 60, max_omega_deg_s: 0}}\n")
+    path, out = write(tmp_path, text), tmp_path / "out"
+    result = invoke("sweep", path, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    parts = [pd.read_parquet(p)["member"].tolist() for p in sorted((out / "results").glob("part-*.parquet"),
+                                                                     key=lambda p: p.stat().st_mtime_ns)]
+    assert parts[0] == list(range(6)) and parts[1] == [6], parts  # the static point's batch, then one alone
+    assert sorted(sum(parts, [])) == list(range(12))
+
+
+def test_which_sweeps_start_the_workers_server_early(tmp_path, monkeypatch):
+    """Early when the members would pass HERE_SECONDS even at the least a member costs (alone when
+    some point runs its members alone: the link-failure study's 700), never on one core; not for 60
+    cheap batched members."""
+    from collections import deque
+
+    from lcons.sweep import engine
+
+    def tasks(plan):
+        directory = dataclasses.make_dataclass("Directory", ["traces"])(tmp_path / "traces")
+        return engine._Tasks(plan, directory, deque(range(len(plan))), engine.SweepCounts(total=len(plan)), None)
+
+    failures = load_plan(ROOT / "configs/sweeps/link-failures-obj1.yaml")
+    small = load_plan(write(tmp_path, SWEEP.replace("count: 2", "count: 10")))
+    monkeypatch.setattr(engine.os, "cpu_count", lambda: 2)
+    assert engine.early_server(tasks(failures)) and not engine.early_server(tasks(small))
+    monkeypatch.setattr(engine, "MEMBER_FLOOR_SECONDS", {True: 0.0025, False: 0.004})  # 700 x 4 ms < HERE_SECONDS
+    assert not engine.early_server(tasks(failures))
+    monkeypatch.setattr(engine, "MEMBER_FLOOR_SECONDS", {True: 1.0, False: 1.0})
+    assert engine.early_server(tasks(small))
+    monkeypatch.setattr(engine.os, "cpu_count", lambda: 1)
+    assert not engine.early_server(tasks(small))
+
+
 def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tmp_path, monkeypatch):
     """Once the rest is estimated longer than HERE_SECONDS, the workers' fork server starts and this
     process goes on while it does, with the tasks whose cost (measured here, by kind) fits in the time
@@ -324,6 +373,7 @@ def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tm
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
+    monkeypatch.setattr(engine, "early_server", lambda tasks: False)  # (at HERE_SECONDS 0 every sweep is large)
     started = []
     monkeypatch.setattr(engine, "start_worker_server", lambda: started.append(1) or 60.0)
     monkeypatch.setattr(engine, "connect", _no_cluster)
@@ -363,9 +413,9 @@ def test_a_task_holds_members_of_one_kind(tmp_path):
     directory = dataclasses.make_dataclass("Directory", ["traces"])(tmp_path / "traces")
     tasks = _Tasks(plan, directory, deque(range(len(plan))), SweepCounts(total=len(plan)), None)
     tasks.per_member[True] = 1e-4  # a task of TASK_SECONDS would hold every member
-    assert tasks.take(1, limit=10**6) == (list(range(plan.count)), True)
+    assert tasks.take(1, limit=10**6, one_kind=True) == (list(range(plan.count)), True)
     tasks.per_member[False] = 1e-4
-    ids, together = tasks.take(1, first_alone=1, limit=3)
+    ids, together = tasks.take(1, first_alone=1, limit=3, one_kind=True)
     assert (ids, together) == ([plan.count, plan.count + 1, plan.count + 2], False)
 
 

@@ -218,7 +218,7 @@ def test_numpy_and_compiled_agree_across_switches_and_topologies_are_built_once(
 
 
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])
-def test_runs_on_one_base_law_share_its_segment_laws(backend, rng):
+def test_runs_on_one_base_law_share_its_segment_laws(backend, rng, monkeypatch):
     """A sweep's members of one point run on their point's law, each with its own link failures:
     the laws (and compiled layouts) of the topologies they meet are built once for all of them, and
     each run is the one it is with laws of its own, bit for bit."""
@@ -228,6 +228,9 @@ def test_runs_on_one_base_law_share_its_segment_laws(backend, rng):
     base = graphs.path(n)
     law = law_on(PositionConsensus, SO3, base, n, rng)
     g0, v0 = initial(SO3, n, rng)
+    laid_out = []
+    init = CompiledLaw.__init__
+    monkeypatch.setattr(CompiledLaw, "__init__", lambda self, each: laid_out.append(each) or init(self, each))
     runs, problems = [], []
     for seed in (1, 2):
         schedule = GraphSchedule.link_failures(base, 2.0, 0.5, seed=seed, t0=0.0, t_final=4.0)
@@ -241,11 +244,31 @@ def test_runs_on_one_base_law_share_its_segment_laws(backend, rng):
     assert len(common) >= 2
     for k1, k2 in common:
         assert first.law(k1) is second.law(k2)
-        if backend == "compiled":
-            assert CompiledLaw.of(first.law(k1)) is CompiledLaw.of(second.law(k2))
+    if backend == "compiled":  # each distinct graph laid out once over both runs (the base's included)
+        met = {s.schedule.topology_key(k) for s in (first, second) for k in range(s.schedule.n_topologies)}
+        met.add((n, False, first.schedule.links.tobytes()))  # every link up: the base law itself
+        assert len(laid_out) == len(set(map(id, laid_out))) == len(met)
     own = law._remade(law.agents, law.graph, False)  # the same law, nothing built from it yet
-    assert not own.memo
     assert_same_run(runs[1], simulate(dataclasses.replace(problems[1], law=own)))
+
+
+def test_a_large_or_hybrid_law_keeps_nothing_built_from_it(rng):
+    """What is built from a law is kept with it only up to MEMO_MAX_AGENTS agents and without a
+    memory of its own: a large law's builds are large and a small part of its run."""
+    from lcons.objectives import base as law_module
+
+    def made_times(law):
+        made = []
+        for _ in range(2):
+            law.remembered("key", lambda: made.append(1))
+        return len(made)
+
+    small = law_on(PositionConsensus, SO3, graphs.path(4), 4, rng)
+    n = law_module.MEMO_MAX_AGENTS + 1
+    large = law_on(PositionConsensus, SO3, graphs.path(n), n, rng)
+    assert made_times(small) == 1 and made_times(large) == 2
+    small.hybrid = True
+    assert made_times(small) == 2
 
 
 @pytest.mark.slow

@@ -220,12 +220,9 @@ class CompiledLaw:
 
     @classmethod
     def of(cls, law: ConsensusLaw) -> "CompiledLaw":
-        """``CompiledLaw(law)``, built once per law object (a law is not changed once built): the
-        segment laws a sweep's link-failure members share (lcons.switching) are laid out once."""
-        made = law.memo.get(cls)
-        if made is None:
-            made = law.memo[cls] = cls(law)
-        return made
+        """``CompiledLaw(law)``, built once per small law (``ConsensusLaw.remembered``): the segment
+        laws a sweep's link-failure members share (lcons.switching) are laid out once."""
+        return law.remembered(cls, lambda: cls(law))
 
     @property
     def driven_velocity(self):

@@ -104,6 +104,10 @@ class Evaluation:
     lyapunov_rate: Array | None = None
 
 
+#: the most agents for which a law keeps what is built from it (ConsensusLaw.remembered)
+MEMO_MAX_AGENTS = 64
+
+
 class ConsensusLaw(abc.ABC):
     """A closed loop on ``G^n x g^n`` for one objective, written once for every group.
 
@@ -248,12 +252,20 @@ class ConsensusLaw(abc.ABC):
         law.law_name = first.law_name
         return law
 
-    @cached_property
-    def memo(self) -> dict:
-        """What other modules build from this law once and keep with it, by their own keys (a law is
-        not changed once built): its compiled layout (lcons.kernels.law.CompiledLaw.of) and its laws
-        on a switching graph's topologies (lcons.switching), shared by a sweep's members of one point."""
-        return {}
+    def remembered(self, key, make):
+        """``make()``, kept with this law under ``key`` when the law is small (at most MEMO_MAX_AGENTS
+        agents) and has no memory of its own (not hybrid, not a user's): what other modules build
+        from a law once, as its compiled layout (lcons.kernels.law.CompiledLaw.of) and its laws on a
+        switching graph's topologies (lcons.switching), which a sweep's members of one point share. A
+        law is not changed once built. A large law's builds are a small part of its run and large
+        themselves (~10 MB laid out at 10^4 agents, and a sweep keeps dozens of points' laws): made
+        each time."""
+        if self.hybrid or self.user or self.agents.n > MEMO_MAX_AGENTS:
+            return make()
+        memo = self.__dict__.setdefault("_memo", {})
+        if key not in memo:
+            memo[key] = make()
+        return memo[key]
 
     def on_graph(self, graph: CommunicationGraph) -> "ConsensusLaw":
         """The same law on another graph of the same agents, which may be disconnected: one

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from ..interrupts import deferred, signal_of, stopping
-from .members import COLUMNS, base_row, batch_class, batch_size, batching, run_members
+from .members import COLUMNS, base_row, batch_class, batch_size, batching, probe_points, run_members
 from .plan import Plan
 from .results import SweepDirectory
 
@@ -211,11 +211,14 @@ class _Tasks:
             return 1
         return max(FIRST_TASK_MEMBERS, min(FIRST_BATCH_MEMBERS, batch_size(self.plan, self.todo[0] // self.plan.count)))
 
-    def take(self, workers: int, first_alone: int = FIRST_TASK_MEMBERS, limit: int | None = None) -> tuple[list[int], bool]:
-        """The next task's member ids (at most ``limit``), and whether they run in batches: members of
-        one kind, the first's (a task is sized by what a member of its kind costs: in the link-failure
-        study a task sized by the static point's batched members, 2.5 ms each, ran 326 members alone
-        after them, ~17 ms each, and held this process 6 s while the workers waited)."""
+    def take(self, workers: int, first_alone: int = FIRST_TASK_MEMBERS, limit: int | None = None,
+             one_kind: bool = False) -> tuple[list[int], bool]:
+        """The next task's member ids (at most ``limit``), and whether they run in batches; with
+        ``one_kind`` (this process's tasks, whose points are built here anyway), members of the first's
+        kind only: this process's tasks are sized by what a member of their kind cost here, and in the
+        link-failure study a task sized by the static point's batched members (2.5 ms each) ran 326
+        members alone after them (~17 ms each) and held this process 6 s while the workers waited. A
+        cluster's tasks are not checked: each new point's kind would be built here."""
         together = self.together()
         # a first task of a few members alone (their cost is unknown), or one small batch
         first = self.floor() if together else first_alone
@@ -230,7 +233,7 @@ class _Tasks:
         while self.todo and len(ids) < size:
             here = self.todo[0] // self.plan.count
             if here != point:
-                if ids and self._together(here) != together:
+                if ids and one_kind and self._together(here) != together:
                     break
                 point = here
             ids.append(self.todo.popleft())
@@ -262,11 +265,22 @@ HERE_SECONDS = 4.0
 SERVER_START_SECONDS = 3.5
 
 
-#: members from which the local workers' fork server starts with the sweep, before any estimate: at a
-#: few ms a member (the cheapest measured, batched) their work passes HERE_SECONDS, and a server that
-#: is not needed costs a core's background imports, no wall time (the link-failure study's 700:
-#: the cluster took over 1.1 s sooner)
-EARLY_SERVER_MEMBERS = 512
+#: the least a member costs, in batches and alone (seconds: the link-failure study's static point's
+#: batched members 2.5 ms, its members alone ~10 ms); a sweep whose members would pass HERE_SECONDS
+#: even at these starts the local workers' fork server with its first task (early_server)
+MEMBER_FLOOR_SECONDS = {True: 0.0025, False: 0.008}
+
+
+def early_server(tasks: _Tasks) -> bool:
+    """Whether the workers' fork server starts before the first task is measured: on more than one
+    core, when the members left would pass HERE_SECONDS even at MEMBER_FLOOR_SECONDS each (alone,
+    if one of the points probed over the grid runs its members alone). Its start costs this process
+    ~0.3 s (Dask's import) and another core's background imports; the cluster then takes over
+    3.5-4 s sooner after the first task (the link-failure study: 1.0 s sooner in all, 9.5 -> 8.7 s)."""
+    if (os.cpu_count() or 1) < 2:
+        return False
+    alone = not tasks.batched or any(batch_class(tasks.plan, p) is None for p in probe_points(tasks.plan))
+    return len(tasks.todo) * MEMBER_FLOOR_SECONDS[not alone] > HERE_SECONDS
 
 
 def run_here(tasks: _Tasks) -> None:
@@ -274,12 +288,12 @@ def run_here(tasks: _Tasks) -> None:
     (from what the tasks run here cost: kernel loading and point building included, so the estimate
     errs towards a cluster). The first task is one member alone or one first batch, so that a sweep of
     long members does not run two of them on one core before its cluster starts. Once the rest is
-    estimated longer, the local workers' fork server starts (:func:`start_worker_server`; from
-    :data:`EARLY_SERVER_MEMBERS` members it was started with the sweep, and is ready sooner) and this
+    estimated longer, the local workers' fork server starts (:func:`start_worker_server`; a large
+    sweep started it with its first task, :func:`early_server`, and it is ready sooner) and this
     process goes on with the tasks that fit in the time it takes to be ready, by what a member of
     that kind (in batches, alone) cost here in its last task."""
-    if len(tasks.todo) >= EARLY_SERVER_MEMBERS:
-        start_worker_server()  # ready sooner if the estimate below asks for it (a sweep this large mostly does)
+    if early_server(tasks):
+        start_worker_server()  # ready sooner when the estimate below asks for it
     _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
     started, ran = time.perf_counter(), 0
     ready = None  # when the fork server will have loaded lcons, once the rest goes to a cluster
@@ -293,7 +307,7 @@ def run_here(tasks: _Tasks) -> None:
             if limit < tasks.floor():
                 break
         task_started = time.perf_counter()
-        ids, together = tasks.take(1, first_alone=1, limit=limit)
+        ids, together = tasks.take(1, first_alone=1, limit=limit, one_kind=True)
         rows = run_members(tasks.plan, ids, tasks.traces)
         tasks.counts.here_peak_mb = peak_memory_mb()
         cost[together] = (time.perf_counter() - task_started) / len(ids)
