@@ -294,27 +294,6 @@ def test_after_the_hand_off_members_alone_start_in_tasks_of_a_few(tmp_path, monk
     assert sum(sizes) == 6
 
 
-@pytest.mark.parametrize("early, parts_before", [(True, [0]), (False, [])], ids=["large", "small"])
-def test_a_large_sweep_starts_the_workers_server_before_its_first_task(tmp_path, monkeypatch, early, parts_before):
-    """A sweep that ``early_server`` calls large starts the workers' fork server before anything is
-    measured (its imports take seconds a cluster would wait for), whether or not the estimate then
-    asks for a cluster; a smaller one starts it only on the estimate (never, here: all of it runs here)."""
-    from lcons.sweep import engine
-
-    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
-    monkeypatch.setattr(engine, "HERE_SECONDS", 1e9)
-    monkeypatch.setattr(engine, "early_server", lambda tasks: early)
-    path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
-    parts = []  # the parts written when the server was started
-    monkeypatch.setattr(engine, "start_worker_server",
-                        lambda: parts.append(len(list((out / "results").glob("part-*.parquet")))) or 60.0)
-    monkeypatch.setattr(engine, "connect", _no_cluster)
-    result = invoke("sweep", path, "-o", out)
-    assert result.exit_code == 0, result.stderr
-    assert parts == parts_before
-    assert sorted(pd.read_parquet(out / "results")["member"]) == list(range(60))
-
-
 def test_a_kind_not_yet_run_here_is_measured_on_one_member_while_the_server_starts(tmp_path, monkeypatch):
     """While the workers' server starts, this process runs what fits in the time left by what a
     member of the next task's kind cost here; the first member of a kind not run here yet runs alone,
@@ -323,7 +302,6 @@ def test_a_kind_not_yet_run_here_is_measured_on_one_member_while_the_server_star
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
-    monkeypatch.setattr(engine, "early_server", lambda tasks: False)
     monkeypatch.setattr(engine, "start_worker_server", lambda: 60.0)
     monkeypatch.setattr(engine, "connect", _no_cluster)
     text = (f"name: failures\nbase: {ROOT / 'configs' / 'obj1.yaml'}\n"
@@ -340,30 +318,6 @@ def test_a_kind_not_yet_run_here_is_measured_on_one_member_while_the_server_star
     assert sorted(sum(parts, [])) == list(range(12))
 
 
-def test_which_sweeps_start_the_workers_server_early(tmp_path, monkeypatch):
-    """Early when the members would pass HERE_SECONDS even at the least a member costs (alone when
-    some point runs its members alone: the link-failure study's 700), never on one core; not for 60
-    cheap batched members."""
-    from collections import deque
-
-    from lcons.sweep import engine
-
-    def tasks(plan):
-        directory = dataclasses.make_dataclass("Directory", ["traces"])(tmp_path / "traces")
-        return engine._Tasks(plan, directory, deque(range(len(plan))), engine.SweepCounts(total=len(plan)), None)
-
-    failures = load_plan(ROOT / "configs/sweeps/link-failures-obj1.yaml")
-    small = load_plan(write(tmp_path, SWEEP.replace("count: 2", "count: 10")))
-    monkeypatch.setattr(engine.os, "cpu_count", lambda: 2)
-    assert engine.early_server(tasks(failures)) and not engine.early_server(tasks(small))
-    monkeypatch.setattr(engine, "MEMBER_FLOOR_SECONDS", {True: 0.0025, False: 0.004})  # 700 x 4 ms < HERE_SECONDS
-    assert not engine.early_server(tasks(failures))
-    monkeypatch.setattr(engine, "MEMBER_FLOOR_SECONDS", {True: 1.0, False: 1.0})
-    assert engine.early_server(tasks(small))
-    monkeypatch.setattr(engine.os, "cpu_count", lambda: 1)
-    assert not engine.early_server(tasks(small))
-
-
 def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tmp_path, monkeypatch):
     """Once the rest is estimated longer than HERE_SECONDS, the workers' fork server starts and this
     process goes on while it does, with the tasks whose cost (measured here, by kind) fits in the time
@@ -373,7 +327,6 @@ def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tm
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
-    monkeypatch.setattr(engine, "early_server", lambda tasks: False)  # (at HERE_SECONDS 0 every sweep is large)
     started = []
     monkeypatch.setattr(engine, "start_worker_server", lambda: started.append(1) or 60.0)
     monkeypatch.setattr(engine, "connect", _no_cluster)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from ..interrupts import deferred, signal_of, stopping
-from .members import COLUMNS, base_row, batch_class, batch_size, batching, probe_points, run_members
+from .members import COLUMNS, base_row, batch_class, batch_size, batching, run_members
 from .plan import Plan
 from .results import SweepDirectory
 
@@ -265,35 +265,14 @@ HERE_SECONDS = 4.0
 SERVER_START_SECONDS = 3.5
 
 
-#: the least a member costs, in batches and alone (seconds: the link-failure study's static point's
-#: batched members 2.5 ms, its members alone ~10 ms); a sweep whose members would pass HERE_SECONDS
-#: even at these starts the local workers' fork server with its first task (early_server)
-MEMBER_FLOOR_SECONDS = {True: 0.0025, False: 0.008}
-
-
-def early_server(tasks: _Tasks) -> bool:
-    """Whether the workers' fork server starts before the first task is measured: on more than one
-    core, when the members left would pass HERE_SECONDS even at MEMBER_FLOOR_SECONDS each (alone,
-    if one of the points probed over the grid runs its members alone). Its start costs this process
-    ~0.3 s (Dask's import) and another core's background imports; the cluster then takes over
-    3.5-4 s sooner after the first task (the link-failure study: 1.0 s sooner in all, 9.5 -> 8.7 s)."""
-    if (os.cpu_count() or 1) < 2:
-        return False
-    alone = not tasks.batched or any(batch_class(tasks.plan, p) is None for p in probe_points(tasks.plan))
-    return len(tasks.todo) * MEMBER_FLOOR_SECONDS[not alone] > HERE_SECONDS
-
-
 def run_here(tasks: _Tasks) -> None:
     """Run tasks in this process while the members left are estimated at :data:`HERE_SECONDS` or less
     (from what the tasks run here cost: kernel loading and point building included, so the estimate
     errs towards a cluster). The first task is one member alone or one first batch, so that a sweep of
     long members does not run two of them on one core before its cluster starts. Once the rest is
-    estimated longer, the local workers' fork server starts (:func:`start_worker_server`; a large
-    sweep started it with its first task, :func:`early_server`, and it is ready sooner) and this
+    estimated longer, the local workers' fork server starts (:func:`start_worker_server`) and this
     process goes on with the tasks that fit in the time it takes to be ready, by what a member of
     that kind (in batches, alone) cost here in its last task."""
-    if early_server(tasks):
-        start_worker_server()  # ready sooner when the estimate below asks for it
     _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
     started, ran = time.perf_counter(), 0
     ready = None  # when the fork server will have loaded lcons, once the rest goes to a cluster

@@ -82,12 +82,6 @@ def run_members(plan: Plan, indices: list[int], traces_dir: str | None = None) -
 BATCHING_PROBES = 9
 
 
-def probe_points(plan: Plan) -> list[int]:
-    """Up to :data:`BATCHING_PROBES` grid points spread over the grid, first and last included."""
-    count = len(plan.points)
-    return sorted({(count - 1) * k // (BATCHING_PROBES - 1) for k in range(BATCHING_PROBES)})
-
-
 def batching(plan: Plan) -> bool:
     """Whether the plan's members run in batches (what the engine sizes its tasks by): unless every
     trace is kept (a kept trace is the member's own run), when some point's members can share a batch
@@ -98,7 +92,8 @@ def batching(plan: Plan) -> bool:
     if plan.spec.keep_traces is True:
         return False
     count = len(plan.points)
-    for point in probe_points(plan):
+    probes = sorted({(count - 1) * k // (BATCHING_PROBES - 1) for k in range(BATCHING_PROBES)})
+    for point in probes:
         kind = batch_class(plan, point)
         if kind is not None and (plan.spec.monte_carlo is not None or (count > 1 and kind[0] == "shared")):
             return True
