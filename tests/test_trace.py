@@ -374,6 +374,55 @@ def test_output_names_are_not_glob_patterns(tmp_path):
         os.close(fd)
 
 
+#: a stop signal sent from inside HDF5's write callback the first time it writes after ``ARMED``
+SIGNAL_IN_A_WRITE = """
+import os, signal, sys
+import numpy as np
+from lcons.interrupts import Terminated, stop_handlers
+from lcons.trace import TraceWriter
+from lcons.trace import sink
+
+write = sink.FileSink.write
+
+def signalling(self, data):
+    sink.FileSink.write = write  # once
+    os.kill(os.getpid(), signal.SIGTERM)
+    return write(self, data)
+
+with stop_handlers():
+    writer = TraceWriter(sys.argv[1], {"time": "s", "x": "1"})
+    writer.append({"time": 0.0, "x": np.zeros(64)})
+    writer.flush()
+    sink.FileSink.write = signalling  # ARMED: the chunk is written when its dataset is closed
+    try:
+        writer.append({"time": 1.0, "x": np.ones(64)})
+        writer.flush()
+        writer.finish({})
+    except Terminated:
+        print("stopped cleanly")
+        writer.abort()
+"""
+
+
+@pytest.mark.subprocess
+def test_a_signal_inside_hdf5s_write_callback_is_held_until_its_block_ends(tmp_path):
+    """Closing a dataset writes its cached (compressed) chunks through HDF5's callbacks into Python
+    (lcons.trace.sink.FileSink); a dataset released after its deferred block took a stop signal there,
+    inside h5py's deallocator: "Exception ignored", the stop lost, and a segmentation fault later (a
+    sweep stopped with SIGTERM, seen in 1 of 6 tries). Every HDF5 object now closes inside its block:
+    the signal is raised when the block ends, a Python exception like any other stop."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "write.py"
+    script.write_text(SIGNAL_IN_A_WRITE)
+    out = subprocess.run([sys.executable, str(script), str(tmp_path / "trace.h5")], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0 and "stopped cleanly" in out.stdout, (out.returncode, out.stdout, out.stderr)
+    assert "Exception ignored" not in out.stderr and "SystemError" not in out.stderr, out.stderr
+    assert not list(tmp_path.glob("*.h5")) and not list(tmp_path.glob(".*"))
+
+
 def test_deferred_holds_signals_until_the_outermost_block_ends():
     import signal as sig
 

@@ -104,6 +104,7 @@ class TraceWriter:
         with deferred():
             ds = self._file.create_dataset(key, data=arr)
             _set_units(ds, self.units.get(key, "1"))
+            del ds  # closed inside the block (see _write)
         self._check()
 
     def append(self, record: dict[str, np.ndarray]) -> None:
@@ -158,6 +159,10 @@ class TraceWriter:
             start = ds.shape[0]
             ds.resize(start + block.shape[0], axis=0)
             ds[start:] = block
+            # closed here, inside the block: closing a dataset writes its cached chunks through HDF5's
+            # callbacks into Python (FileSink), and a stop signal raised there, in h5py's deallocator
+            # once the block had ended, was lost and crashed the process (SIGSEGV; tests/test_trace.py)
+            del ds
         self._check()
 
     # -- closing --------------------------------------------------------------------------------
@@ -165,9 +170,10 @@ class TraceWriter:
         """Flush, name the dimensions, write root attributes, close, sync, and place the file."""
         try:
             # an interrupt can land inside append(): keep only the records that are whole
-            for key, rows in self._buffer.items():
-                written = self._file[key].shape[0] if key in self._file else 0
-                del rows[max(self.n_records - written, 0):]
+            with deferred():  # each dataset opened and closed inside the block (see _write)
+                for key, rows in self._buffer.items():
+                    written = self._file[key].shape[0] if key in self._file else 0
+                    del rows[max(self.n_records - written, 0):]
             self.flush()
             with deferred():
                 self._name_dimensions()
