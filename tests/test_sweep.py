@@ -628,11 +628,13 @@ def test_a_stop_inside_a_member_run_alone_in_the_sweeps_process_stops_the_sweep_
     signal lands, as lcons run does; in a sweep that is no row: the sweep stops there, with 128 + the
     signal, no cluster started after it, no row of an interrupted member (--resume reruns it), no
     trace left of it."""
-    path, out = write(tmp_path, alone(400.0)), tmp_path / "out"
+    # 2000 s of 1 ms steps: ~5 s of compiled steps at least (400 s, ~1 s since session 21's kernels,
+    # had ended before the signal now and then)
+    path, out = write(tmp_path, alone(2000.0)), tmp_path / "out"
     with _sweep_process(path, out, default=True) as proc:
         line = proc.stderr.readline()
         assert "starting in this process" in line, line
-        time.sleep(2.0)  # into the first member's run (400 s of 1 ms steps: many seconds)
+        time.sleep(2.0)  # into the first member's run
         stdout, stderr = _stop(proc, sig)
     assert proc.returncode == 128 + sig, (stdout, stderr)
     assert "interrupted" in stderr and "Traceback" not in stderr and "workers" not in stderr.split("\n", 1)[1]
@@ -647,7 +649,9 @@ def test_a_stop_while_the_local_cluster_starts_mid_sweep_is_clean(tmp_path):
     """After the first member ran in the sweep's process, the local cluster starts (~3 s); a SIGTERM
     then is held until it has started and is closed: 143, the first row kept, no traceback from the
     cluster's half-started processes, none of them left."""
-    path, out = write(tmp_path, alone(60.0)), tmp_path / "out"
+    # members of ~1.5 s each (600 s of 1 ms steps): six of 60 s (~0.15 s since session 21's kernels)
+    # could all end in this process before the signal
+    path, out = write(tmp_path, alone(600.0)), tmp_path / "out"
     with _sweep_process(path, out, default=True) as proc:
         _wait_for_a_part(proc, out)  # the first member's, in this process: the cluster starts now
         time.sleep(0.5)
