@@ -228,9 +228,9 @@ def laplacian_pinv(x, law, y):
 
 
 @inline_kernel
-def spatial_targets(g, b, x, lo, hi):
+def spatial_targets(g, b, x, dim, lo, hi):
     """Objective II, agents ``lo .. hi - 1``: the spatial ``x_i = Ad(g_i) b_i`` of ``sigma_rhs``'s ``b_i``."""
-    m = b.shape[1]
+    m = dim.ndim  # m: a compile-time constant (the law's dimension marker, see law.CompiledLaw)
     for i in range(lo, hi):
         if m == 3:
             so3_ops.act(g[i], b[i], x[i])
@@ -239,9 +239,9 @@ def spatial_targets(g, b, x, lo, hi):
 
 
 @inline_kernel
-def body_accelerations(g, y, acc, lo, hi):
+def body_accelerations(g, y, acc, dim, lo, hi):
     """Objective II, agents ``lo .. hi - 1``: ``v_i' = Ad(g_i^{-1}) y_i``."""
-    m = y.shape[1]
+    m = dim.ndim  # m: a compile-time constant
     for i in range(lo, hi):
         if m == 3:
             so3_ops.act_inverse(g[i], y[i], acc[i])
@@ -255,9 +255,9 @@ def velocity_consensus(t, g, v, law, acc):
     n, m = v.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
     b, x, y = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
     sigma_rhs(t, g, v, g, law, b, 0, n)  # no reference node: the driven elements (here g) are never read
-    spatial_targets(g, b, x, 0, n)
+    spatial_targets(g, b, x, law[25], 0, n)
     laplacian_pinv(x, law, y)
-    body_accelerations(g, y, acc, 0, n)
+    body_accelerations(g, y, acc, law[25], 0, n)
 
 
 @kernel

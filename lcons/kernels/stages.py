@@ -151,7 +151,7 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
                 position_consensus(Yg, Yv, law, acc, lo, hi)
             elif loop == 2:
                 sigma_rhs(t, Yg, Yv, Yg, law, b, lo, hi)  # no reference node: the driven elements never read
-                spatial_targets(Yg, b, x, lo, hi)
+                spatial_targets(Yg, b, x, dim, lo, hi)
             elif loop == 3:
                 sigma_rhs(t, Yg, Yv, gd, law, b, lo, hi)
             else:
@@ -159,7 +159,7 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
         if loop == 2:
             laplacian_pinv(x, law, y)
             for p in prange(blocks):
-                body_accelerations(Yg, y, acc, p * n // blocks, (p + 1) * n // blocks)
+                body_accelerations(Yg, y, acc, dim, p * n // blocks, (p + 1) * n // blocks)
         elif loop == 3:
             tracking_solve(t, Yg, gd, law, b, acc)
         for p in prange(blocks):
