@@ -23,7 +23,7 @@ import numpy as np
 from .effort import Effort
 from .groups.base import Array
 from .integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall, default_atol
-from .integrators.rkmk import RKMK, State, StepGrid, iterate, record_stride, step_times
+from .integrators.rkmk import RKMK, Records, State, StepGrid, iterate, record_stride, step_times
 from .integrators.tableau import get_tableau
 from .interrupts import deferred, signal_of
 from .objectives.base import ConsensusLaw
@@ -273,11 +273,14 @@ def load_stepper(problem: Problem, state: State, backend: str, notify: Callable[
 
 
 def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, members: int = 1,
-               loop: Loop | None = None, switched: SwitchedLaw | None = None) -> Iterator[tuple[int, float, State]]:
+               loop: Loop | None = None, switched: SwitchedLaw | None = None,
+               blocks: bool = False) -> Iterator[tuple[int, float, State]] | Iterator[Records]:
     """The recorded states of the run: fixed-step or adaptive, as the problem says (``members``:
     independent members in ``state``, each with its own error norm; lcons.ensemble); through
     ``loop`` (this run's own, ``problem.loop.for_run()``) when the problem has one; on ``switched``
-    (members that switch together, lcons.switching.SwitchedUnion) instead of the problem's schedule."""
+    (members that switch together, lcons.switching.SwitchedUnion) instead of the problem's schedule.
+    ``(step, t, state)`` per record, or with ``blocks`` :class:`~lcons.integrators.rkmk.Records`
+    (a compiled call's records in one; a loop's one by one)."""
     law = problem.law
     tableau = get_tableau(problem.method)
     driven_velocity = None if law.reference is None else law.reference.velocity.value
@@ -297,23 +300,26 @@ def trajectory(problem: Problem, state: State, stats: dict, stepper, rhs, member
         stats["integrator"] = integ
         every = None if outs is not None else problem.record_every
         if loop is not None:
-            yield from adaptive_steps(loop, integ, state, problem.t0, problem.t_final, outs, every, driven_velocity)
+            steps = adaptive_steps(loop, integ, state, problem.t0, problem.t_final, outs, every, driven_velocity)
+            yield from (Records.one(*item) for item in steps) if blocks else steps
             return
         if switched is not None:
             yield from switched_adaptive(switched, factory, integ, state, problem.t0, problem.t_final, outs, every,
-                                         driven_velocity)
+                                         driven_velocity, blocks)
             return
-        yield from integ.iterate(rhs, state, problem.t0, problem.t_final, outs, driven_velocity, every=every, memory=memory)
+        yield from integ.iterate(rhs, state, problem.t0, problem.t_final, outs, driven_velocity, every=every,
+                                 memory=memory, blocks=blocks)
         return
     every = problem.record_every if outs is None else record_stride(problem.output_dt, problem.dt)
     grid = StepGrid(problem.t0, problem.t_final, problem.dt)
     if loop is not None:
-        yield from fixed_steps(loop, stepper, state, grid, every, driven_velocity)
+        steps = fixed_steps(loop, stepper, state, grid, every, driven_velocity)
+        yield from (Records.one(*item) for item in steps) if blocks else steps
         return
     if switched is not None:
-        yield from switched_fixed(switched, factory, state, grid, every, driven_velocity)
+        yield from switched_fixed(switched, factory, state, grid, every, driven_velocity, blocks)
         return
-    yield from iterate(stepper, rhs, state, grid, every, driven_velocity, memory)
+    yield from iterate(stepper, rhs, state, grid, every, driven_velocity, memory, blocks)
 
 
 def simulate(
@@ -364,8 +370,9 @@ def simulate(
         start = _time.perf_counter()
         # Overflow on the way to divergence is reported as a status, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore"):
-            status, message = _run(law, trajectory(problem, state, stats, stepper, rhs, loop=loop), sink, summary, on_record,
-                                   problem.switched, effort, loop)
+            records = trajectory(problem, state, stats, stepper, rhs, loop=loop,
+                                 blocks=chunkable(law, problem.switched, loop, True))
+            status, message = _run(law, records, sink, summary, on_record, problem.switched, effort, loop)
     except KeyboardInterrupt as exc:
         if not summary["time"]:
             raise  # nothing recorded: nothing to save
@@ -423,7 +430,8 @@ FINITE_EVERY = 16
 def _run(law, trajectory, sink, summary, on_record, switched: SwitchedLaw | None = None,
          effort: Effort | None = None, loop: Loop | None = None) -> tuple[str, str]:
     """Evaluate and record each state of ``trajectory`` (by the law holding at its time when the
-    graph switches); return ``(status, message)``."""
+    graph switches; :class:`~lcons.integrators.rkmk.Records` when :func:`chunkable`, else
+    ``(step, t, state)`` per record); return ``(status, message)``."""
     if chunkable(law, switched, loop, True):
         return _run_chunked(law, trajectory, sink, summary, on_record, effort, switched)
     G, ref = law.group, law.reference
@@ -536,7 +544,8 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
     size = max(1, min(CHUNK_RECORDS, CHUNK_VALUES // per_record))
     ref = law.reference
     times: list[float] = []
-    states: list[State] = []
+    blocks: list[State] = []  # the buffered records, in pieces of the trajectory's blocks
+    count = 0
     record_laws: list = []  # a switching graph's: the law holding at each record
     laws: dict = {}  # the distinct ones, in order
 
@@ -544,21 +553,24 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         """Record the buffered states; the run's end if one of them left the group or is not finite.
         The buffer is emptied first: an interrupt while storing loses the rest of the chunk, never
         stores a record twice; the effort takes exactly the records stored."""
-        if not states:
+        nonlocal count
+        if not count:
             return None
-        chunk_times, chunk, chunk_laws = list(times), list(states), list(record_laws)
+        chunk_times, chunk, chunk_laws = list(times), list(blocks), list(record_laws)
         times.clear()
-        states.clear()
+        blocks.clear()
         record_laws.clear()
         laws.clear()
-        g = np.stack([s.g for s in chunk])
-        v = np.stack([s.v for s in chunk])
-        gd = None if ref is None else np.stack([s.g_driven for s in chunk])
+        count = 0
+        g = chunk[0].g if len(chunk) == 1 else np.concatenate([s.g for s in chunk])
+        v = chunk[0].v if len(chunk) == 1 else np.concatenate([s.v for s in chunk])
+        gd = None if ref is None else chunk[0].g_driven if len(chunk) == 1 else \
+            np.concatenate([s.g_driven for s in chunk])
         finite = np.isfinite(g).all(axis=(-3, -2, -1)) & np.isfinite(v).all(axis=(-2, -1))
         with np.errstate(invalid="ignore"):
             constraint = np.max(G.constraint_error(g), axis=-1)
         bad = np.flatnonzero(~(finite & (constraint <= CONSTRAINT_LIMIT)))
-        good = int(bad[0]) if bad.size else len(chunk)
+        good = int(bad[0]) if bad.size else len(chunk_times)
         if good:
             reached = State(g[:good], v[:good], None if gd is None else gd[:good])
             ev = _evaluate_chunk(law, chunk_laws[:good] if switched is not None else None, chunk_times[:good], reached)
@@ -592,33 +604,50 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
             return "diverged", f"non-finite state at t = {t:.6g} s"
         return "diverged", f"group constraint error {float(constraint[good]):.3g} > {CONSTRAINT_LIMIT:g} at t = {t:.6g} s"
 
+    def take(block: Records, lo: int, hi: int) -> None:
+        """Buffer the block's records ``lo .. hi - 1``."""
+        nonlocal count
+        s = block.states
+        whole = lo == 0 and hi == len(block)
+        blocks.append(s if whole else State(s.g[lo:hi], s.v[lo:hi], None if s.g_driven is None else s.g_driven[lo:hi]))
+        times.extend(block.times if whole else block.times[lo:hi])
+        count += hi - lo
+
     t = float("nan")
     flushed = _time.perf_counter()
     try:
-        for _, t, s in trajectory:
-            if switched is not None:
-                # each record's law taken now, as one by one (the integration just used it, or a record
-                # at a switch builds the next one's); a chunk holds at most KEPT_LAWS of them (alive past the
-                # laws a run keeps built: at most twice as many)
-                law_now = switched.law_at(t)
-                if law_now not in laws and len(laws) >= KEPT_LAWS:
+        for block in trajectory:
+            lo, k = 0, len(block)
+            t = block.times[-1]
+            while lo < k:
+                # a chunk holds at most `size` records: the block's records that fit
+                hi = min(k, lo + size - count)
+                if switched is not None:
+                    # each record's law taken now, as one by one (the integration just used it, or a record
+                    # at a switch builds the next one's); a chunk holds at most KEPT_LAWS of them (alive past
+                    # the laws a run keeps built: at most twice as many)
+                    for j in range(lo, hi):
+                        law_now = switched.law_at(block.times[j])
+                        if law_now not in laws and len(laws) >= KEPT_LAWS:
+                            hi = j
+                            break
+                        laws[law_now] = None
+                        record_laws.append(law_now)
+                before = count
+                if hi > lo:
+                    take(block, lo, hi)
+                # a state gone non-finite ends the run within FINITE_EVERY records (integrating on would be
+                # NaNs, up to a chunk of them); sparse records are stored at least every FLUSH_S (progress,
+                # and a trace that grows)
+                last = blocks[-1] if blocks else None
+                if hi < k or count >= size or _time.perf_counter() - flushed > FLUSH_S or (
+                        count // FINITE_EVERY != before // FINITE_EVERY
+                        and not (np.isfinite(last.v[-1]).all() and np.isfinite(last.g[-1]).all())):
                     stop = flush()
                     flushed = _time.perf_counter()
                     if stop is not None:
                         return stop
-                laws[law_now] = None
-                record_laws.append(law_now)
-            times.append(t)
-            states.append(s)
-            # a state gone non-finite ends the run within FINITE_EVERY records (integrating on would be
-            # NaNs, up to a chunk of them); sparse records are stored at least every FLUSH_S (progress,
-            # and a trace that grows)
-            if len(states) >= size or _time.perf_counter() - flushed > FLUSH_S or (
-                    len(states) % FINITE_EVERY == 0 and not (np.isfinite(s.v).all() and np.isfinite(s.g).all())):
-                stop = flush()
-                flushed = _time.perf_counter()
-                if stop is not None:
-                    return stop
+                lo = hi
     except BaseException as exc:  # an interrupt or a failed step: what was reached is recorded first
         try:
             stop = flush()

@@ -16,7 +16,7 @@ from functools import cached_property
 import numpy as np
 
 from .graphs import CommunicationGraph
-from .integrators.rkmk import State, StepGrid, cut_steps
+from .integrators.rkmk import Records, State, StepGrid, cut_steps, record
 from .objectives.base import ConsensusLaw
 from .objectives.pairs import EdgeKernel
 from .schedule import GraphSchedule
@@ -174,10 +174,11 @@ class _Segment:
 
 
 def switched_fixed(switched: SwitchedLaw, factory: StepperFactory, state: State, grid: StepGrid, every: int,
-                   driven_velocity=None) -> Iterator[tuple[int, float, State]]:
+                   driven_velocity=None, blocks: bool = False) -> Iterator[tuple[int, float, State]] | Iterator[Records]:
     """Fixed steps on ``grid``, each step containing a switch cut at it; records at every
-    ``every``-th grid step and the last, as :func:`lcons.integrators.rkmk.iterate`. A hybrid law's
-    memory starts at ``t0``, resumes as each topology takes over and jumps after every step."""
+    ``every``-th grid step and the last, as :func:`lcons.integrators.rkmk.iterate` (``blocks``: as
+    :class:`~lcons.integrators.rkmk.Records` of one). A hybrid law's memory starts at ``t0``,
+    resumes as each topology takes over and jumps after every step."""
     steppers = _Steppers(switched, factory)
     switches = switched.switches(grid.t0, grid.t_final)
     hybrid = switched.base.hybrid
@@ -205,30 +206,34 @@ def switched_fixed(switched: SwitchedLaw, factory: StepperFactory, state: State,
         current = switched.law_at(grid.t0)
         current.start(grid.t0, state)
     last = len(grid) - 1
-    yield 0, grid.t0, state
+    emit = Records.one if blocks else record
+    yield emit(0, grid.t0, state)
     for n, t, h, ends in cut_steps(grid, switches):
         state = step(t, h, state)
         if ends and ((n + 1) % every == 0 or n + 1 == last):
-            yield n + 1, grid[n + 1], state
+            yield emit(n + 1, grid[n + 1], state)
 
 
 def switched_adaptive(switched: SwitchedLaw, factory: StepperFactory, integ, state: State, t0: float, t_final: float,
-                      outs: np.ndarray | None, every: int | None, driven_velocity=None) -> Iterator[tuple[int, float, State]]:
+                      outs: np.ndarray | None, every: int | None, driven_velocity=None,
+                      blocks: bool = False) -> Iterator[tuple[int, float, State]] | Iterator[Records]:
     """``integ`` (an :class:`~lcons.integrators.adaptive.AdaptiveRKMK`) run segment by segment,
     restarted at each switch on the new topology's stepper; records at ``outs`` (or every
-    ``every``-th accepted step of a segment and at its end), each yielded once."""
+    ``every``-th accepted step of a segment and at its end), each yielded once (``blocks``: as
+    :class:`~lcons.integrators.rkmk.Records`, a compiled stretch's in one)."""
     steppers = _Steppers(switched, factory)
     bounds = np.concatenate([[t0], switched.switches(t0, t_final), [t_final]])
     steps = 0
     hybrid = switched.base.hybrid
+    emit = Records.one if blocks else record
     compiled = None if hybrid else getattr(steppers.at(t0)[0], "segments_loop", None)
     if compiled is not None:
         pending = 0 if outs is None else int(np.searchsorted(outs, t0, side="right"))
         runner = compiled(integ, t0, state, outs, pending, every)
         if runner is not None:
             for _ in range(pending if outs is not None else 1):  # the records at t0, as iterate yields them first
-                yield 0, float(t0), state
-            yield from _compiled_segments(switched, steppers, runner, bounds)
+                yield emit(0, float(t0), state)
+            yield from _compiled_segments(switched, steppers, runner, bounds, blocks)
             return
     if hybrid:
         switched.law_at(t0).start(t0, state)
@@ -247,18 +252,18 @@ def switched_adaptive(switched: SwitchedLaw, factory: StepperFactory, integ, sta
                 if hybrid and t == b:  # recorded by the next topology's law (right-continuous): resumed first
                     switched.law_at(b).resume(b, s)
                 if t in wanted:
-                    yield steps + n, t, s
+                    yield emit(steps + n, t, s)
         else:
             for n, t, s in integ.iterate(rhs, state, a, b, None, driven_velocity, every=every, memory=memory):
                 state = s
                 if hybrid and t == b:
                     switched.law_at(b).resume(b, s)
                 if n > 0 or k == 0:
-                    yield steps + n, t, s
+                    yield emit(steps + n, t, s)
         steps = integ.stats.accepted
 
 
-def _compiled_segments(switched: SwitchedLaw, steppers: _Steppers, runner, bounds: np.ndarray):
+def _compiled_segments(switched: SwitchedLaw, steppers: _Steppers, runner, bounds: np.ndarray, blocks: bool):
     """The segments between ``bounds`` on ``runner`` (a :class:`~lcons.kernels.stepper.CompiledSegments`)
     in stretches of as many topologies as a call takes (and a run keeps built), each stretch's
     parameter tuples handed over at once."""
@@ -278,6 +283,6 @@ def _compiled_segments(switched: SwitchedLaw, steppers: _Steppers, runner, bound
                 params.append(steppers.at(mid)[0].law.params)
             slots.append(slot_of[topology])
             k += 1
-        yield from runner.run(bounds[k0:k + 1], np.array(slots, dtype=np.int64), params)
+        yield from runner.run(bounds[k0:k + 1], np.array(slots, dtype=np.int64), params, blocks)
         k0 = k
 

@@ -11,7 +11,7 @@ import pytest
 
 import lcons.simulate as simulate_module
 from lcons.effort import Effort
-from lcons.integrators.rkmk import State, StepGrid, record_stride
+from lcons.integrators.rkmk import Records, State, StepGrid, record_stride
 from lcons.integrators.tableau import get_tableau
 from lcons.scenario.build import load_scenario
 from lcons.simulate import simulate, stepper_for
@@ -270,96 +270,94 @@ def test_records_go_chunked_only_where_no_time_is_read():
 def test_chunks_are_bounded_in_the_values_an_evaluation_holds(monkeypatch, agents):
     """A chunk holds at most CHUNK_VALUES values of states and per-edge terms, (n + 4 E)(d^2 + m) a
     record: a random tree of 100 agents goes 24 records at a time, one of 10^4 one by one; no more
-    states are ever integrated ahead of the records stored."""
-    events = []
-    real_chunked, real_store = simulate_module._run_chunked, simulate_module._store
+    states are ever held ahead of the records stored than a chunk and the compiled call's records
+    (itself bounded in values: FusedRKMK.record_capacity)."""
+    events, sizes = [], []
+    real_chunked, real_store, real_evaluate = (simulate_module._run_chunked, simulate_module._store,
+                                               simulate_module._evaluate_chunk)
 
     def chunked(law, trajectory, *args):
         def counted():
             for item in trajectory:
-                events.append("step")
+                events.append(len(item))
                 yield item
         return real_chunked(law, counted(), *args)
 
     def store(*args):
-        events.append("store")
+        events.append(-1)
         return real_store(*args)
 
     def store_records(columns, *args):  # a chunk at once, when no caller hears of each record
-        events.extend(["store"] * len(columns["time"]))
+        events.append(-len(columns["time"]))
         return real_store_records(columns, *args)
+
+    def evaluate(law, record_laws, times, state):
+        sizes.append(len(times))
+        return real_evaluate(law, record_laws, times, state)
 
     real_store_records = simulate_module._store_records
     monkeypatch.setattr(simulate_module, "_run_chunked", chunked)
     monkeypatch.setattr(simulate_module, "_store", store)
     monkeypatch.setattr(simulate_module, "_store_records", store_records)
+    monkeypatch.setattr(simulate_module, "_evaluate_chunk", evaluate)
     problem = load_scenario(CONFIGS / "obj1.yaml", [f"agents.count={agents}", "agents.initial={random: {seed: 1}}",
                                                     "graph.kind=random_tree", "graph.seed=0", "integrator.t_final=0.05",
                                                     "output.every=1", "integrator.dt=0.001"]).problem
     assert simulate(problem).status == "completed"
-    runs = "".join("s" if e == "step" else "." for e in events).split(".")
-    assert events.count("step") == events.count("store") == 51
+    held = np.cumsum(events)
+    assert held[-1] == 0 and sum(e for e in events if e > 0) == 51
     expected = max(1, simulate_module.CHUNK_VALUES // ((agents + 4 * 2 * (agents - 1)) * 12))
-    assert max(len(r) for r in runs) == expected == {100: 24, 10_000: 1}[agents]
+    assert max(sizes) == expected == {100: 24, 10_000: 1}[agents] and sum(sizes) == 51
+    assert held.max() <= expected + max(events)
 
 
 def test_a_switching_graphs_chunks_are_bounded_by_its_largest_graph(monkeypatch):
     """A switching graph's chunk is sized by the union of its topologies' edges, not the first's: a path
     of 40 agents (78 edges) then the complete graph (1560) goes 3 records at a time, not 62."""
     sizes = []
-    real_chunked, real_store = simulate_module._run_chunked, simulate_module._store
-    flushes = []
+    real_evaluate = simulate_module._evaluate_chunk
 
-    def store(*args):
-        flushes.append(len(sizes))
-        return real_store(*args)
+    def evaluate(law, record_laws, times, state):
+        sizes.append(len(times))
+        return real_evaluate(law, record_laws, times, state)
 
-    def store_records(columns, *args):
-        flushes.extend([len(sizes)] * len(columns["time"]))
-        return real_store_records(columns, *args)
-
-    real_store_records = simulate_module._store_records
-    monkeypatch.setattr(simulate_module, "_store_records", store_records)
-
-    def chunked(law, trajectory, *args):
-        def counted():
-            for item in trajectory:
-                sizes.append(1)
-                yield item
-        return real_chunked(law, counted(), *args)
-
-    monkeypatch.setattr(simulate_module, "_run_chunked", chunked)
-    monkeypatch.setattr(simulate_module, "_store", store)
+    monkeypatch.setattr(simulate_module, "_evaluate_chunk", evaluate)
     problem = load_scenario(CONFIGS / "obj1.yaml", [
         "agents.count=40", "agents.initial={random: {seed: 1}}", "graph={schedule: [{at: 0, kind: path}, "
         "{at: 0.01, kind: complete}]}", "integrator.t_final=0.03", "output.every=1", "integrator.dt=0.001"]).problem
     assert simulate(problem).status == "completed"
-    ahead = max(k - stored for k, stored in zip(flushes, range(len(flushes))))  # states integrated before stored
     expected = simulate_module.CHUNK_VALUES // ((40 + 4 * 1560) * 12)
-    assert expected == 3 and ahead == expected
+    assert expected == 3 and max(sizes) == expected and sum(sizes) == 31
 
 
-def test_a_state_gone_non_finite_ends_the_run_within_a_few_records(monkeypatch):
-    """At most FINITE_EVERY - 1 records are integrated past the first non-finite one (a chunk would
-    otherwise integrate NaNs, up to CHUNK_RECORDS of them); the trace ends before it, with its words."""
-    steps = []
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_a_state_gone_non_finite_ends_the_run_within_a_few_records(monkeypatch, backend):
+    """At most FINITE_EVERY - 1 records are taken past the first non-finite one (a chunk would
+    otherwise integrate NaNs, up to CHUNK_RECORDS of them), or the rest of the compiled call's
+    records that holds it (already integrated, in microseconds); the trace ends before it, with its words."""
+    blocks = []
     real = simulate_module._run_chunked
 
     def counted(law, trajectory, *args):
         def each():
             for item in trajectory:
-                steps.append(item[1])
+                blocks.append(item)
                 yield item
         return real(law, each(), *args)
 
     monkeypatch.setattr(simulate_module, "_run_chunked", counted)
     problem = load_scenario(CONFIGS / "obj1.yaml", ["controller.KD=10000", "integrator.dt=0.05", "output.every=1",
-                                                    "integrator.t_final=50"]).problem
+                                                    "integrator.t_final=50", f"integrator.backend={backend}"]).problem
     result = simulate(problem)
     assert result.status == "diverged" and "non-finite" in result.message
+    times = [t for block in blocks for t in block.times]
     bad = len(result["time"])  # the first non-finite record's index: the trace holds those before it
-    assert f"t = {steps[bad]:.6g} s" in result.message
-    assert bad + 1 <= len(steps) <= bad + simulate_module.FINITE_EVERY < simulate_module.CHUNK_RECORDS
+    assert f"t = {times[bad]:.6g} s" in result.message
+    if backend == "numpy":
+        assert {len(block) for block in blocks} == {1}
+        assert bad + 1 <= len(times) <= bad + simulate_module.FINITE_EVERY < simulate_module.CHUNK_RECORDS
+    else:  # taken a call at a time: the last block taken holds the first non-finite record
+        assert len(times) - len(blocks[-1]) <= bad < len(times)
 
 
 class _Interrupting:
@@ -459,7 +457,8 @@ def test_the_states_recorded_on_the_way_are_the_stepper_s_states_at_those_steps(
     start = State(problem.g0, problem.v0, None if ref is None else np.asarray(ref.g0, dtype=float))
     grid = StepGrid(problem.t0, problem.t_final, problem.dt)
     marks = [1, 2, 7, 20, len(grid) - 1]
-    recorded, end = stepper.advance_recording(rhs, grid.span(0, len(grid) - 1), start, np.array(marks))
+    stacked, end = stepper.advance_recording(rhs, grid.span(0, len(grid) - 1), start, np.array(marks))
+    recorded = [state for _, _, state in Records(marks, [0.0] * len(marks), stacked).each()]
     one, seen = start, {}
     for k in range(len(grid) - 1):
         one = stepper.step(rhs, grid[k], grid[k + 1] - grid[k], one, None if ref is None else ref.velocity.value)
@@ -584,20 +583,35 @@ def test_the_compiled_adaptive_loop_reads_its_arguments_as_the_python_loop(monke
         list(AdaptiveRKMK(law.group, DOPRI5, stepper=FusedRKMK(law, DOPRI5)).iterate(numpy_field, start, 0.0, 1.0, outs[:5]))
 
 
-@pytest.mark.parametrize("backend", [pytest.param("numpy", marks=pytest.mark.slow), "compiled"])
-def test_records_of_a_switching_graph_evaluated_together_build_no_law_again(backend, monkeypatch):
+#: adaptive steps on a switching graph: the compiled segments hand a call's records on at once
+ADAPTIVE_SWITCHING = ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
+                      "output.dt=0.005"]
+
+
+@pytest.mark.parametrize("backend, steps", [pytest.param("numpy", [], marks=pytest.mark.slow), ("compiled", []),
+                                            ("compiled", ADAPTIVE_SWITCHING)])
+def test_records_of_a_switching_graph_evaluated_together_build_no_law_again(backend, steps, monkeypatch):
     """Records are evaluated by the laws the integration just used: with more topologies than a run
     keeps built (switching.KEPT_LAWS), evaluating them together builds exactly the laws and steppers
-    that evaluating them one by one does."""
+    that evaluating them one by one does, and a chunk holds at most KEPT_LAWS of them (adaptive: the
+    compiled segments' records come a call at a time)."""
     import lcons.switching as switching_module
 
     def scenario():  # afresh each time: a problem keeps its switching graph's laws built
         return load_scenario(CONFIGS / "obj1.yaml", [
             "integrator.t_final=3", "graph.kind=complete", "graph.failures={rate_hz: 3.0, mean_outage_s: 0.3, seed: 5}",
-            f"integrator.backend={backend}", "output.every=5"]).problem
+            f"integrator.backend={backend}", "output.every=5", *steps]).problem
 
     assert scenario().schedule.n_topologies > 2 * switching_module.KEPT_LAWS
     kept = switching_module._kept
+    real_evaluate = simulate_module._evaluate_chunk
+    held = []
+
+    def evaluate(law, record_laws, times, state):
+        held.append(len(set(map(id, record_laws))))
+        return real_evaluate(law, record_laws, times, state)
+
+    monkeypatch.setattr(simulate_module, "_evaluate_chunk", evaluate)
 
     def builds(chunked: bool) -> int:
         made = []
@@ -614,3 +628,4 @@ def test_records_of_a_switching_graph_evaluated_together_build_no_law_again(back
         return len(made)
 
     assert builds(True) == builds(False)
+    assert max(held) == switching_module.KEPT_LAWS

@@ -24,7 +24,7 @@ from typing import Protocol
 import numpy as np
 
 from ..groups.base import Array, MatrixLieGroup
-from .rkmk import RKMK, DrivenVelocity, Memory, Stages, State, VectorField
+from .rkmk import RKMK, DrivenVelocity, Memory, Records, Stages, State, VectorField, record
 from .tableau import ButcherTableau
 
 #: atol when a run gives only rtol: 1e-3 rtol (0 would divide by zero for a state at rest)
@@ -282,28 +282,31 @@ class AdaptiveRKMK:
         memory: Memory | None = None,
         breaks: np.ndarray | None = None,
         watch: StepWatch | None = None,
-    ) -> Iterator[tuple[int, float, State]]:
+        blocks: bool = False,
+    ) -> Iterator[tuple[int, float, State]] | Iterator[Records]:
         """Integrate to ``t_final``, yielding ``(step, t, state)`` at ``output_times`` (dense
         output; ``t0`` and ``t_final`` included) or, with ``every``, at every k-th accepted step.
         ``memory`` (a hybrid law's) is started at ``t0`` and jumps after every accepted step; a
         jump discards the step's last stage (FSAL), which the old memory's field gave. Steps
         never straddle ``breaks`` (increasing times where the field is not smooth): they land on
         each, and the field is evaluated afresh after it. ``watch`` hears of each step before its
-        stages and of each accepted step (a delayed loop's history, lcons.plant)."""
+        stages and of each accepted step (a delayed loop's history, lcons.plant). With ``blocks`` the
+        items are :class:`~lcons.integrators.rkmk.Records`: a compiled stretch's records in one."""
         if output_times is None and every is None:
             raise ValueError("give output_times or every")
         outs = None if output_times is None else np.asarray(output_times, dtype=float)
         pending = 0
+        emit = Records.one if blocks else record
         if memory is not None:
             memory.start(float(t0), state)
         if outs is not None:
             if outs.size == 0 or np.any(np.diff(outs) <= 0) or outs[0] < t0 or outs[-1] > t_final:
                 raise ValueError("output_times must increase within [t0, t_final]")
             while pending < outs.size and outs[pending] <= t0:
-                yield 0, float(t0), state
+                yield emit(0, float(t0), state)
                 pending += 1
         else:
-            yield 0, float(t0), state
+            yield emit(0, float(t0), state)
         cuts = np.empty(0) if breaks is None else np.asarray(breaks, dtype=float)
         cuts = cuts[(cuts > t0) & (cuts < t_final)]
         cut = 0
@@ -319,7 +322,7 @@ class AdaptiveRKMK:
         if run is not None:  # the same loop, in compiled stretches between breaks (lcons.kernels.stepper)
             while run.t < t_final:
                 stop = float(cuts[cut]) if cut < cuts.size else t_final
-                yield from run.to(stop, cut < cuts.size, t_final)
+                yield from run.to(stop, cut < cuts.size, t_final, blocks)
                 while cut < cuts.size and cuts[cut] - run.t <= 1e-12 * max(1.0, abs(run.t)):
                     cut += 1
             return
@@ -355,14 +358,14 @@ class AdaptiveRKMK:
                 interior = [x for x in inside if x < t_new]
                 dense = dict(zip(interior, self.dense(rhs, step, interior, driven_velocity))) if interior else {}
                 for x in interior:  # within the step: the memory it was taken with
-                    yield n, x, dense[x]
+                    yield emit(n, x, dense[x])
                 jumped = memory is not None and memory.jump(t_new, step.end)
                 if inside and inside[-1] == t_new:  # at its end: after the jump (right-continuous)
-                    yield n, t_new, step.end
+                    yield emit(n, t_new, step.end)
             else:
                 jumped = memory is not None and memory.jump(t_new, step.end)
                 if n % every == 0 or t_new >= t_final:
-                    yield n, t_new, step.end
+                    yield emit(n, t_new, step.end)
             factor = self.max_factor if err == 0 else min(self.max_factor, self.safety * err**self.exponent)
             if rejected_last:
                 factor = min(1.0, factor)

@@ -31,6 +31,38 @@ class State:
     g_driven: Array | None = None
 
 
+@dataclass(frozen=True)
+class Records:
+    """Consecutive records of a run handed on together (a compiled call's): one step number and one
+    time per record, and ``states``, a :class:`State` whose arrays hold the records along a new
+    leading axis (``g (k, ..., n, d, d)``; ``g_driven`` None when the run drives none). A stream of
+    them (``iterate(..., blocks=True)``) spares a small run a Python object per record."""
+
+    steps: list[int]
+    times: list[float]
+    states: State
+
+    @classmethod
+    def one(cls, step: int, t: float, state: State) -> Records:
+        """The single record ``(step, t, state)``."""
+        gd = state.g_driven
+        return cls([step], [t], State(state.g[None], state.v[None], None if gd is None else np.asarray(gd)[None]))
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def each(self) -> Iterator[tuple[int, float, State]]:
+        """``(step, t, state)`` of each record, as the per-record stream yields them."""
+        s = self.states
+        for j, (step, t) in enumerate(zip(self.steps, self.times)):
+            yield step, t, State(s.g[j], s.v[j], None if s.g_driven is None else s.g_driven[j])
+
+
+def record(step: int, t: float, state: State) -> tuple[int, float, State]:
+    """A per-record stream's item (what ``Records.one`` is to a stream of blocks)."""
+    return step, t, state
+
+
 #: ``rhs(t, state) -> (xi, vdot)``: body velocity of every ``g`` (``(..., n, m)``) and the
 #: acceleration of ``v``. For a mechanical system ``xi`` is ``state.v``.
 VectorField = Callable[[float, State], tuple[Array, Array]]
@@ -331,16 +363,19 @@ def iterate(
     record_every: int = 1,
     driven_velocity: DrivenVelocity | None = None,
     memory: Memory | None = None,
-) -> Iterator[tuple[int, float, State]]:
+    blocks: bool = False,
+) -> Iterator[tuple[int, float, State]] | Iterator[Records]:
     """Step along ``times``, yielding ``(index, t, state)`` at ``t[0]``, every
     ``record_every``-th step and at ``t[-1]``; nothing but the current state is kept.
-    ``memory`` (a hybrid law's) is started at ``t[0]`` and jumps after every step."""
+    ``memory`` (a hybrid law's) is started at ``t[0]`` and jumps after every step. With ``blocks``
+    the items are :class:`Records`: a compiled call's records in one."""
     if record_every < 1:
         raise ValueError(f"record_every must be >= 1, got {record_every}")
     last = len(times) - 1
+    emit = Records.one if blocks else record
     if memory is not None:
         memory.start(float(times[0]), state)
-    yield 0, float(times[0]), state
+    yield emit(0, float(times[0]), state)
     recording = getattr(stepper, "advance_recording", None)
     if recording is not None and memory is None:  # the compiled stepper: many steps and records a call
         # a call holds the main thread, where signals are handled: at most ADVANCE_AGENT_STEPS agent-steps
@@ -361,14 +396,19 @@ def iterate(
             offsets = np.array(marks, dtype=np.int64) - n
             recorded, state = recording(rhs, span, state, offsets)
             n = k
-            yield from zip(marks, span[offsets].tolist(), recorded)  # span's times are times[index] (the same operations)
+            if marks:  # span's times are times[index] (the same operations)
+                block = Records(marks, span[offsets].tolist(), recorded)
+                if blocks:
+                    yield block
+                else:
+                    yield from block.each()
         return
     for n in range(last):
         state = stepper.step(rhs, float(times[n]), float(times[n + 1] - times[n]), state, driven_velocity)
         if memory is not None:
             memory.jump(float(times[n + 1]), state)
         if (n + 1) % record_every == 0 or n + 1 == last:
-            yield n + 1, float(times[n + 1]), state
+            yield emit(n + 1, float(times[n + 1]), state)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import numba
 import numpy as np
 
 from ..integrators.adaptive import AdaptiveRKMK, StepSizeTooSmall
-from ..integrators.rkmk import ADVANCE_AGENT_STEPS, RKMK, Slopes, Stages, State
+from ..integrators.rkmk import ADVANCE_AGENT_STEPS, RKMK, Records, Slopes, Stages, State
 from ..integrators.tableau import ButcherTableau
 from . import loops
 from . import stages as kernels
@@ -184,9 +184,10 @@ class FusedRKMK(RKMK):
         :data:`RECORDS_PER_CALL`, fewer when they would hold over :data:`RECORD_VALUES` values."""
         return max(1, min(RECORDS_PER_CALL, RECORD_VALUES // max(1, np.size(state.g) + np.size(state.v))))
 
-    def advance_recording(self, rhs, times: np.ndarray, state: State, marks: np.ndarray) -> tuple[list[State], State]:
+    def advance_recording(self, rhs, times: np.ndarray, state: State, marks: np.ndarray) -> tuple[State, State]:
         """:meth:`advance`, and the states after steps ``marks`` (increasing, 1 .. ``len(times) - 1``)
-        copied out on the way: a run's records between two calls cost no call each."""
+        copied out on the way, stacked along a leading axis (``g (len(marks), n, d, d)``): a run's
+        records between two calls cost no call each."""
         self._field(rhs)
         marks = np.ascontiguousarray(marks, dtype=np.int64)
         if self.threads > 1:
@@ -197,7 +198,7 @@ class FusedRKMK(RKMK):
                 if j < marks.size and marks[j] == q + 1:
                     states.append(state)
                     j += 1
-            return states, state
+            return _stacked(states, state), state
         driven, gd0 = self._driven(state)
         g = np.array(state.g, dtype=float)
         v = np.array(state.v, dtype=float)
@@ -208,11 +209,9 @@ class FusedRKMK(RKMK):
         loops.advance(*self._fixed_tables, np.ascontiguousarray(times, dtype=float), marks, g, v, gd, driven, K, L, KD,
                       self.law.params, out_g, out_v, out_gd)
         shape = np.shape(state.g_driven)
-
-        def as_state(g, v, gd) -> State:
-            return State(g=g, v=v, g_driven=gd.reshape(shape) if driven else state.g_driven)
-
-        return [as_state(out_g[j], out_v[j], out_gd[j]) for j in range(count)], as_state(g, v, gd)
+        if not driven:
+            return State(out_g, out_v, None), State(g, v, None)
+        return State(out_g, out_v, out_gd.reshape((count,) + shape)), State(g, v, gd.reshape(shape))
 
     def initial_step(self, integ, rhs, t0: float, state: State, first) -> float:
         """``integ``'s starting step from the field ``first`` at ``t0`` (``AdaptiveRKMK.initial_step``),
@@ -252,6 +251,16 @@ class FusedRKMK(RKMK):
         return float(kernels.error_norm(self._E, self.tableau.error_kind == "dop853", float(h),
                                         np.ascontiguousarray(start.v), np.ascontiguousarray(end.v),
                                         st.k.buf, st.l.buf, kd, driven, float(rtol), float(atol), int(members)))
+
+
+def _stacked(states: list[State], like: State) -> State:
+    """``states`` along a new leading axis (none: empty arrays shaped as ``like``'s)."""
+    if not states:
+        states_g, states_v = np.empty((0,) + np.shape(like.g)), np.empty((0,) + np.shape(like.v))
+        gd = None if like.g_driven is None else np.empty((0,) + np.shape(like.g_driven))
+        return State(states_g, states_v, gd)
+    gd = None if like.g_driven is None else np.stack([s.g_driven for s in states])
+    return State(np.stack([s.g for s in states]), np.stack([s.v for s in states]), gd)
 
 
 #: the most records one compiled adaptive call holds (and at most RECORD_VALUES values of them)
@@ -328,26 +337,34 @@ class CompiledAdaptiveLoop:
         stats = self.integ.stats
         stats.accepted, stats.rejected, stats.evaluations = (int(x) for x in counts)
 
-    def to(self, stop: float, at_break: bool, t_final: float):
+    def to(self, stop: float, at_break: bool, t_final: float, blocks: bool = False):
         """Steps until ``stop`` (a break when ``at_break``, else ``t_final``), yielding ``(n, t, state)``
-        at each record as ``AdaptiveRKMK.iterate`` does."""
+        at each record as ``AdaptiveRKMK.iterate`` does (with ``blocks``, each call's as one
+        :class:`~lcons.integrators.rkmk.Records`)."""
         while True:
             written, status = self.call(stop, at_break, t_final)
-            yield from self._hand_on(written, status, lambda j: int(self.out_n[j]))
+            yield from self._hand_on(written, status, self.out_n, blocks)
             if status == loops.REACHED:
                 return
 
-    def _hand_on(self, written: int, status: int, step_of):
-        """Yield a call's ``written`` records (``(step_of(j), t, state)``), then raise what its ``status``
-        says went wrong, or make room for a step whose records did not fit."""
+    def _hand_on(self, written: int, status: int, steps: np.ndarray, blocks: bool):
+        """Yield a call's ``written`` records (step numbers ``steps[:written]``), then raise what its
+        ``status`` says went wrong, or make room for a step whose records did not fit."""
         final = self.counts[1:4].copy()
-        for j in range(written):
-            # a caller that stops at this record (an interrupt, a diverged state) sees the counts
-            # the Python loop would have then, not the call's last step's
-            self._count(self.out_counts[j])
-            yield step_of(j), float(self.out_t[j]), State(
-                g=self.out_g[j].copy(), v=self.out_v[j].copy(),
-                g_driven=self.out_gd[j].reshape(self.driven_shape).copy() if self.driven else None)
+        if written:
+            shape = (written,) + self.driven_shape
+            records = Records(steps[:written].tolist(), self.out_t[:written].tolist(), State(
+                g=self.out_g[:written].copy(), v=self.out_v[:written].copy(),
+                g_driven=self.out_gd[:written].reshape(shape).copy() if self.driven else None))
+            if blocks:  # a caller that stops within them sees the counts at their last record
+                self._count(self.out_counts[written - 1])
+                yield records
+            else:
+                for j, each in enumerate(records.each()):
+                    # a caller that stops at this record (an interrupt, a diverged state) sees the
+                    # counts the Python loop would have then, not the call's last step's
+                    self._count(self.out_counts[j])
+                    yield each
         self._count(final)
         t, h = self.t, float(self.clock[1])
         if status == loops.FULL and int(self.counts[9]) > self.out_v.shape[0]:
@@ -376,10 +393,11 @@ class CompiledSegments(CompiledAdaptiveLoop):
         self.order = int(stepper.tableau.error_order)
         self.first_step = 0.0 if integ.first_step is None else float(integ.first_step)
 
-    def run(self, bounds: np.ndarray, slots: np.ndarray, laws: list):
+    def run(self, bounds: np.ndarray, slots: np.ndarray, laws: list, blocks: bool = False):
         """Segments ``[bounds[k], bounds[k + 1])`` on the parameters ``laws[slots[k]]`` (at most
         :attr:`capacity` tuples), each restarted, yielding ``(n, t, state)`` at each record as
-        ``switched_adaptive`` does (``n``: the run's accepted steps)."""
+        ``switched_adaptive`` does (``n``: the run's accepted steps; with ``blocks``, each call's
+        records as one :class:`~lcons.integrators.rkmk.Records`)."""
         if not 0 < len(laws) <= self.capacity:
             raise ValueError(f"a call takes 1 to {self.capacity} laws, got {len(laws)}")
         laws = tuple(laws) + (laws[0],) * (self.capacity - len(laws))
@@ -392,6 +410,6 @@ class CompiledSegments(CompiledAdaptiveLoop):
                 self.counts, self.segment, bounds, slots, self.first_step, self.order, self.g, self.v, self.gd,
                 self.driven, self.K, self.L, self.KD, self.first_xi, self.first_acc, laws, self.outs, self.every,
                 self.out_g, self.out_v, self.out_gd, self.out_n, self.out_t, self.out_counts)
-            yield from self._hand_on(written, status, lambda j: int(self.out_counts[j, 0]))
+            yield from self._hand_on(written, status, self.out_counts[:, 0], blocks)
             if status == loops.REACHED:
                 return
