@@ -20,12 +20,32 @@ import numpy as np
 from . import se3_ops, so3_ops
 from .jit import inline_kernel, kernel
 
+#: scratch vectors (rows of ``m``) an inlined agent-level loop takes from its caller: allocated once a
+#: call of the stages, not once a block and stage (~20 ns each). A compiled function (sigma_rhs,
+#: gradient_law) keeps its own: the compiler then knows it aliases no argument (given the caller's,
+#: objective II's step was 10 % slower and the chordal baseline's 16 %, measured)
+SCRATCH_ROWS = 3
+
 
 @inline_kernel
 def reference_velocity(ref, t, out):
     """``v_r(t) = c + A sin(omega t + phase)`` per component (a constant has ``A = 0``)."""
     for k in range(ref.shape[1]):
         out[k] = ref[0, k] + ref[1, k] * math.sin(ref[2, k] * t + ref[3, k])
+
+
+@inline_kernel
+def reference_velocities(law, t, out):
+    """Every reference node's velocity at ``t``, ``out (R, m)`` (what :func:`sigma_rhs` reads)."""
+    ref = law[10]
+    for r in range(ref.shape[0]):
+        reference_velocity(ref[r], t, out[r])
+
+
+@inline_kernel
+def laplacian_rows(law):
+    """The scratch rows :func:`laplacian_pinv` takes: a sum per component and the grounded solve's."""
+    return law[12].size + law[13].size
 
 
 @inline_kernel
@@ -46,13 +66,12 @@ def _apply(m, M, x, out):
 
 
 @inline_kernel  # into the stage loop: 2.8-3.1 -> 2.45 us a step of obj1 (RK4), compile time the same
-def position_consensus(g, v, law, acc, lo, hi):
-    """Objective I: ``v_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss v_i)``, agents ``lo .. hi - 1``."""
+def position_consensus(g, v, law, acc, lo, hi, rel, work):
+    """Objective I: ``v_i' = -(1/alpha_i) I^{-1} (Kp sum_j a_ij grad_ij + R_diss v_i)``, agents ``lo .. hi - 1``
+    (``rel (d, d)``, ``work (SCRATCH_ROWS, m)``: the caller's scratch)."""
     _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender = law[:9]
     k_pos = law[24]
     m = law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    rel = np.empty_like(g[0])
-    work = np.empty((3, m))  # one allocation for the scratch vectors: a small problem's stage is ~1 us
     grad, force, damp = work[0], work[1], work[2]
     for i in range(lo, hi):
         grad[:] = 0.0
@@ -82,8 +101,8 @@ def gradient_law(g, v, law, acc, lo, hi):
     k_pos, inertia, potential, rho, radius = law[24], law[26], law[27], law[28], law[29]
     relative = loop == 5
     m = law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    rel = np.empty_like(g[0])
-    work = np.empty((7, m))  # one allocation for the scratch vectors
+    rel = np.empty_like(g[0])  # its own scratch, as sigma_rhs's
+    work = np.empty((7, m))
     grad, d, moved = work[0], work[1], work[2]
     damp, momentum, gyro, force = work[3], work[4], work[5], work[6]
     for i in range(lo, hi):
@@ -124,17 +143,17 @@ def gradient_law(g, v, law, acc, lo, hi):
 
 
 @kernel
-def sigma_rhs(t, g, v, gd, law, b, lo, hi):
+def sigma_rhs(g, v, gd, v_ref, law, b, lo, hi):
     """``b_i`` of the sigma-based loops (II, III), docs/design.md#sigma-loops, for agents ``lo .. hi - 1``;
-    nodes ``n ..`` are the references (``gd (R, d, d)``: one, or a union's members' own)."""
-    _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender, _, ref = law[:11]
+    nodes ``n ..`` are the references (``gd (R, d, d)``: one, or a union's members' own; ``v_ref (R, m)``
+    their velocities now, :func:`reference_velocities`)."""
+    _, Kp, P, R_diss, Iinv, alpha, _, offsets, sender = law[:9]
     k_pos = law[24]
     n, m = v.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    v_ref = np.empty((ref.shape[0], m))
-    for r in range(ref.shape[0]):
-        reference_velocity(ref[r], t, v_ref[r])
+    # its own scratch, not the caller's: the compiler then knows it aliases no argument (passed in, the
+    # scratch made objective II's step 10 % slower, measured)
     rel = np.empty_like(g[0])
-    work = np.empty((10, m))  # one allocation for the scratch vectors, not ten (called at every stage)
+    work = np.empty((10, m))
     grad, wsum, moved_sum, hess = work[0], work[1], work[2], work[3]
     moved, w, tmp, sigma, tmp2, gyro = work[4], work[5], work[6], work[7], work[8], work[9]
     for i in range(lo, hi):
@@ -194,17 +213,17 @@ def _center(m, x, labels, inv_size, sums):
 
 
 @inline_kernel  # a call copied the law's arrays' reference counts: ~8 % of a V.1 step
-def laplacian_pinv(x, law, y):
+def laplacian_pinv(x, law, y, work):
     """``y = L^+ x`` from the grounded Laplacian's sparse LU (``lcons.objectives.laplacian``).
 
     ``Pr A Pc = L U`` with unit-diagonal ``L``; diagonals are held apart from the CSC arrays.
+    ``work``: the caller's scratch, :func:`laplacian_rows` rows.
     """
     labels, inv_size, keep, Lp, Li, Lx, Ld, Up, Ui, Ux, Ud, perm_r, perm_c = law[11:24]
     m = law[25].ndim
-    sums = np.empty((inv_size.size, m))
-    _center(m, x, labels, inv_size, sums)
     nk = keep.size
-    z = np.empty((nk, m))
+    sums, z = work[:inv_size.size], work[inv_size.size:inv_size.size + nk]
+    _center(m, x, labels, inv_size, sums)
     for p in range(nk):
         for k in range(m):
             z[perm_r[p], k] = x[keep[p], k]
@@ -253,23 +272,23 @@ def body_accelerations(g, y, acc, dim, lo, hi):
 def velocity_consensus(t, g, v, law, acc):
     """Objective II: spatial accelerations ``y = L^+ D b``, ``v_i' = Ad(g_i^{-1}) y_i`` (errata 3)."""
     n, m = v.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    b, x, y = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
-    sigma_rhs(t, g, v, g, law, b, 0, n)  # no reference node: the driven elements (here g) are never read
+    work = np.empty((3 * n + laplacian_rows(law), m))
+    b, x, y = work[:n], work[n:2 * n], work[2 * n:3 * n]
+    no_ref = work[:0]  # no reference node: the driven elements (here g) are never read
+    sigma_rhs(g, v, g, no_ref, law, b, 0, n)
     spatial_targets(g, b, x, law[25], 0, n)
-    laplacian_pinv(x, law, y)
+    laplacian_pinv(x, law, y, work[3 * n:])
     body_accelerations(g, y, acc, law[25], 0, n)
 
 
 @kernel
-def tracking_solve(t, g, gd, law, b, acc):
+def tracking_solve(t, g, gd, law, b, acc, a_ref, work):
     """Objective III from the ``b_i``: ``v_i' = (b_i + sum_j a_ij Ad(g_i^{-1} g_j) v_j') / delta_i`` in
-    solve order (each agent after its parents: sequential)."""
+    solve order (each agent after its parents: sequential). ``a_ref (R, m)``, ``work``: the caller's scratch."""
     degree, offsets, sender, order, ref = law[6], law[7], law[8], law[9], law[10]
     n, m = b.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    a_ref = np.empty((ref.shape[0], m))
     for r in range(ref.shape[0]):
         reference_acceleration(ref[r], t, a_ref[r])
-    work = np.empty((2, m))
     tmp, moved = work[0], work[1]
     for q in range(n):
         i = order[q]  # every sender of i is solved before i (generations from the reference)
@@ -294,10 +313,12 @@ def tracking_solve(t, g, gd, law, b, acc):
 @kernel
 def reference_tracking(t, g, v, gd, law, acc):
     """Objective III: ``b_i`` per agent, then :func:`tracking_solve`."""
-    n, m = v.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    b = np.empty((n, m))
-    sigma_rhs(t, g, v, gd, law, b, 0, n)
-    tracking_solve(t, g, gd, law, b, acc)
+    n, m, R = v.shape[0], law[25].ndim, law[10].shape[0]  # m: a compile-time constant (see law.CompiledLaw)
+    work = np.empty((n + 2 * R + SCRATCH_ROWS, m))
+    b, v_ref, a_ref, scratch = work[:n], work[n:n + R], work[n + R:n + 2 * R], work[n + 2 * R:]
+    reference_velocities(law, t, v_ref)
+    sigma_rhs(g, v, gd, v_ref, law, b, 0, n)
+    tracking_solve(t, g, gd, law, b, acc, a_ref, scratch)
 
 
 @kernel
@@ -307,7 +328,7 @@ def acceleration(t, g, v, gd, law, acc):
     loop = law[0]
     n = v.shape[0]
     if loop == 1:
-        position_consensus(g, v, law, acc, 0, n)
+        position_consensus(g, v, law, acc, 0, n, np.empty_like(g[0]), np.empty((SCRATCH_ROWS, law[25].ndim)))
     elif loop == 2:
         velocity_consensus(t, g, v, law, acc)
     elif loop == 3:

@@ -18,10 +18,13 @@ from numba import prange
 
 from . import se3_ops, so3_ops
 from .closed_loops import (
+    SCRATCH_ROWS,
     body_accelerations,
     gradient_law,
     laplacian_pinv,
+    laplacian_rows,
     position_consensus,
+    reference_velocities,
     reference_velocity,
     sigma_rhs,
     spatial_targets,
@@ -120,6 +123,7 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
     """
     n, m = v0.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
     dim, loop = law[25], law[0]
+    R, D = law[10].shape[0], gd0.shape[0]  # reference nodes, driven elements
     Yg = np.empty_like(g0)
     Yv = np.empty_like(v0)
     # u, the accelerations and objective II's and III's intermediate terms b, x, y in one allocation
@@ -129,8 +133,16 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
     u, acc = work[:n], work[n:2 * n]
     b, x, y = work[2 * n:2 * n + rows_bxy], work[2 * n + rows_bxy:2 * n + 2 * rows_bxy], work[2 * n + 2 * rows_bxy:]
     gd = gd0.copy()
-    driven_work = np.zeros((2, gd0.shape[0], m))
+    driven_work = np.zeros((2, D, m))
     ud, vr = driven_work[0], driven_work[1]
+    # the scratch of the pieces a stage runs, allocated once a call, not a stage and block (each ~20 ns;
+    # objective I's step 2.56 -> 2.30 us): each block's vectors and relative position, the references'
+    # velocities and accelerations, the Laplacian solve's rows
+    lap = laplacian_rows(law) if loop == 2 else 0
+    scratch = np.empty((blocks * SCRATCH_ROWS + 2 * R + lap, m))
+    at = blocks * SCRATCH_ROWS
+    v_ref, a_ref, lap_work = scratch[at:at + R], scratch[at + R:at + 2 * R], scratch[at + 2 * R:]
+    rels = np.empty((blocks,) + g0.shape[1:])
     for q in range(rows.shape[0]):
         i = i0 + q
         t = times[q]
@@ -145,23 +157,26 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
         # function's arguments, and each copy of the ~27-array tuple cost an atomic reference count
         # up and down per array (~60 a stage, ~5 ns each), a third of a small problem's stage (measured
         # in the compiled IR and timed: docs/decisions.md)
+        if loop == 3:
+            reference_velocities(law, t, v_ref)
         for p in prange(blocks):
             lo, hi = p * n // blocks, (p + 1) * n // blocks
+            rel, own = rels[p], scratch[p * SCRATCH_ROWS:(p + 1) * SCRATCH_ROWS]
             if loop == 1:
-                position_consensus(Yg, Yv, law, acc, lo, hi)
+                position_consensus(Yg, Yv, law, acc, lo, hi, rel, own)
             elif loop == 2:
-                sigma_rhs(t, Yg, Yv, Yg, law, b, lo, hi)  # no reference node: the driven elements never read
+                sigma_rhs(Yg, Yv, Yg, v_ref, law, b, lo, hi)  # no reference node: never read
                 spatial_targets(Yg, b, x, dim, lo, hi)
             elif loop == 3:
-                sigma_rhs(t, Yg, Yv, gd, law, b, lo, hi)
+                sigma_rhs(Yg, Yv, gd, v_ref, law, b, lo, hi)
             else:
                 gradient_law(Yg, Yv, law, acc, lo, hi)
         if loop == 2:
-            laplacian_pinv(x, law, y)
+            laplacian_pinv(x, law, y, lap_work)
             for p in prange(blocks):
                 body_accelerations(Yg, y, acc, dim, p * n // blocks, (p + 1) * n // blocks)
         elif loop == 3:
-            tracking_solve(t, Yg, gd, law, b, acc)
+            tracking_solve(t, Yg, gd, law, b, acc, a_ref, scratch)
         for p in prange(blocks):
             stage_slopes(u, Yv, acc, Ki, Li, dim, p * n // blocks, (p + 1) * n // blocks)
         if driven:
