@@ -168,6 +168,10 @@ class GraphSchedule:
         # np.searchsorted(side="right")'s, compared as float64 (a float32 time would compare otherwise)
         return max(bisect.bisect_right(self._start_list, float(t)) - 1, 0)
 
+    def segments_at(self, times) -> np.ndarray:
+        """:meth:`segment_at` of each of ``times``, at once."""
+        return np.maximum(np.searchsorted(self.starts, np.asarray(times, dtype=np.float64), side="right") - 1, 0)
+
     def topology_key(self, topology: int) -> tuple:
         """What makes a topology's graph, hashable: equal keys, equal graphs (of any schedule)."""
         return self.n_agents, self.directed, self.links[self._topology_masks[topology]].tobytes()

@@ -624,15 +624,18 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
                 hi = min(k, lo + size - count)
                 if switched is not None:
                     # each record's law taken now, as one by one (the integration just used it, or a record
-                    # at a switch builds the next one's); a chunk holds at most KEPT_LAWS of them (alive past
-                    # the laws a run keeps built: at most twice as many)
-                    for j in range(lo, hi):
-                        law_now = switched.law_at(block.times[j])
+                    # at a switch builds the next one's), once a run of records on one topology; a chunk
+                    # holds at most KEPT_LAWS of them (alive past the laws a run keeps built: at most twice
+                    # as many)
+                    topology = switched.topologies_at(block.times[lo:hi])
+                    runs = np.flatnonzero(np.diff(topology)) + 1
+                    for a, z in zip([0, *runs.tolist()], [*runs.tolist(), hi - lo]):
+                        law_now = switched.law(int(topology[a]))
                         if law_now not in laws and len(laws) >= KEPT_LAWS:
-                            hi = j
+                            hi = lo + a
                             break
                         laws[law_now] = None
-                        record_laws.append(law_now)
+                        record_laws.extend([law_now] * (z - a))
                 before = count
                 if hi > lo:
                     take(block, lo, hi)
@@ -686,7 +689,7 @@ def _switched_extras(switched: SwitchedLaw, times: list[float], g: np.ndarray) -
     """A switching graph's own metrics per record: the links up and the disagreement over the union
     graph (SwitchedLaw.disagreement). Objective III's agents cut off from the reference need no
     chunked form: a reference is read at the record's time, so its records go one by one (_run)."""
-    return {"metrics/active_edges": np.array([float(switched.active_links(t)) for t in times]),
+    return {"metrics/active_edges": switched.active_links_at(times).astype(float),
             "metrics/disagreement": switched.disagreement_of(g)}
 
 

@@ -66,6 +66,10 @@ class SwitchedLaw:
     def topology_at(self, t: float) -> int:
         return int(self.schedule.topology_of[self.schedule.segment_at(t)])
 
+    def topologies_at(self, times) -> np.ndarray:
+        """:meth:`topology_at` of each of ``times``, at once."""
+        return self.schedule.topology_of[self.schedule.segments_at(times)]
+
     def law_at(self, t: float) -> ConsensusLaw:
         """The law holding at ``t`` (right-continuous: at a switch, the new graph's)."""
         return self.law(self.topology_at(t))
@@ -97,6 +101,10 @@ class SwitchedLaw:
 
     def active_links(self, t: float) -> int:
         return int(self.schedule.masks[self.schedule.segment_at(t)].sum())
+
+    def active_links_at(self, times) -> np.ndarray:
+        """:meth:`active_links` at each of ``times``, at once."""
+        return self.schedule.masks[self.schedule.segments_at(times)].sum(axis=-1)
 
     def switches(self, t0: float, t_final: float) -> np.ndarray:
         s = self.schedule.switch_times()

@@ -75,6 +75,29 @@ def test_link_failures_are_reproducible_and_start_intact():
     assert GraphSchedule.link_failures(base, 0.0, 0.5, seed=9, t0=0.0, t_final=50.0).n_segments == 1
 
 
+def test_lookups_at_many_times_are_the_lookups_at_each():
+    """segments_at, topologies_at and active_links_at (a chunk of records at once) give what
+    segment_at, topology_at and active_links give at each time: at the switches themselves
+    (right-continuous), an ulp either side, before the first segment, past the last, float32 times."""
+    from pathlib import Path
+
+    from lcons.scenario.build import load_scenario
+
+    problem = load_scenario(Path(__file__).parent.parent / "configs" / "obj1.yaml", [
+        "graph.failures={rate_hz: 1.0, mean_outage_s: 0.5, seed: 3}", "integrator.t_final=20"]).problem
+    schedule, switched = problem.schedule, problem.switched
+    starts = schedule.starts
+    assert schedule.n_segments > 20 and schedule.n_topologies > 4
+    times = np.concatenate([starts, np.nextafter(starts, -np.inf), np.nextafter(starts, np.inf), [-1.0, 25.0],
+                            np.random.default_rng(0).uniform(0.0, 20.0, 200)])
+    segments = schedule.segments_at(times)
+    assert segments.tolist() == [schedule.segment_at(t) for t in times]
+    float32 = times.astype(np.float32)
+    assert schedule.segments_at(float32).tolist() == [schedule.segment_at(t) for t in float32]
+    assert switched.topologies_at(times).tolist() == [switched.topology_at(t) for t in times]
+    assert switched.active_links_at(times).tolist() == [switched.active_links(t) for t in times]
+
+
 def test_link_failures_match_the_two_state_markov_process():
     """Up -> down at rate lam, down -> up at mu = 1 / mean outage: stationary fraction up
     p = 1 / (1 + lam * mean_outage). The time average over T of one link has variance

@@ -31,6 +31,19 @@ def _slopes(buf: np.ndarray, count: int) -> Slopes:
 THREADS_FROM = 8192
 
 
+#: the kinds of arguments whose kernels this process has loaded (FusedRKMK.warm_up): numba's types of
+#: the state's and the law's arrays, and what of the run decides which kernels it calls
+_WARM: set = set()
+
+
+def _argument_kind(x) -> tuple:
+    """What numba's type of ``x`` depends on (an array's dtype, dimensions, layout, writability;
+    else its Python type): numba.typeof itself takes ~0.3 ms for a law's arrays."""
+    if isinstance(x, np.ndarray):
+        return x.dtype.str, x.ndim, x.flags.c_contiguous, x.flags.f_contiguous, x.flags.writeable
+    return (type(x),)
+
+
 def threads_for(threads: int | None, agents: int) -> int:
     """The threads a run of ``agents`` agents uses: ``threads`` when given (at most one per agent),
     else every core from :data:`THREADS_FROM` agents and one below."""
@@ -75,7 +88,16 @@ class FusedRKMK(RKMK):
 
     def warm_up(self, state: State, adaptive: bool, switching: bool = False) -> None:
         """Load (or compile) every kernel a run calls, on ``state`` (``switching``: an adaptive run's
-        segments too); nothing is kept."""
+        segments too), once a process for each kind of argument; nothing is kept."""
+        driven, gd0 = self._driven(state)
+        kind = (adaptive, switching, self.threads > 1, driven, self.tableau.name, np.ndim(state.g), np.ndim(gd0),
+                *map(_argument_kind, self.law.params))
+        if kind in _WARM:  # a sweep's members of one kind: loaded by the first (~0.5 ms a member)
+            return
+        self._warm_up(state, adaptive, switching)
+        _WARM.add(kind)
+
+    def _warm_up(self, state: State, adaptive: bool, switching: bool) -> None:
         h = 1e-9
         st = self.stages(self.law.rhs, 0.0, h, state)
         end = self.combine(state, h, self.tableau.b, st)
