@@ -9,6 +9,7 @@ the trace so far is kept, marked ``interrupted``).
 
 from __future__ import annotations
 
+import gc
 import os
 import sys
 from pathlib import Path
@@ -506,3 +507,8 @@ def entry() -> None:
             raise
         typer.echo(f"lcons: internal error: {exc.__class__.__name__}: {exc} (set LCONS_DEBUG=1 for a traceback)", err=True)
         sys.exit(EXIT_FAILED)
+    finally:
+        # the interpreter's last garbage collection walks every object numba, Dask and pandas made: a
+        # sweep's exit took ~0.6 s, ~0.2 s with them frozen (measured). Everything lcons writes is
+        # closed by now; atexit handlers still run, and objects still go as their references do
+        gc.freeze()
