@@ -135,14 +135,14 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
     gd = gd0.copy()
     driven_work = np.zeros((2, D, m))
     ud, vr = driven_work[0], driven_work[1]
-    # the scratch of the pieces a stage runs, allocated once a call, not a stage and block (each ~20 ns;
-    # objective I's step 2.56 -> 2.30 us): each block's vectors and relative position, the references'
+    # the scratch of the pieces a stage runs, allocated once a call, not once a stage (each ~20 ns;
+    # objective I's step 2.56 -> 2.30 us): one block's vectors and relative position, the references'
     # velocities and accelerations, the Laplacian solve's rows
     lap = laplacian_rows(law) if loop == 2 else 0
-    scratch = np.empty((blocks * SCRATCH_ROWS + 2 * R + lap, m))
-    at = blocks * SCRATCH_ROWS
+    scratch = np.empty((SCRATCH_ROWS + 2 * R + lap, m))
+    at = SCRATCH_ROWS
     v_ref, a_ref, lap_work = scratch[at:at + R], scratch[at + R:at + 2 * R], scratch[at + 2 * R:]
-    rels = np.empty((blocks,) + g0.shape[1:])
+    rel_one = np.empty_like(g0[0])
     for q in range(rows.shape[0]):
         i = i0 + q
         t = times[q]
@@ -161,7 +161,12 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
             reference_velocities(law, t, v_ref)
         for p in prange(blocks):
             lo, hi = p * n // blocks, (p + 1) * n // blocks
-            rel, own = rels[p], scratch[p * SCRATCH_ROWS:(p + 1) * SCRATCH_ROWS]
+            if blocks == 1:
+                rel, own = rel_one, scratch[:SCRATCH_ROWS]
+            else:  # on threads each block allocates its own inside the parallel region (where the loop body
+                # is a function of its own): the caller's there ran 10^4 agents on 2 threads at 0.65 s
+                # against 0.55-0.58 s, taken as aliasing the arrays (and sharing cache lines)
+                rel, own = np.empty_like(g0[0]), np.empty((SCRATCH_ROWS, m))
             if loop == 1:
                 position_consensus(Yg, Yv, law, acc, lo, hi, rel, own)
             elif loop == 2:
