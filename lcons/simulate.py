@@ -562,10 +562,9 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         record_laws.clear()
         laws.clear()
         count = 0
-        g = chunk[0].g if len(chunk) == 1 else np.concatenate([s.g for s in chunk])
-        v = chunk[0].v if len(chunk) == 1 else np.concatenate([s.v for s in chunk])
-        gd = None if ref is None else chunk[0].g_driven if len(chunk) == 1 else \
-            np.concatenate([s.g_driven for s in chunk])
+        g = np.concatenate([s.g for s in chunk])  # copies: a record never shares memory with a run's state
+        v = np.concatenate([s.v for s in chunk])
+        gd = None if ref is None else np.concatenate([s.g_driven for s in chunk])
         finite = np.isfinite(g).all(axis=(-3, -2, -1)) & np.isfinite(v).all(axis=(-2, -1))
         with np.errstate(invalid="ignore"):
             constraint = np.max(G.constraint_error(g), axis=-1)
@@ -619,9 +618,21 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
         for block in trajectory:
             lo, k = 0, len(block)
             t = block.times[-1]
+            s = block.states
             while lo < k:
-                # a chunk holds at most `size` records: the block's records that fit
+                # the block's records taken as one by one: up to a full chunk, up to a state gone non-finite
+                # (every FINITE_EVERY-th record of a chunk is looked at: a number gone non-finite stays so,
+                # and integrating on would be NaNs, up to a chunk of them), up to a record whose law would
+                # be one more than KEPT_LAWS in the chunk
                 hi = min(k, lo + size - count)
+                first, gone = lo + (-(count + 1)) % FINITE_EVERY, False
+                if first < hi:
+                    looked = np.arange(first, hi, FINITE_EVERY)
+                    finite = np.isfinite(s.v[looked]).all(axis=(-2, -1)) & np.isfinite(s.g[looked]).all(axis=(-3, -2, -1))
+                    gone = not finite.all()
+                    if gone:
+                        hi = int(looked[np.argmin(finite)]) + 1
+                cut = False
                 if switched is not None:
                     # each record's law taken now, as one by one (the integration just used it, or a record
                     # at a switch builds the next one's), once a run of records on one topology; a chunk
@@ -632,23 +643,19 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
                     for a, z in zip([0, *runs.tolist()], [*runs.tolist(), hi - lo]):
                         law_now = switched.law(int(topology[a]))
                         if law_now not in laws and len(laws) >= KEPT_LAWS:
-                            hi = lo + a
+                            hi, cut = lo + a, True
                             break
                         laws[law_now] = None
                         record_laws.extend([law_now] * (z - a))
-                before = count
                 if hi > lo:
                     take(block, lo, hi)
-                # a state gone non-finite ends the run within FINITE_EVERY records (integrating on would be
-                # NaNs, up to a chunk of them); sparse records are stored at least every FLUSH_S (progress,
-                # and a trace that grows)
-                last = blocks[-1] if blocks else None
-                if hi < k or count >= size or _time.perf_counter() - flushed > FLUSH_S or (
-                        count // FINITE_EVERY != before // FINITE_EVERY
-                        and not (np.isfinite(last.v[-1]).all() and np.isfinite(last.g[-1]).all())):
+                # sparse records are stored at least every FLUSH_S (progress, and a trace that grows)
+                if cut or gone or count >= size or _time.perf_counter() - flushed > FLUSH_S:
                     stop = flush()
                     flushed = _time.perf_counter()
                     if stop is not None:
+                        if block.seen is not None:  # one by one, the record whose law did not fit was taken too
+                            block.seen(hi if cut else hi - 1)
                         return stop
                 lo = hi
     except BaseException as exc:  # an interrupt or a failed step: what was reached is recorded first

@@ -89,6 +89,52 @@ def test_records_evaluated_together_equal_records_evaluated_one_by_one(config, c
         assert together.attrs.get(key) == alone.attrs.get(key), key
 
 
+BLOCKS = [("obj1", ["integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=null",
+                    "output.dt=0.02"]),
+          ("obj1", [*FAILURES, "integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8",
+                    "output.every=null", "output.dt=0.02"]),
+          ("obj2", ["output.every=5"]),
+          # many topologies, a record every accepted step: chunks end where they would hold a ninth law
+          ("obj1", ["graph.kind=complete", "graph.failures={rate_hz: 3.0, mean_outage_s: 0.3, seed: 5}",
+                    "integrator.method=rkmk-dop853", "integrator.dt=null", "integrator.rtol=1e-8", "output.every=1",
+                    "output.dt=null"])]
+
+
+@pytest.mark.parametrize("k", range(len(BLOCKS)))
+@pytest.mark.parametrize("diverges", [False, True])
+def test_records_taken_in_blocks_are_records_taken_one_by_one(k, diverges, monkeypatch):
+    """A compiled call's records taken as one block (Records) give what taking them one at a time
+    gives, the stream the chunks read before blocks: every dataset, the status and its words, and the
+    stepper's counters where the run stopped, also when it stops inside a block (a state off the group
+    past a limit set from the run itself, found when a chunk of 7 is flushed, or one cut before a
+    law more than KEPT_LAWS, the block going on)."""
+    from lcons.integrators.rkmk import Records
+
+    config, changes = BLOCKS[k]
+    problem = load_scenario(CONFIGS / f"{config}.yaml", ["integrator.t_final=4", "integrator.backend=compiled",
+                                                         *changes]).problem
+    if k < 3:
+        monkeypatch.setattr(simulate_module, "CHUNK_RECORDS", 7)
+    if diverges:  # the largest constraint error of the first 40 records: a later record passes it
+        monkeypatch.setattr(simulate_module, "CONSTRAINT_LIMIT", float(np.max(simulate(problem)["metrics/constraint"][:40])))
+    blocks = simulate(problem)
+    real = simulate_module.trajectory
+
+    def one_by_one(*args, blocks=False, **kwargs):
+        stream = real(*args, **kwargs)
+        return (Records.one(*item) for item in stream) if blocks else stream
+
+    monkeypatch.setattr(simulate_module, "trajectory", one_by_one)
+    alone = simulate(problem)
+    assert blocks.status == alone.status == ("diverged" if diverges else "completed") and blocks.message == alone.message
+    assert blocks.attrs["n_records"] > (40 if diverges else 140)
+    assert sorted(blocks.datasets) == sorted(alone.datasets)
+    for key in alone.datasets:
+        assert np.array_equal(blocks[key], alone[key]), key
+    for key in ("steps_accepted", "steps_rejected", "rhs_evaluations", "dt", "n_records", "control_effort"):
+        assert blocks.attrs.get(key) == alone.attrs.get(key), key
+
+
 class _OneBuffer:
     """A user's reference profile that writes every value into one buffer it hands back (the
     VelocityProfile contract allows it): records read at many times must copy each value."""
@@ -302,13 +348,15 @@ def test_chunks_are_bounded_in_the_values_an_evaluation_holds(monkeypatch, agent
     monkeypatch.setattr(simulate_module, "_evaluate_chunk", evaluate)
     problem = load_scenario(CONFIGS / "obj1.yaml", [f"agents.count={agents}", "agents.initial={random: {seed: 1}}",
                                                     "graph.kind=random_tree", "graph.seed=0", "integrator.t_final=0.05",
-                                                    "output.every=1", "integrator.dt=0.001"]).problem
+                                                    "output.every=1", "integrator.dt=0.001",
+                                                    "integrator.backend=compiled"]).problem
     assert simulate(problem).status == "completed"
     held = np.cumsum(events)
     assert held[-1] == 0 and sum(e for e in events if e > 0) == 51
     expected = max(1, simulate_module.CHUNK_VALUES // ((agents + 4 * 2 * (agents - 1)) * 12))
-    assert max(sizes) == expected == {100: 24, 10_000: 1}[agents] and sum(sizes) == 51
-    assert held.max() <= expected + max(events)
+    assert expected == {100: 24, 10_000: 1}[agents]
+    assert sizes == [expected] * (51 // expected) + ([51 % expected] if 51 % expected else [])
+    assert max(events) > 1 and held.max() <= expected + max(events)  # the 100 agents' 50 records came as one block
 
 
 def test_a_switching_graphs_chunks_are_bounded_by_its_largest_graph(monkeypatch):
@@ -588,8 +636,9 @@ ADAPTIVE_SWITCHING = ["integrator.method=rkmk-dop853", "integrator.dt=null", "in
                       "output.dt=0.005"]
 
 
-@pytest.mark.parametrize("backend, steps", [pytest.param("numpy", [], marks=pytest.mark.slow), ("compiled", []),
-                                            ("compiled", ADAPTIVE_SWITCHING)])
+@pytest.mark.parametrize("backend, steps", [pytest.param("numpy", [], marks=pytest.mark.slow, id="numpy"),
+                                            pytest.param("compiled", [], id="compiled"),
+                                            pytest.param("compiled", ADAPTIVE_SWITCHING, id="compiled-adaptive")])
 def test_records_of_a_switching_graph_evaluated_together_build_no_law_again(backend, steps, monkeypatch):
     """Records are evaluated by the laws the integration just used: with more topologies than a run
     keeps built (switching.KEPT_LAWS), evaluating them together builds exactly the laws and steppers
@@ -625,7 +674,7 @@ def test_records_of_a_switching_graph_evaluated_together_build_no_law_again(back
             if not chunked:
                 m.setattr(simulate_module, "chunkable", lambda *args: False)
             assert simulate(problem).status == "completed"
-        return len(made)
+        return made
 
-    assert builds(True) == builds(False)
+    assert builds(True) == builds(False)  # the same laws and steppers, in the same order
     assert max(held) == switching_module.KEPT_LAWS

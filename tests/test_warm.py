@@ -20,8 +20,8 @@ def test_warm_leaves_every_entry_point_of_a_group_cached(k):
 @pytest.mark.skipif(unavailable_reason() is not None, reason="numba unavailable")
 def test_a_stepper_loads_the_kernels_once_a_process_for_each_kind_of_run(monkeypatch):
     """FusedRKMK.warm_up runs the kernels once for each kind of arguments (a sweep's members of one
-    kind load them once, not once a member), and again for a kind it has not seen: another law's
-    layout, adaptive steps, the switching segments, the other group."""
+    kind load them once, not once a member: other gains and agent counts), and again for a kind it
+    has not seen: adaptive steps, the switching segments, a driven reference, the other group."""
     from pathlib import Path
 
     import lcons.kernels.stepper as stepper_module

@@ -41,6 +41,10 @@ class Records:
     steps: list[int]
     times: list[float]
     states: State
+    #: a consumer that stops within the block calls ``seen(j)``, ``j`` the last record it took: the
+    #: stepper's counters are then the ones at that record, as when records come one by one (None:
+    #: nothing to set)
+    seen: Callable[[int], None] | None = None
 
     @classmethod
     def one(cls, step: int, t: float, state: State) -> Records:

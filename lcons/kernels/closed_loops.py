@@ -21,9 +21,9 @@ from . import se3_ops, so3_ops
 from .jit import inline_kernel, kernel
 
 #: scratch vectors (rows of ``m``) an inlined agent-level loop takes from its caller: allocated once a
-#: call of the stages, not once a block and stage (~20 ns each). A compiled function (sigma_rhs,
-#: gradient_law) keeps its own: the compiler then knows it aliases no argument (given the caller's,
-#: objective II's step was 10 % slower and the chordal baseline's 16 %, measured)
+#: call of the stages, not once a block and stage (~20 ns each). sigma_rhs and gradient_law keep their
+#: own: the compiler then knows it aliases no argument (given the caller's, objective II's step was
+#: 10 % slower and the chordal baseline's 16 %, measured)
 SCRATCH_ROWS = 3
 
 
@@ -35,17 +35,19 @@ def reference_velocity(ref, t, out):
 
 
 @inline_kernel
-def reference_velocities(law, t, out):
-    """Every reference node's velocity at ``t``, ``out (R, m)`` (what :func:`sigma_rhs` reads)."""
-    ref = law[10]
+def reference_velocities(ref, t, out):
+    """Every reference node's velocity at ``t`` (``ref``: the law's ``law[10]``), ``out (R, m)``: what
+    :func:`sigma_rhs` reads. It takes the array, not the law's tuple: an inlined function's copy of the
+    tuple takes a reference on each of its arrays (docs/decisions.md)."""
     for r in range(ref.shape[0]):
         reference_velocity(ref[r], t, out[r])
 
 
 @inline_kernel
-def laplacian_rows(law):
-    """The scratch rows :func:`laplacian_pinv` takes: a sum per component and the grounded solve's."""
-    return law[12].size + law[13].size
+def laplacian_rows(inv_size, keep):
+    """The scratch rows :func:`laplacian_pinv` takes (``law[12]``, ``law[13]``): a sum per component
+    and the grounded solve's."""
+    return inv_size.size + keep.size
 
 
 @inline_kernel
@@ -272,7 +274,7 @@ def body_accelerations(g, y, acc, dim, lo, hi):
 def velocity_consensus(t, g, v, law, acc):
     """Objective II: spatial accelerations ``y = L^+ D b``, ``v_i' = Ad(g_i^{-1}) y_i`` (errata 3)."""
     n, m = v.shape[0], law[25].ndim  # m: a compile-time constant (see law.CompiledLaw)
-    work = np.empty((3 * n + laplacian_rows(law), m))
+    work = np.empty((3 * n + laplacian_rows(law[12], law[13]), m))
     b, x, y = work[:n], work[n:2 * n], work[2 * n:3 * n]
     no_ref = work[:0]  # no reference node: the driven elements (here g) are never read
     sigma_rhs(g, v, g, no_ref, law, b, 0, n)
@@ -316,7 +318,7 @@ def reference_tracking(t, g, v, gd, law, acc):
     n, m, R = v.shape[0], law[25].ndim, law[10].shape[0]  # m: a compile-time constant (see law.CompiledLaw)
     work = np.empty((n + 2 * R + SCRATCH_ROWS, m))
     b, v_ref, a_ref, scratch = work[:n], work[n:n + R], work[n + R:n + 2 * R], work[n + 2 * R:]
-    reference_velocities(law, t, v_ref)
+    reference_velocities(law[10], t, v_ref)
     sigma_rhs(g, v, gd, v_ref, law, b, 0, n)
     tracking_solve(t, g, gd, law, b, acc, a_ref, scratch)
 

@@ -138,7 +138,7 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
     # the scratch of the pieces a stage runs, allocated once a call, not once a stage (each ~20 ns;
     # objective I's step 2.56 -> 2.30 us): one block's vectors and relative position, the references'
     # velocities and accelerations, the Laplacian solve's rows
-    lap = laplacian_rows(law) if loop == 2 else 0
+    lap = laplacian_rows(law[12], law[13]) if loop == 2 else 0
     scratch = np.empty((SCRATCH_ROWS + 2 * R + lap, m))
     at = SCRATCH_ROWS
     v_ref, a_ref, lap_work = scratch[at:at + R], scratch[at + R:at + 2 * R], scratch[at + 2 * R:]
@@ -158,7 +158,7 @@ def _stages_on_blocks(rows, times, i0, h, g0, v0, gd0, driven, K, L, KD, law, la
         # up and down per array (~60 a stage, ~5 ns each), a third of a small problem's stage (measured
         # in the compiled IR and timed: docs/decisions.md)
         if loop == 3:
-            reference_velocities(law, t, v_ref)
+            reference_velocities(law[10], t, v_ref)
         for p in prange(blocks):
             lo, hi = p * n // blocks, (p + 1) * n // blocks
             if blocks == 1:

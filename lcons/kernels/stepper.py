@@ -373,20 +373,20 @@ class CompiledAdaptiveLoop:
         """Yield a call's ``written`` records (step numbers ``steps[:written]``), then raise what its
         ``status`` says went wrong, or make room for a step whose records did not fit."""
         final = self.counts[1:4].copy()
-        if written:
-            shape = (written,) + self.driven_shape
-            records = Records(steps[:written].tolist(), self.out_t[:written].tolist(), State(
+        if written and blocks:
+            counts = self.out_counts[:written].copy()
+            self._count(counts[-1])  # a caller that stops within the block says where (Records.seen)
+            yield Records(steps[:written].tolist(), self.out_t[:written].tolist(), State(
                 g=self.out_g[:written].copy(), v=self.out_v[:written].copy(),
-                g_driven=self.out_gd[:written].reshape(shape).copy() if self.driven else None))
-            if blocks:  # a caller that stops within them sees the counts at their last record
-                self._count(self.out_counts[written - 1])
-                yield records
-            else:
-                for j, each in enumerate(records.each()):
-                    # a caller that stops at this record (an interrupt, a diverged state) sees the
-                    # counts the Python loop would have then, not the call's last step's
-                    self._count(self.out_counts[j])
-                    yield each
+                g_driven=self.out_gd[:written].reshape((written,) + self.driven_shape).copy() if self.driven else None),
+                seen=lambda j: self._count(counts[j]))
+        for j in range(0 if blocks else written):
+            # a caller that stops at this record (an interrupt, a diverged state) sees the counts
+            # the Python loop would have then, not the call's last step's
+            self._count(self.out_counts[j])
+            yield int(steps[j]), float(self.out_t[j]), State(
+                g=self.out_g[j].copy(), v=self.out_v[j].copy(),
+                g_driven=self.out_gd[j].reshape(self.driven_shape).copy() if self.driven else None)
         self._count(final)
         t, h = self.t, float(self.clock[1])
         if status == loops.FULL and int(self.counts[9]) > self.out_v.shape[0]:
