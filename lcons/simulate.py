@@ -614,8 +614,10 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
 
     t = float("nan")
     flushed = _time.perf_counter()
+    current, pulled = None, -1  # the block being taken, and its last record one by one would have taken
     try:
         for block in trajectory:
+            current, pulled = block, -1
             lo, k = 0, len(block)
             t = block.times[-1]
             s = block.states
@@ -649,16 +651,20 @@ def _run_chunked(law, trajectory, sink, summary, on_record, effort: Effort | Non
                         record_laws.extend([law_now] * (z - a))
                 if hi > lo:
                     take(block, lo, hi)
+                pulled = hi if cut else hi - 1  # one by one, the record whose law did not fit was taken too
                 # sparse records are stored at least every FLUSH_S (progress, and a trace that grows)
                 if cut or gone or count >= size or _time.perf_counter() - flushed > FLUSH_S:
                     stop = flush()
                     flushed = _time.perf_counter()
                     if stop is not None:
-                        if block.seen is not None:  # one by one, the record whose law did not fit was taken too
-                            block.seen(hi if cut else hi - 1)
+                        if block.seen is not None:
+                            block.seen(pulled)
                         return stop
                 lo = hi
+            current = None
     except BaseException as exc:  # an interrupt or a failed step: what was reached is recorded first
+        if current is not None and current.seen is not None and pulled >= 0:  # raised here, not by a step:
+            current.seen(pulled)  # the counters at the record one by one would have stopped at
         try:
             stop = flush()
         except Exception:  # noqa: BLE001 - the first failure is the one to report

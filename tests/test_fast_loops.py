@@ -101,15 +101,17 @@ BLOCKS = [("obj1", ["integrator.method=rkmk-dop853", "integrator.dt=null", "inte
 
 
 @pytest.mark.parametrize("k", range(len(BLOCKS)))
-@pytest.mark.parametrize("diverges", [False, True])
-def test_records_taken_in_blocks_are_records_taken_one_by_one(k, diverges, monkeypatch):
+@pytest.mark.parametrize("stop", ["none", "diverges", "interrupt"])
+def test_records_taken_in_blocks_are_records_taken_one_by_one(k, stop, monkeypatch):
     """A compiled call's records taken as one block (Records) give what taking them one at a time
     gives, the stream the chunks read before blocks: every dataset, the status and its words, and the
     stepper's counters where the run stopped, also when it stops inside a block (a state off the group
     past a limit set from the run itself, found when a chunk of 7 is flushed, or one cut before a
-    law more than KEPT_LAWS, the block going on)."""
+    law more than KEPT_LAWS; a stop signal while the 45th record is stored), the block going on."""
     from lcons.integrators.rkmk import Records
+    from lcons.interrupts import stop_handlers
 
+    diverges = stop == "diverges"
     config, changes = BLOCKS[k]
     problem = load_scenario(CONFIGS / f"{config}.yaml", ["integrator.t_final=4", "integrator.backend=compiled",
                                                          *changes]).problem
@@ -117,7 +119,14 @@ def test_records_taken_in_blocks_are_records_taken_one_by_one(k, diverges, monke
         monkeypatch.setattr(simulate_module, "CHUNK_RECORDS", 7)
     if diverges:  # the largest constraint error of the first 40 records: a later record passes it
         monkeypatch.setattr(simulate_module, "CONSTRAINT_LIMIT", float(np.max(simulate(problem)["metrics/constraint"][:40])))
-    blocks = simulate(problem)
+
+    def run():
+        if stop != "interrupt":
+            return simulate(problem)
+        with stop_handlers():  # as lcons run installs them (a background process ignores SIGINT)
+            return simulate(problem, recorder=_Interrupting(45, whole_chunks=True))
+
+    blocks = run()
     real = simulate_module.trajectory
 
     def one_by_one(*args, blocks=False, **kwargs):
@@ -125,9 +134,10 @@ def test_records_taken_in_blocks_are_records_taken_one_by_one(k, diverges, monke
         return (Records.one(*item) for item in stream) if blocks else stream
 
     monkeypatch.setattr(simulate_module, "trajectory", one_by_one)
-    alone = simulate(problem)
-    assert blocks.status == alone.status == ("diverged" if diverges else "completed") and blocks.message == alone.message
-    assert blocks.attrs["n_records"] > (40 if diverges else 140)
+    alone = run()
+    status = {"none": "completed", "diverges": "diverged", "interrupt": "interrupted"}[stop]
+    assert blocks.status == alone.status == status and blocks.message == alone.message
+    assert blocks.attrs["n_records"] > (140 if stop == "none" else 40)
     assert sorted(blocks.datasets) == sorted(alone.datasets)
     for key in alone.datasets:
         assert np.array_equal(blocks[key], alone[key]), key
