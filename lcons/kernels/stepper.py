@@ -89,8 +89,8 @@ class FusedRKMK(RKMK):
     def warm_up(self, state: State, adaptive: bool, switching: bool = False) -> None:
         """Load (or compile) every kernel a run calls, on ``state`` (``switching``: an adaptive run's
         segments too), once a process for each kind of argument; nothing is kept."""
-        driven, gd0 = self._driven(state)
-        kind = (adaptive, switching, self.threads > 1, driven, self.tableau.name, np.ndim(state.g), np.ndim(gd0),
+        driven, _ = self._driven(state)
+        kind = (adaptive, switching, self.threads > 1, driven, self.tableau.name, np.ndim(state.g),
                 *map(_argument_kind, self.law.params))
         if kind in _WARM:  # a sweep's members of one kind: loaded by the first (~0.5 ms a member)
             return
