@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -43,6 +44,49 @@ def warm(G) -> None:
         for threads in (1, 2):  # on threads the stages run in parallel kernels: entry points of their own
             FusedRKMK(CompiledLaw(law), get_tableau("rk4"), threads).warm_up(state, adaptive=False)
             FusedRKMK(CompiledLaw(law), get_tableau("dop853"), threads).warm_up(state, adaptive=True, switching=True)
+
+
+#: the environment variable that tells a sweep's process which groups' kernels to load as it starts
+#: (:func:`load_for_sweep`; comma-separated dimensions, empty for none): the local workers' fork server
+#: is given its sweep's (lcons.sweep.engine.start_worker_server)
+SWEEP_DIMS = "LCONS_SWEEP_KERNEL_DIMS"
+
+
+def load_for_sweep(dims: Iterable[int] | None = None) -> None:
+    """Call every kernel a sweep's members call once, on two agents (their signatures depend on the
+    group, not on the scenario), which loads them from numba's cache: those of the compiled groups of
+    dimensions ``dims`` (a sweep's own: an SO(3) sweep's process spent 0.3-0.5 s loading SE(3)'s), or by
+    default SO(3)'s (compiling them the first time) and the others' only if cached (an SO(3) sweep must
+    not wait for SE(3)'s compilation)."""
+    from .. import kernels
+    from ..error_functions import default_error_function
+    from ..graphs import path
+    from ..integrators.rkmk import State
+    from ..integrators.tableau import get_tableau
+    from ..mechanics import Agents
+    from ..objectives import Gains, PositionConsensus
+    from .law import CompiledLaw
+    from .stepper import FusedRKMK
+
+    chosen = set(dims) if dims is not None else None
+    for G in GROUPS:
+        if chosen is not None and G.dim not in chosen:
+            continue
+        if chosen is None and G is not GROUPS[0] and not kernels.cache_is_warm(True, G.dim):
+            continue
+        law = PositionConsensus(Agents.build(G, 2, np.ones(G.dim)), path(2), default_error_function(G),
+                                Gains.build(G.dim, 1.0, 1.0))
+        state = State(G.identity((2,)), np.zeros((2, G.dim)))
+        # a switching graph's segments where cached (a link-failure study's members call them)
+        FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(
+            state, adaptive=True, switching=kernels.cache_is_warm(True, G.dim, switching=True) is True)
+
+
+def sweep_dims(value: str | None) -> tuple[int, ...] | None:
+    """The dimensions :data:`SWEEP_DIMS` names (None when it is unset: every group's, as by default)."""
+    if value is None:
+        return None
+    return tuple(int(x) for x in value.split(",") if x.strip())
 
 
 def warm_in_parallel() -> None:

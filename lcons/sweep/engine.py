@@ -80,10 +80,11 @@ SERVER_PRELOAD = ("lcons.sweep._server", "distributed", "distributed.nanny", "lc
 _server_started: float | None = None
 
 
-def start_worker_server() -> float | None:
+def start_worker_server(dims: tuple[int, ...] | None = None) -> float | None:
     """Start, if it is not running, the process local workers are forked from (multiprocessing's fork
     server), which imports :data:`SERVER_PRELOAD` in the background: a worker then starts in ~0.1 s
-    with lcons and its kernels loaded, where a spawned one imports them itself (~2.4 s), and closes
+    with lcons and its kernels loaded (those of the groups of dimensions ``dims``, the sweep's, when
+    given: lcons.kernels.warm.load_for_sweep), where a spawned one imports them itself (~2.4 s), and closes
     at once. The server has Dask's worker environment (one BLAS thread, a fixed hash seed; not
     MALLOC_TRIM_THRESHOLD_, see :func:`connect`) and lives until this process ends (a notebook's next
     sweep forks from it at once; it holds the lcons of its start). Returns the seconds until it is
@@ -112,6 +113,10 @@ def start_worker_server() -> float | None:
     if environ.get("PYTHONHASHSEED") in (None, "0"):
         environ["PYTHONHASHSEED"] = "6640"
     environ["LCONS_SWEEP_PID"] = str(os.getpid())  # whom the server lives for (lcons.sweep._server)
+    if dims is not None:
+        from ..kernels.warm import SWEEP_DIMS
+
+        environ[SWEEP_DIMS] = ",".join(str(d) for d in dims)
     saved = {key: os.environ.get(key) for key in environ}
     os.environ.update(environ)  # the server's environment is this process's as it starts
     # the server starts with SIGINT blocked (a terminal's Ctrl-C reaches the whole process group, and
@@ -270,10 +275,10 @@ def run_here(tasks: _Tasks) -> None:
     (from what the tasks run here cost: kernel loading and point building included, so the estimate
     errs towards a cluster). The first task is one member alone or one first batch, so that a sweep of
     long members does not run two of them on one core before its cluster starts. Once the rest is
-    estimated longer, the local workers' fork server starts (:func:`start_worker_server`) and this
-    process goes on with the tasks that fit in the time it takes to be ready, by what a member of
-    that kind (in batches, alone) cost here in its last task."""
-    _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
+    estimated longer, the local workers' fork server starts (:func:`start_worker_server`, told the
+    sweep's groups) and this process goes on with the tasks that fit in the time it takes to be ready,
+    by what a member of that kind (in batches, alone) cost here in its last task."""
+    dims = _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
     started, ran = time.perf_counter(), 0
     ready = None  # when the fork server will have loaded lcons, once the rest goes to a cluster
     cost: dict[bool, float] = {}  # seconds a member here, by kind, in its last task (wall, all included)
@@ -293,7 +298,7 @@ def run_here(tasks: _Tasks) -> None:
         tasks.finished(rows, together)
         ran += len(ids)
         if ready is None and (time.perf_counter() - started) / ran * len(tasks.todo) > HERE_SECONDS:
-            wait = start_worker_server()
+            wait = start_worker_server(dims)
             if wait is None:
                 break
             ready = time.perf_counter() + wait
@@ -302,15 +307,23 @@ def run_here(tasks: _Tasks) -> None:
     tasks.per_member.clear()
 
 
-def _load_kernels(plan: Plan, point: int) -> None:
-    """Load the compiled kernels as a worker's preload does (lcons.sweep.worker), when the first
-    member runs on them, so that the estimate of what is left does not count their loading (0.6 s)."""
+def _load_kernels(plan: Plan, point: int) -> tuple[int, ...] | None:
+    """Load the compiled kernels of the point's group as a worker's preload does (lcons.sweep.worker),
+    when its members run on them, so that the estimate of what is left does not count their loading
+    (0.6 s); the dimensions of the groups loaded (none on numpy), or None for a bad point (its
+    member's row will say so)."""
     try:
-        compiled = plan.backend(plan.build_point(point)) == "compiled"
+        built = plan.build_point(point)
+        compiled = plan.backend(built) == "compiled"
     except Exception:  # noqa: BLE001 - a bad point: its member's row will say so
-        return
-    if compiled:
-        from . import worker  # noqa: F401 - loads them as it is imported (once a process)
+        return None
+    if not compiled:
+        return ()
+    from ..kernels.warm import load_for_sweep
+
+    dims = (built.problem.law.group.dim,)
+    load_for_sweep(dims)
+    return dims
 
 
 def _run_on_cluster(tasks: _Tasks, workers: int | None, scheduler: str | None,

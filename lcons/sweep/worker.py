@@ -7,6 +7,7 @@ same: ``dask worker ADDRESS --preload lcons.sweep.worker``.
 """
 
 import logging
+import os
 
 from . import members  # noqa: F401 - imports lcons, numpy, scipy, pydantic: about a second
 
@@ -29,35 +30,9 @@ class SchedulerGone(logging.Filter):
 logging.getLogger("distributed.worker").addFilter(SchedulerGone())
 
 
-def load_kernels() -> None:
-    """Call every kernel a sweep calls once, on two agents (their signatures depend on the group,
-    not on the scenario), which loads them from numba's cache: SO(3)'s (compiling them the first
-    time), SE(3)'s only if cached (an SO(3) sweep must not wait for SE(3)'s compilation)."""
-    import numpy as np
+try:  # the kernels of the sweep's groups where the fork server was told them, else every cached group's
+    from ..kernels.warm import SWEEP_DIMS, load_for_sweep, sweep_dims
 
-    from .. import kernels
-    from ..error_functions import default_error_function
-    from ..graphs import path
-    from ..groups import SE3, SO3
-    from ..integrators.rkmk import State
-    from ..integrators.tableau import get_tableau
-    from ..kernels.law import CompiledLaw
-    from ..kernels.stepper import FusedRKMK
-    from ..mechanics import Agents
-    from ..objectives import Gains, PositionConsensus
-
-    for G in (SO3, SE3):
-        if G is not SO3 and not kernels.cache_is_warm(True, G.dim):
-            continue
-        law = PositionConsensus(Agents.build(G, 2, np.ones(G.dim)), path(2), default_error_function(G),
-                                Gains.build(G.dim, 1.0, 1.0))
-        state = State(G.identity((2,)), np.zeros((2, G.dim)))
-        # a switching graph's segments where cached (a link-failure study's members call them)
-        FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(
-            state, adaptive=True, switching=kernels.cache_is_warm(True, G.dim, switching=True) is True)
-
-
-try:
-    load_kernels()
+    load_for_sweep(sweep_dims(os.environ.get(SWEEP_DIMS)))
 except Exception:  # noqa: BLE001 - no numba, or no cache: members run on numpy, or load it on first use
     pass
