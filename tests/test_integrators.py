@@ -5,11 +5,17 @@ squares over >= 4 steps and required within 0.15 of the nominal order (issue 2).
 ranges are chosen so every error lies between the pre-asymptotic regime and round-off.
 """
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from lcons.groups import SO3, Rn
 from lcons.integrators import DOPRI5, RK4, RKMK, TABLEAUX, ButcherTableau, State, get_tableau, integrate, iterate, step_times
+
+ROOT = Path(__file__).resolve().parents[1]
 
 T = 2.0
 # Steps N per run of length T: halvings, finest error well above round-off for each order.
@@ -111,6 +117,27 @@ def test_tableau_lookup_by_alias():
     assert get_tableau("dp54") is DOPRI5
     with pytest.raises(KeyError, match="unknown integration method"):
         get_tableau("rk7")
+
+
+@pytest.mark.subprocess
+def test_a_fixed_step_run_never_imports_scipys_integrators():
+    """DOPRI5's and DOP853's tableaux read scipy.integrate (~0.3 s of a process's start to import) and are
+    built when first looked up, aliases included: the paper's fixed-step run (configs/obj2.yaml)
+    never imports it; looking DOP853 up by an alias builds it once, with scipy's numbers."""
+    code = (
+        "import sys, lcons\n"
+        "from lcons.integrators import TABLEAUX, get_tableau\n"
+        f"lcons.run({str(ROOT / 'configs' / 'obj2.yaml')!r}, set={{'integrator.t_final': 0.01}})\n"
+        "print('scipy.integrate' in sys.modules, sorted(TABLEAUX) == sorted(['lie-euler', 'heun', 'kutta3', 'rk4',"
+        " 'dopri5', 'dop853']))\n"
+        "t = get_tableau('rkmk8')\n"
+        "from scipy.integrate import DOP853 as S\n"
+        "from lcons.integrators import DOP853\n"
+        "print('scipy.integrate' in sys.modules, t is DOP853 is TABLEAUX['dop853'], (t.A[:12, :12] == S.A).all()"
+        " and (t.b[:12] == S.B).all() and (t.dense.D == S.D).all())\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False", "True", "True", "True", "True"], done.stdout
 
 
 def test_implicit_or_inconsistent_tableaux_are_rejected():

@@ -3,12 +3,15 @@
 A tableau may carry embedded solutions (for step-size control) and a continuous extension
 (dense output). The Dormand–Prince 5(4) weights are written out as fractions; the DOP853
 coefficients (Hairer, Nørsett & Wanner, *Solving ODEs I*, II.10) are taken from scipy's
-``DOP853`` class, which holds them as data, rather than transcribed by hand; every tableau is
-checked against the order conditions and by measured convergence orders in the tests.
+``DOP853`` class, which holds them as data, rather than transcribed by hand (that tableau and
+Dormand–Prince's, whose dense output is scipy's too, are built when first looked up: a fixed-step
+run does not import scipy.integrate); every tableau is checked against the order conditions and by
+measured convergence orders in the tests.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from fractions import Fraction as F
 from functools import cached_property
@@ -185,28 +188,29 @@ def _dopri5_dense() -> DenseOutput:
     return DenseOutput(kind="polynomial", order=4, P=np.array(RK45.P, dtype=float))
 
 
-# Dormand & Prince (1980), the 5(4) pair with the first-same-as-last property.
-DOPRI5 = _tableau(
-    "dopri5",
-    [
-        [],
-        [F(1, 5)],
-        [F(3, 40), F(9, 40)],
-        [F(44, 45), F(-56, 15), F(32, 9)],
-        [F(19372, 6561), F(-25360, 2187), F(64448, 6561), F(-212, 729)],
-        [F(9017, 3168), F(-355, 33), F(46732, 5247), F(49, 176), F(-5103, 18656)],
-        [F(35, 384), 0, F(500, 1113), F(125, 192), F(-2187, 6784), F(11, 84)],
-    ],
-    [F(35, 384), 0, F(500, 1113), F(125, 192), F(-2187, 6784), F(11, 84), 0],
-    [0, F(1, 5), F(3, 10), F(4, 5), F(8, 9), 1, 1],
-    5,
-    embedded=[([F(5179, 57600), 0, F(7571, 16695), F(393, 640), F(-92097, 339200), F(187, 2100), F(1, 40)], 4)],
-    dense=_dopri5_dense(),
-    aliases=("dp54", "rkmk-dp54"),
-)
+def _dopri5(aliases: tuple[str, ...]) -> ButcherTableau:
+    """Dormand & Prince (1980), the 5(4) pair with the first-same-as-last property."""
+    return _tableau(
+        "dopri5",
+        [
+            [],
+            [F(1, 5)],
+            [F(3, 40), F(9, 40)],
+            [F(44, 45), F(-56, 15), F(32, 9)],
+            [F(19372, 6561), F(-25360, 2187), F(64448, 6561), F(-212, 729)],
+            [F(9017, 3168), F(-355, 33), F(46732, 5247), F(49, 176), F(-5103, 18656)],
+            [F(35, 384), 0, F(500, 1113), F(125, 192), F(-2187, 6784), F(11, 84)],
+        ],
+        [F(35, 384), 0, F(500, 1113), F(125, 192), F(-2187, 6784), F(11, 84), 0],
+        [0, F(1, 5), F(3, 10), F(4, 5), F(8, 9), 1, 1],
+        5,
+        embedded=[([F(5179, 57600), 0, F(7571, 16695), F(393, 640), F(-92097, 339200), F(187, 2100), F(1, 40)], 4)],
+        dense=_dopri5_dense(),
+        aliases=aliases,
+    )
 
 
-def _dop853() -> ButcherTableau:
+def _dop853(aliases: tuple[str, ...]) -> ButcherTableau:
     """DOP853 as a 13-stage FSAL tableau (the 13th stage is the end point) with its 5th- and
     3rd-order embedded solutions and order-7 dense output."""
     from scipy.integrate import DOP853 as S
@@ -234,20 +238,54 @@ def _dop853() -> ButcherTableau:
         embedded=((b - E5, 5), (b - E3, 3)),
         error_kind="dop853",
         dense=dense,
-        aliases=("rkmk-dop853", "rkmk8"),
+        aliases=aliases,
     )
 
 
-DOP853 = _dop853()
+class _Methods(Mapping):
+    """The methods by name (:data:`TABLEAUX`). Those whose numbers come from scipy (Dormand–Prince's
+    dense output, DOP853's coefficients) are built when first looked up, with the aliases given
+    here: scipy.integrate costs a process ~0.3 s to import, and a fixed-step run never needs it."""
 
-TABLEAUX: dict[str, ButcherTableau] = {t.name: t for t in (LIE_EULER, HEUN, KUTTA3, RK4, DOPRI5, DOP853)}
+    def __init__(self, ready: tuple[ButcherTableau, ...], later: dict[str, tuple[tuple[str, ...], Callable]]):
+        self._built = {t.name: t for t in ready}
+        self._later = later
+        self._aliases = {**{t.name: t.aliases for t in ready}, **{name: a for name, (a, _) in later.items()}}
+
+    def __getitem__(self, name: str) -> ButcherTableau:
+        if name not in self._built:
+            aliases, build = self._later[name]  # KeyError for an unknown name, as a dict
+            self._built.setdefault(name, build(aliases))
+        return self._built[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._aliases)
+
+    def __len__(self) -> int:
+        return len(self._aliases)
+
+    def aliases(self, name: str) -> tuple[str, ...]:
+        """A method's other names, without building it."""
+        return self._aliases[name]
+
+
+TABLEAUX: Mapping[str, ButcherTableau] = _Methods(
+    (LIE_EULER, HEUN, KUTTA3, RK4),
+    {"dopri5": (("dp54", "rkmk-dp54"), _dopri5), "dop853": (("rkmk-dop853", "rkmk8"), _dop853)})
+
+
+def __getattr__(name: str) -> ButcherTableau:
+    """``DOPRI5`` and ``DOP853``, built on first use (:class:`_Methods`)."""
+    if name in ("DOPRI5", "DOP853"):
+        return TABLEAUX[name.lower()]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def get_tableau(name: str) -> ButcherTableau:
     """Look a method up by name or alias (``"rk4"``, ``"rkmk4"``, ``"heun"``, ...)."""
     key = name.strip().lower()
-    for tableau in TABLEAUX.values():
-        if key == tableau.name or key in tableau.aliases:
-            return tableau
-    known = ", ".join(sorted(n for t in TABLEAUX.values() for n in (t.name, *t.aliases)))
+    for method in TABLEAUX:
+        if key == method or key in TABLEAUX.aliases(method):
+            return TABLEAUX[method]
+    known = ", ".join(sorted(n for m in TABLEAUX for n in (m, *TABLEAUX.aliases(m))))
     raise KeyError(f"unknown integration method {name!r}; known: {known}")
