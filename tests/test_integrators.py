@@ -128,6 +128,7 @@ def test_a_fixed_step_run_never_imports_scipys_integrators():
         "import sys, lcons\n"
         "from lcons.integrators import TABLEAUX, get_tableau\n"
         f"lcons.run({str(ROOT / 'configs' / 'obj2.yaml')!r}, set={{'integrator.t_final': 0.01}})\n"
+        "assert 'dop853' in TABLEAUX and 'rkmk8' not in TABLEAUX  # names, without building\n"
         "print('scipy.integrate' in sys.modules, sorted(TABLEAUX) == sorted(['lie-euler', 'heun', 'kutta3', 'rk4',"
         " 'dopri5', 'dop853']))\n"
         "t = get_tableau('rkmk8')\n"

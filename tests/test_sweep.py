@@ -251,7 +251,7 @@ def test_a_sweep_estimated_longer_moves_to_a_cluster_after_its_first_task(tmp_pa
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
-    monkeypatch.setattr(engine, "start_worker_server", lambda dims=None: 0.0)  # ready: no task runs here while it starts
+    monkeypatch.setattr(engine, "start_worker_server", lambda kinds=None: 0.0)  # ready: no task runs here while it starts
     asked = []
 
     def session_cluster(workers, scheduler):
@@ -282,7 +282,7 @@ def test_after_the_hand_off_members_alone_start_in_tasks_of_a_few(tmp_path, monk
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
-    monkeypatch.setattr(engine, "start_worker_server", lambda dims=None: 0.0)
+    monkeypatch.setattr(engine, "start_worker_server", lambda kinds=None: 0.0)
     monkeypatch.setattr(engine, "connect", lambda workers, scheduler: (Client(dask_scheduler, timeout="30s"), None))
     text = SWEEP.replace("count: 2", "count: 1") + "keep_traces: true\n"  # 6 members, each alone
     path, out = write(tmp_path, text), tmp_path / "out"
@@ -302,7 +302,7 @@ def test_a_kind_not_yet_run_here_is_measured_on_one_member_while_the_server_star
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
-    monkeypatch.setattr(engine, "start_worker_server", lambda dims=None: 60.0)
+    monkeypatch.setattr(engine, "start_worker_server", lambda kinds=None: 60.0)
     monkeypatch.setattr(engine, "connect", _no_cluster)
     text = (f"name: failures\nbase: {ROOT / 'configs' / 'obj1.yaml'}\n"
             "set: {graph.failures: {rate_hz: 0.0, mean_outage_s: 0.5, seed: 0}, integrator.method: rkmk-dop853,"
@@ -328,12 +328,12 @@ def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tm
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     monkeypatch.setattr(engine, "HERE_SECONDS", 0.0)
     started = []
-    monkeypatch.setattr(engine, "start_worker_server", lambda dims=None: started.append(1) or 60.0)
+    monkeypatch.setattr(engine, "start_worker_server", lambda kinds=None: started.append(kinds) or 60.0)
     monkeypatch.setattr(engine, "connect", _no_cluster)
     path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
     result = invoke("sweep", path, "-o", out)
     assert result.exit_code == 0, result.stderr
-    assert started == [1]  # once, after the first task
+    assert started == [[(3, 1, "rk4", False)]]  # once, after the first task, told the sweep's kind of run
     table = pd.read_parquet(out / "results")
     assert sorted(table["member"]) == list(range(60)) and set(table["status"]) == {"completed"}
 
@@ -400,12 +400,18 @@ def test_local_workers_are_forked_from_a_server_that_loaded_lcons(dask_scheduler
 @pytest.mark.slow
 @pytest.mark.dask
 @pytest.mark.subprocess
-def test_the_workers_server_loads_the_kernels_of_its_sweeps_groups_only(tmp_path):
-    """Told its sweep's groups (``start_worker_server(dims)``), the fork server loads their kernels only,
-    so workers forked from it hold SO(3)'s and not SE(3)'s for an SO(3) sweep; ``load_for_sweep`` loads
-    the groups it is given, and by default every cached one (SE(3)'s are cached: the suite warms them)."""
+def test_the_workers_server_loads_the_kernels_of_its_sweeps_kind_only(tmp_path):
+    """Told its sweep's first point's kind of run (``start_worker_server(kinds)``), the fork server loads
+    those kernels only: workers forked from it hold SO(3)'s adaptive loop and not SE(3)'s for an SO(3)
+    sweep, and a fixed-step kind loads the fixed-step loop without DOP853's tableau (no scipy.integrate);
+    ``load_for_sweep`` loads the kinds it is given, and by default every cached group's adaptive loop
+    (SE(3)'s are cached: the suite warms the kernels before it starts)."""
+    from lcons import kernels
+
+    assert kernels.cache_is_warm(True, 6), "the suite warms the kernels first (python -m lcons.kernels.warm)"
     script = tmp_path / "server.py"
     script.write_text(
+        "import sys\n"
         "from lcons.sweep import engine\n"
         "from lcons.kernels.warm import load_for_sweep\n"
         "def loaded():\n"
@@ -413,22 +419,25 @@ def test_the_workers_server_loads_the_kernels_of_its_sweeps_groups_only(tmp_path
         "    from lcons import kernels\n"
         "    from lcons.kernels import loops\n"
         "    # an SE(3) law's marker, a 6-dimensional array (SO(3)'s, 3-dimensional, is SE(3)'s states' shape)\n"
-        "    return sorted('SE3' if kernels._mentions(sig, types.Array(types.float64, 6, 'C')) else 'SO3'\n"
-        "                  for sig in loops.adaptive_run.overloads)\n"
+        "    return [sorted('SE3' if kernels._mentions(sig, types.Array(types.float64, 6, 'C')) else 'SO3'\n"
+        "                   for sig in loop.overloads) for loop in (loops.adaptive_run, loops.advance)]\n"
         "if __name__ == '__main__':\n"
-        "    engine.start_worker_server((3,))\n"
+        "    engine.start_worker_server([(3, 1, 'dop853', True)])\n"
         "    client, cluster = engine.connect(1, None)\n"
         "    print(client.submit(loaded, pure=False).result(), loaded())\n"
         "    client.close()\n"
         "    cluster.close()\n"
-        "    load_for_sweep((6,))\n"
+        "    load_for_sweep([(3, 2, 'rk4', False)])\n"
+        "    print(loaded(), 'scipy.integrate' in sys.modules)\n"
+        "    load_for_sweep([(6, 1, 'dop853', True)])\n"
         "    print(loaded())\n"
         "    load_for_sweep()\n"
         "    print(loaded())\n")
     env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.splitlines() == ["['SO3'] []", "['SE3']", "['SE3', 'SO3']"], done.stdout + done.stderr
+    assert done.stdout.splitlines() == ["[['SO3'], []] [[], []]", "[[], ['SO3']] False", "[['SE3'], ['SO3']]",
+                                        "[['SE3', 'SO3'], ['SO3']]"], done.stdout + done.stderr
 
 
 @pytest.mark.slow

@@ -33,3 +33,7 @@ def __getattr__(name: str):
     if name in ("DOPRI5", "DOP853"):
         return getattr(tableau, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), "DOPRI5", "DOP853"])

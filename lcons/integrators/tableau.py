@@ -242,12 +242,13 @@ def _dop853(aliases: tuple[str, ...]) -> ButcherTableau:
     )
 
 
-class _Methods(Mapping):
+class _Methods(Mapping[str, ButcherTableau]):
     """The methods by name (:data:`TABLEAUX`). Those whose numbers come from scipy (Dormand–Prince's
     dense output, DOP853's coefficients) are built when first looked up, with the aliases given
     here: scipy.integrate costs a process ~0.3 s to import, and a fixed-step run never needs it."""
 
-    def __init__(self, ready: tuple[ButcherTableau, ...], later: dict[str, tuple[tuple[str, ...], Callable]]):
+    def __init__(self, ready: tuple[ButcherTableau, ...],
+                 later: dict[str, tuple[tuple[str, ...], Callable[[tuple[str, ...]], ButcherTableau]]]):
         self._built = {t.name: t for t in ready}
         self._later = later
         self._aliases = {**{t.name: t.aliases for t in ready}, **{name: a for name, (a, _) in later.items()}}
@@ -257,6 +258,9 @@ class _Methods(Mapping):
             aliases, build = self._later[name]  # KeyError for an unknown name, as a dict
             self._built.setdefault(name, build(aliases))
         return self._built[name]
+
+    def __contains__(self, name: object) -> bool:  # without building (Mapping's would look it up)
+        return name in self._aliases
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._aliases)
@@ -269,7 +273,7 @@ class _Methods(Mapping):
         return self._aliases[name]
 
 
-TABLEAUX: Mapping[str, ButcherTableau] = _Methods(
+TABLEAUX: _Methods = _Methods(
     (LIE_EULER, HEUN, KUTTA3, RK4),
     {"dopri5": (("dp54", "rkmk-dp54"), _dopri5), "dop853": (("rkmk-dop853", "rkmk8"), _dop853)})
 
@@ -279,6 +283,10 @@ def __getattr__(name: str) -> ButcherTableau:
     if name in ("DOPRI5", "DOP853"):
         return TABLEAUX[name.lower()]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), "DOPRI5", "DOP853"])
 
 
 def get_tableau(name: str) -> ButcherTableau:

@@ -20,73 +20,100 @@ from ..groups import SE3, SO3
 GROUPS = (SO3, SE3)
 
 
-def warm(G) -> None:
-    """One small law per compiled loop (objectives I, II and III: the baselines share objective I's and
-    II's argument types, tests/test_kernels.py), each on the fixed-step loop, the adaptive loop and
-    a switching graph's segments, on one thread and on two."""
+def _small_law(G, objective: int, rng: np.random.Generator):
+    """A law of objective I, II or III on three agents of ``G`` (path graphs, III's directed from a
+    sinusoid reference) and a state near the identity: the argument types of every run of its kind."""
     from ..graphs import path
-    from ..integrators import State, get_tableau
+    from ..integrators import State
     from ..mechanics import Agents
     from ..objectives import PositionConsensus, ReferenceTracking, VelocityConsensus
     from ..objectives.base import Gains
     from ..reference import Reference, sinusoid
+
+    n, m = 3, G.dim
+    cls = {1: PositionConsensus, 2: VelocityConsensus, 3: ReferenceTracking}[objective]
+    reference = Reference(np.eye(G.matrix_dim), sinusoid(np.full(m, 0.1), np.full(m, 0.2))) if objective == 3 else None
+    law = cls(Agents.build(G, n, np.eye(m)), path(n, objective == 3), cls.potential(G), Gains.build(m, 1.0, 1.0),
+              reference)
+    state = State(G.exp(0.1 * rng.normal(size=(n, m))), 0.1 * rng.normal(size=(n, m)),
+                  np.eye(G.matrix_dim) if reference is not None else None)
+    return law, state
+
+
+def warm(G) -> None:
+    """One small law per compiled loop (objectives I, II and III: the baselines share objective I's and
+    II's argument types, tests/test_kernels.py), each on the fixed-step loop, the adaptive loop and
+    a switching graph's segments, on one thread and on two."""
+    from ..integrators import get_tableau
     from .law import CompiledLaw
     from .stepper import FusedRKMK
 
-    n, m = 3, G.dim
     rng = np.random.default_rng(0)
-    reference = Reference(np.eye(G.matrix_dim), sinusoid(np.full(m, 0.1), np.full(m, 0.2)))
-    for cls, graph in ((PositionConsensus, path(n)), (VelocityConsensus, path(n)), (ReferenceTracking, path(n, True))):
-        law = cls(Agents.build(G, n, np.eye(m)), graph, cls.potential(G), Gains.build(m, 1.0, 1.0),
-                  reference if cls is ReferenceTracking else None)
-        state = State(G.exp(0.1 * rng.normal(size=(n, m))), 0.1 * rng.normal(size=(n, m)),
-                      np.eye(G.matrix_dim) if law.reference is not None else None)
+    for objective in (1, 2, 3):
+        law, state = _small_law(G, objective, rng)
         for threads in (1, 2):  # on threads the stages run in parallel kernels: entry points of their own
             FusedRKMK(CompiledLaw(law), get_tableau("rk4"), threads).warm_up(state, adaptive=False)
             FusedRKMK(CompiledLaw(law), get_tableau("dop853"), threads).warm_up(state, adaptive=True, switching=True)
 
 
-#: the environment variable that tells a sweep's process which groups' kernels to load as it starts
-#: (:func:`load_for_sweep`; comma-separated dimensions, empty for none): the local workers' fork server
-#: is given its sweep's (lcons.sweep.engine.start_worker_server)
-SWEEP_DIMS = "LCONS_SWEEP_KERNEL_DIMS"
+#: a kind of run on the compiled kernels, as :func:`load_for_sweep` loads them: the group's dimension,
+#: the objective (1, 2, 3), the method's name, and whether its steps are adaptive
+SweepKind = tuple[int, int, str, bool]
+#: the environment variable that tells a sweep's process which kinds' kernels to load as it starts
+#: (:func:`load_for_sweep`, :func:`encode_kinds`): the local workers' fork server is given its sweep's
+#: (lcons.sweep.engine.start_worker_server)
+SWEEP_KINDS = "LCONS_SWEEP_KERNELS"
 
 
-def load_for_sweep(dims: Iterable[int] | None = None) -> None:
-    """Call every kernel a sweep's members call once, on two agents (their signatures depend on the
-    group, not on the scenario), which loads them from numba's cache: those of the compiled groups of
-    dimensions ``dims`` (a sweep's own: an SO(3) sweep's process spent 0.3-0.5 s loading SE(3)'s), or by
-    default SO(3)'s (compiling them the first time) and the others' only if cached (an SO(3) sweep must
-    not wait for SE(3)'s compilation)."""
+def sweep_kind(problem) -> SweepKind:
+    """The kind of a problem's run (a sweep's first point's)."""
+    from ..integrators import get_tableau
+
+    return (problem.law.group.dim, problem.law.objective, get_tableau(problem.method).name, problem.adaptive)
+
+
+def load_for_sweep(kinds: Iterable[SweepKind] | None = None) -> None:
+    """Call every kernel a run of each kind calls once, on three agents (their signatures depend on the
+    group, the objective and the method, not on the scenario), which loads them from numba's cache (an
+    adaptive kind's switching segments too, where cached: a link-failure study's members call them).
+    Without ``kinds``, the adaptive DOP853 loop of objective I on SO(3) (compiling it the first time) and
+    on the other groups where cached (an SO(3) sweep must not wait for SE(3)'s compilation): what a
+    user's workers load (``--preload lcons.sweep.worker``). Told its sweep's first point's kind, a
+    sweep's process loads no other group's or method's (an SO(3) sweep had spent 0.3-0.5 s a process on
+    SE(3)'s, and a fixed-step one imported scipy.integrate for DOP853's tableau, 0.34 s)."""
     from .. import kernels
-    from ..error_functions import default_error_function
-    from ..graphs import path
-    from ..integrators.rkmk import State
-    from ..integrators.tableau import get_tableau
-    from ..mechanics import Agents
-    from ..objectives import Gains, PositionConsensus
+    from ..integrators import get_tableau
     from .law import CompiledLaw
     from .stepper import FusedRKMK
 
-    chosen = set(dims) if dims is not None else None
-    for G in GROUPS:
-        if chosen is not None and G.dim not in chosen:
+    if kinds is None:
+        kinds = [(G.dim, 1, "dop853", True) for G in GROUPS if G is GROUPS[0] or kernels.cache_is_warm(True, G.dim)]
+    rng = np.random.default_rng(0)
+    for dim, objective, method, adaptive in kinds:
+        G = next((G for G in GROUPS if G.dim == dim), None)
+        if G is None:
             continue
-        if chosen is None and G is not GROUPS[0] and not kernels.cache_is_warm(True, G.dim):
-            continue
-        law = PositionConsensus(Agents.build(G, 2, np.ones(G.dim)), path(2), default_error_function(G),
-                                Gains.build(G.dim, 1.0, 1.0))
-        state = State(G.identity((2,)), np.zeros((2, G.dim)))
-        # a switching graph's segments where cached (a link-failure study's members call them)
-        FusedRKMK(CompiledLaw(law), get_tableau("dop853")).warm_up(
-            state, adaptive=True, switching=kernels.cache_is_warm(True, G.dim, switching=True) is True)
+        law, state = _small_law(G, objective, rng)
+        switching = adaptive and kernels.cache_is_warm(True, G.dim, switching=True) is True
+        FusedRKMK(CompiledLaw(law), get_tableau(method)).warm_up(state, adaptive=adaptive, switching=switching)
 
 
-def sweep_dims(value: str | None) -> tuple[int, ...] | None:
-    """The dimensions :data:`SWEEP_DIMS` names (None when it is unset: every group's, as by default)."""
+def encode_kinds(kinds: Iterable[SweepKind]) -> str:
+    """:data:`SWEEP_KINDS`'s value for ``kinds``: ``3:1:dop853:adaptive,6:2:rk4:fixed``."""
+    return ",".join(f"{dim}:{objective}:{method}:{'adaptive' if adaptive else 'fixed'}"
+                    for dim, objective, method, adaptive in kinds)
+
+
+def decode_kinds(value: str | None) -> list[SweepKind] | None:
+    """The kinds :func:`encode_kinds` wrote (None for an unset variable: the default of
+    :func:`load_for_sweep`)."""
     if value is None:
         return None
-    return tuple(int(x) for x in value.split(",") if x.strip())
+    kinds = []
+    for item in filter(None, value.split(",")):
+        dim, objective, method, how = item.split(":")
+        kinds.append((int(dim), int(objective), method, how == "adaptive"))
+    return kinds
 
 
 def warm_in_parallel() -> None:

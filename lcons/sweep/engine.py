@@ -80,14 +80,16 @@ SERVER_PRELOAD = ("lcons.sweep._server", "distributed", "distributed.nanny", "lc
 _server_started: float | None = None
 
 
-def start_worker_server(dims: tuple[int, ...] | None = None) -> float | None:
+def start_worker_server(kinds: list | None = None) -> float | None:
     """Start, if it is not running, the process local workers are forked from (multiprocessing's fork
     server), which imports :data:`SERVER_PRELOAD` in the background: a worker then starts in ~0.1 s
-    with lcons and its kernels loaded (those of the groups of dimensions ``dims``, the sweep's, when
-    given: lcons.kernels.warm.load_for_sweep), where a spawned one imports them itself (~2.4 s), and closes
-    at once. The server has Dask's worker environment (one BLAS thread, a fixed hash seed; not
-    MALLOC_TRIM_THRESHOLD_, see :func:`connect`) and lives until this process ends (a notebook's next
-    sweep forks from it at once; it holds the lcons of its start). Returns the seconds until it is
+    with lcons and its kernels loaded (those of ``kinds`` of runs, a sweep's first point's, when given,
+    else lcons.kernels.warm.load_for_sweep's default), where a spawned one imports them itself
+    (~2.4 s), and closes at once. A server keeps the kinds it started with: a later sweep of another
+    kind in this process has its workers load theirs on first use. The server has Dask's worker
+    environment (one BLAS thread, a fixed hash seed; not MALLOC_TRIM_THRESHOLD_, see :func:`connect`)
+    and lives until this process ends (a notebook's next sweep forks from it at once; it holds the
+    lcons of its start). Returns the seconds until it is
     expected ready (:data:`SERVER_START_SECONDS` from its start), or None where the platform has no
     fork server (Windows): workers are then spawned."""
     global _server_started
@@ -113,10 +115,10 @@ def start_worker_server(dims: tuple[int, ...] | None = None) -> float | None:
     if environ.get("PYTHONHASHSEED") in (None, "0"):
         environ["PYTHONHASHSEED"] = "6640"
     environ["LCONS_SWEEP_PID"] = str(os.getpid())  # whom the server lives for (lcons.sweep._server)
-    if dims is not None:
-        from ..kernels.warm import SWEEP_DIMS
+    if kinds is not None:
+        from ..kernels.warm import SWEEP_KINDS, encode_kinds
 
-        environ[SWEEP_DIMS] = ",".join(str(d) for d in dims)
+        environ[SWEEP_KINDS] = encode_kinds(kinds)
     saved = {key: os.environ.get(key) for key in environ}
     os.environ.update(environ)  # the server's environment is this process's as it starts
     # the server starts with SIGINT blocked (a terminal's Ctrl-C reaches the whole process group, and
@@ -276,9 +278,9 @@ def run_here(tasks: _Tasks) -> None:
     errs towards a cluster). The first task is one member alone or one first batch, so that a sweep of
     long members does not run two of them on one core before its cluster starts. Once the rest is
     estimated longer, the local workers' fork server starts (:func:`start_worker_server`, told the
-    sweep's groups) and this process goes on with the tasks that fit in the time it takes to be ready,
+    first point's kind of run) and this process goes on with the tasks that fit in the time it takes to be ready,
     by what a member of that kind (in batches, alone) cost here in its last task."""
-    dims = _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
+    kinds = _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
     started, ran = time.perf_counter(), 0
     ready = None  # when the fork server will have loaded lcons, once the rest goes to a cluster
     cost: dict[bool, float] = {}  # seconds a member here, by kind, in its last task (wall, all included)
@@ -298,7 +300,7 @@ def run_here(tasks: _Tasks) -> None:
         tasks.finished(rows, together)
         ran += len(ids)
         if ready is None and (time.perf_counter() - started) / ran * len(tasks.todo) > HERE_SECONDS:
-            wait = start_worker_server(dims)
+            wait = start_worker_server(kinds)
             if wait is None:
                 break
             ready = time.perf_counter() + wait
@@ -307,23 +309,23 @@ def run_here(tasks: _Tasks) -> None:
     tasks.per_member.clear()
 
 
-def _load_kernels(plan: Plan, point: int) -> tuple[int, ...] | None:
-    """Load the compiled kernels of the point's group as a worker's preload does (lcons.sweep.worker),
-    when its members run on them, so that the estimate of what is left does not count their loading
-    (0.6 s); the dimensions of the groups loaded (none on numpy), or None for a bad point (its
-    member's row will say so)."""
+def _load_kernels(plan: Plan, point: int) -> list | None:
+    """Load the compiled kernels of the point's kind of run (group, objective, method, adaptive or not:
+    lcons.kernels.warm.sweep_kind) as a worker's preload does (lcons.sweep.worker), when its members run
+    on them, so that the estimate of what is left does not count their loading (0.6 s). Returns the
+    kinds loaded, for the workers' server, or None (numpy, a bad point whose member's row will say so,
+    or kernels that would not load: members then load theirs, or fail, on their own)."""
     try:
         built = plan.build_point(point)
-        compiled = plan.backend(built) == "compiled"
-    except Exception:  # noqa: BLE001 - a bad point: its member's row will say so
-        return None
-    if not compiled:
-        return ()
-    from ..kernels.warm import load_for_sweep
+        if plan.backend(built) != "compiled":
+            return None
+        from ..kernels.warm import load_for_sweep, sweep_kind
 
-    dims = (built.problem.law.group.dim,)
-    load_for_sweep(dims)
-    return dims
+        kinds = [sweep_kind(built.problem)]
+        load_for_sweep(kinds)
+    except Exception:  # noqa: BLE001 - see above: nothing is lost but the loading's head start
+        return None
+    return kinds
 
 
 def _run_on_cluster(tasks: _Tasks, workers: int | None, scheduler: str | None,

@@ -30,9 +30,9 @@ class SchedulerGone(logging.Filter):
 logging.getLogger("distributed.worker").addFilter(SchedulerGone())
 
 
-try:  # the kernels of the sweep's groups where the fork server was told them, else every cached group's
-    from ..kernels.warm import SWEEP_DIMS, load_for_sweep, sweep_dims
+try:  # the kernels of the sweep's first point's kind where the fork server was told it, else the default
+    from ..kernels.warm import SWEEP_KINDS, decode_kinds, load_for_sweep
 
-    load_for_sweep(sweep_dims(os.environ.get(SWEEP_DIMS)))
+    load_for_sweep(decode_kinds(os.environ.get(SWEEP_KINDS)))
 except Exception:  # noqa: BLE001 - no numba, or no cache: members run on numpy, or load it on first use
     pass
