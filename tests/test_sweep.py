@@ -294,6 +294,27 @@ def test_after_the_hand_off_members_alone_start_in_tasks_of_a_few(tmp_path, monk
     assert sum(sizes) == 6
 
 
+@pytest.mark.slow
+@pytest.mark.dask
+def test_a_local_cluster_asked_for_at_once_starts_its_server_told_the_sweeps_kind(tmp_path, monkeypatch,
+                                                                                 dask_scheduler):
+    """``--workers N`` starts a local cluster at once (no task here): its workers' fork server is told
+    the first point's kind of run as when the sweep moves to a cluster after its first tasks."""
+    from distributed import Client
+
+    from lcons.sweep import engine
+
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    told = []
+    monkeypatch.setattr(engine, "start_worker_server", lambda kinds=None: told.append(kinds) or 0.0)
+    monkeypatch.setattr(engine, "connect", lambda workers, scheduler: (Client(dask_scheduler, timeout="30s"), None))
+    path, out = write(tmp_path, SWEEP), tmp_path / "out"
+    result = invoke("sweep", path, "-o", out, "--workers", "1")
+    assert result.exit_code == 0, result.stderr
+    assert told == [[(3, 1, "rk4", False, False)]]
+    assert sorted(pd.read_parquet(out / "results")["member"]) == list(range(12))
+
+
 def test_a_kind_not_yet_run_here_is_measured_on_one_member_while_the_server_starts(tmp_path, monkeypatch):
     """While the workers' server starts, this process runs what fits in the time left by what a
     member of the next task's kind cost here; the first member of a kind not run here yet runs alone,
@@ -318,11 +339,15 @@ def test_a_kind_not_yet_run_here_is_measured_on_one_member_while_the_server_star
     assert sorted(sum(parts, [])) == list(range(12))
 
 
-def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tmp_path, monkeypatch):
+@pytest.mark.parametrize("backend, kinds", [("auto", [(3, 1, "rk4", False, False)]), ("numpy", [])],
+                         ids=["compiled", "numpy"])
+def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tmp_path, monkeypatch, backend, kinds):
     """Once the rest is estimated longer than HERE_SECONDS, the workers' fork server starts and this
     process goes on while it does, with the tasks whose cost (measured here, by kind) fits in the time
     left: a server 60 s from ready leaves these cheap members all here (no cluster), every row once;
-    one that is ready hands the rest over after the first task (the tests above)."""
+    one that is ready hands the rest over after the first task (the tests above). The server is told
+    the first point's kind of run on the compiled kernels (SO(3), objective I, RK4, fixed steps, a
+    static graph), or none on numpy (it then loads no kernels)."""
     from lcons.sweep import engine
 
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
@@ -330,10 +355,11 @@ def test_while_the_workers_server_starts_this_process_runs_the_tasks_that_fit(tm
     started = []
     monkeypatch.setattr(engine, "start_worker_server", lambda kinds=None: started.append(kinds) or 60.0)
     monkeypatch.setattr(engine, "connect", _no_cluster)
-    path, out = write(tmp_path, SWEEP.replace("count: 2", "count: 10")), tmp_path / "out"
+    text = SWEEP.replace("count: 2", "count: 10").replace("output.every: 50", f"output.every: 50, integrator.backend: {backend}")
+    path, out = write(tmp_path, text), tmp_path / "out"
     result = invoke("sweep", path, "-o", out)
     assert result.exit_code == 0, result.stderr
-    assert started == [[(3, 1, "rk4", False)]]  # once, after the first task, told the sweep's kind of run
+    assert started == [kinds]  # once, after the first task, told the sweep's kind of run
     table = pd.read_parquet(out / "results")
     assert sorted(table["member"]) == list(range(60)) and set(table["status"]) == {"completed"}
 
@@ -407,8 +433,11 @@ def test_the_workers_server_loads_the_kernels_of_its_sweeps_kind_only(tmp_path):
     ``load_for_sweep`` loads the kinds it is given, and by default every cached group's adaptive loop
     (SE(3)'s are cached: the suite warms the kernels before it starts)."""
     from lcons import kernels
+    from lcons.kernels.warm import load_for_sweep
 
-    assert kernels.cache_is_warm(True, 6), "the suite warms the kernels first (python -m lcons.kernels.warm)"
+    if not kernels.cache_is_warm(True, 6):  # the suite warms the kernels first; run alone, compile SE(3)'s here
+        load_for_sweep([(6, 1, "dop853", True, False)])
+    assert kernels.cache_is_warm(True, 6)
     script = tmp_path / "server.py"
     script.write_text(
         "import sys\n"
@@ -422,14 +451,14 @@ def test_the_workers_server_loads_the_kernels_of_its_sweeps_kind_only(tmp_path):
         "    return [sorted('SE3' if kernels._mentions(sig, types.Array(types.float64, 6, 'C')) else 'SO3'\n"
         "                   for sig in loop.overloads) for loop in (loops.adaptive_run, loops.advance)]\n"
         "if __name__ == '__main__':\n"
-        "    engine.start_worker_server([(3, 1, 'dop853', True)])\n"
+        "    engine.start_worker_server([(3, 1, 'dop853', True, False)])\n"
         "    client, cluster = engine.connect(1, None)\n"
         "    print(client.submit(loaded, pure=False).result(), loaded())\n"
         "    client.close()\n"
         "    cluster.close()\n"
-        "    load_for_sweep([(3, 2, 'rk4', False)])\n"
+        "    load_for_sweep([(3, 2, 'rk4', False, False)])\n"
         "    print(loaded(), 'scipy.integrate' in sys.modules)\n"
-        "    load_for_sweep([(6, 1, 'dop853', True)])\n"
+        "    load_for_sweep([(6, 1, 'dop853', True, False)])\n"
         "    print(loaded())\n"
         "    load_for_sweep()\n"
         "    print(loaded())\n")

@@ -57,11 +57,12 @@ def warm(G) -> None:
 
 
 #: a kind of run on the compiled kernels, as :func:`load_for_sweep` loads them: the group's dimension,
-#: the objective (1, 2, 3), the method's name, and whether its steps are adaptive
-SweepKind = tuple[int, int, str, bool]
-#: the environment variable that tells a sweep's process which kinds' kernels to load as it starts
-#: (:func:`load_for_sweep`, :func:`encode_kinds`): the local workers' fork server is given its sweep's
-#: (lcons.sweep.engine.start_worker_server)
+#: the objective (1, 2, 3), the method's name, whether its steps are adaptive and whether its graph
+#: switches (an adaptive run's segments are kernels of their own)
+SweepKind = tuple[int, int, str, bool, bool]
+#: the environment variable that tells the local workers' fork server (and so the workers forked from
+#: it) which kinds' kernels to load as it starts (:func:`encode_kinds`; lcons.sweep.worker reads it,
+#: lcons.sweep.engine.start_worker_server sets it to its sweep's)
 SWEEP_KINDS = "LCONS_SWEEP_KERNELS"
 
 
@@ -69,39 +70,42 @@ def sweep_kind(problem) -> SweepKind:
     """The kind of a problem's run (a sweep's first point's)."""
     from ..integrators import get_tableau
 
-    return (problem.law.group.dim, problem.law.objective, get_tableau(problem.method).name, problem.adaptive)
+    return (problem.law.group.dim, problem.law.objective, get_tableau(problem.method).name, problem.adaptive,
+            problem.switched is not None)
 
 
 def load_for_sweep(kinds: Iterable[SweepKind] | None = None) -> None:
     """Call every kernel a run of each kind calls once, on three agents (their signatures depend on the
-    group, the objective and the method, not on the scenario), which loads them from numba's cache (an
-    adaptive kind's switching segments too, where cached: a link-failure study's members call them).
-    Without ``kinds``, the adaptive DOP853 loop of objective I on SO(3) (compiling it the first time) and
-    on the other groups where cached (an SO(3) sweep must not wait for SE(3)'s compilation): what a
-    user's workers load (``--preload lcons.sweep.worker``). Told its sweep's first point's kind, a
-    sweep's process loads no other group's or method's (an SO(3) sweep had spent 0.3-0.5 s a process on
-    SE(3)'s, and a fixed-step one imported scipy.integrate for DOP853's tableau, 0.34 s)."""
+    group, the objective and the kind of loop, not on the scenario; the method decides which tableau
+    is built), which loads them from numba's cache. Without ``kinds``, the adaptive DOP853 loop of
+    objective I on SO(3) (compiling it the first time) and on the other groups where cached (an SO(3)
+    sweep must not wait for SE(3)'s compilation), with a switching graph's segments where cached: what
+    a user's workers load (``--preload lcons.sweep.worker``). Given its sweep's first point's kind, a
+    sweep's process loads no other group's, objective's or method's (an SO(3) sweep had spent 0.3-0.5 s
+    a process on SE(3)'s, and a fixed-step one imported scipy.integrate for DOP853's tableau, 0.34 s,
+    and had to load its fixed-step loop on first use)."""
     from .. import kernels
     from ..integrators import get_tableau
     from .law import CompiledLaw
     from .stepper import FusedRKMK
 
     if kinds is None:
-        kinds = [(G.dim, 1, "dop853", True) for G in GROUPS if G is GROUPS[0] or kernels.cache_is_warm(True, G.dim)]
+        kinds = [(G.dim, 1, "dop853", True, kernels.cache_is_warm(True, G.dim, switching=True) is True)
+                 for G in GROUPS if G is GROUPS[0] or kernels.cache_is_warm(True, G.dim)]
     rng = np.random.default_rng(0)
-    for dim, objective, method, adaptive in kinds:
+    for dim, objective, method, adaptive, switching in kinds:
         G = next((G for G in GROUPS if G.dim == dim), None)
         if G is None:
             continue
         law, state = _small_law(G, objective, rng)
-        switching = adaptive and kernels.cache_is_warm(True, G.dim, switching=True) is True
-        FusedRKMK(CompiledLaw(law), get_tableau(method)).warm_up(state, adaptive=adaptive, switching=switching)
+        FusedRKMK(CompiledLaw(law), get_tableau(method)).warm_up(state, adaptive=adaptive,
+                                                                 switching=adaptive and switching)
 
 
 def encode_kinds(kinds: Iterable[SweepKind]) -> str:
-    """:data:`SWEEP_KINDS`'s value for ``kinds``: ``3:1:dop853:adaptive,6:2:rk4:fixed``."""
-    return ",".join(f"{dim}:{objective}:{method}:{'adaptive' if adaptive else 'fixed'}"
-                    for dim, objective, method, adaptive in kinds)
+    """:data:`SWEEP_KINDS`'s value for ``kinds``: ``3:1:dop853:adaptive:switching,6:2:rk4:fixed:static``."""
+    return ",".join(f"{dim}:{objective}:{method}:{'adaptive' if adaptive else 'fixed'}:"
+                    f"{'switching' if switching else 'static'}" for dim, objective, method, adaptive, switching in kinds)
 
 
 def decode_kinds(value: str | None) -> list[SweepKind] | None:
@@ -111,8 +115,8 @@ def decode_kinds(value: str | None) -> list[SweepKind] | None:
         return None
     kinds = []
     for item in filter(None, value.split(",")):
-        dim, objective, method, how = item.split(":")
-        kinds.append((int(dim), int(objective), method, how == "adaptive"))
+        dim, objective, method, steps, graph = item.split(":")
+        kinds.append((int(dim), int(objective), method, steps == "adaptive", graph == "switching"))
     return kinds
 
 

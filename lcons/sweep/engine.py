@@ -15,12 +15,15 @@ import secrets
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from ..interrupts import deferred, signal_of, stopping
 from .members import COLUMNS, base_row, batch_class, batch_size, batching, run_members
 from .plan import Plan
 from .results import SweepDirectory
+
+if TYPE_CHECKING:
+    from ..kernels.warm import SweepKind
 
 #: seconds of work to pack into one task, and the bounds of a task's member count (the tail's
 #: tasks shrink towards MIN_TAIL_MEMBERS as the last members are handed out)
@@ -80,7 +83,7 @@ SERVER_PRELOAD = ("lcons.sweep._server", "distributed", "distributed.nanny", "lc
 _server_started: float | None = None
 
 
-def start_worker_server(kinds: list | None = None) -> float | None:
+def start_worker_server(kinds: list[SweepKind] | None = None) -> float | None:
     """Start, if it is not running, the process local workers are forked from (multiprocessing's fork
     server), which imports :data:`SERVER_PRELOAD` in the background: a worker then starts in ~0.1 s
     with lcons and its kernels loaded (those of ``kinds`` of runs, a sweep's first point's, when given,
@@ -280,7 +283,7 @@ def run_here(tasks: _Tasks) -> None:
     estimated longer, the local workers' fork server starts (:func:`start_worker_server`, told the
     first point's kind of run) and this process goes on with the tasks that fit in the time it takes to be ready,
     by what a member of that kind (in batches, alone) cost here in its last task."""
-    kinds = _load_kernels(tasks.plan, tasks.todo[0] // tasks.plan.count)
+    kinds = _load_kernels(_first_kinds(tasks.plan, tasks.todo[0] // tasks.plan.count))
     started, ran = time.perf_counter(), 0
     ready = None  # when the fork server will have loaded lcons, once the rest goes to a cluster
     cost: dict[bool, float] = {}  # seconds a member here, by kind, in its last task (wall, all included)
@@ -309,19 +312,31 @@ def run_here(tasks: _Tasks) -> None:
     tasks.per_member.clear()
 
 
-def _load_kernels(plan: Plan, point: int) -> list | None:
-    """Load the compiled kernels of the point's kind of run (group, objective, method, adaptive or not:
-    lcons.kernels.warm.sweep_kind) as a worker's preload does (lcons.sweep.worker), when its members run
-    on them, so that the estimate of what is left does not count their loading (0.6 s). Returns the
-    kinds loaded, for the workers' server, or None (numpy, a bad point whose member's row will say so,
-    or kernels that would not load: members then load theirs, or fail, on their own)."""
+def _first_kinds(plan: Plan, point: int) -> list[SweepKind] | None:
+    """The point's kind of run on the compiled kernels (group, objective, method, adaptive or fixed,
+    static or switching: lcons.kernels.warm.sweep_kind) as a one-item list; none on numpy; None for a
+    bad point (its member's row will say so)."""
     try:
         built = plan.build_point(point)
         if plan.backend(built) != "compiled":
-            return None
-        from ..kernels.warm import load_for_sweep, sweep_kind
+            return []
+        from ..kernels.warm import sweep_kind
 
-        kinds = [sweep_kind(built.problem)]
+        return [sweep_kind(built.problem)]
+    except Exception:  # noqa: BLE001 - see above
+        return None
+
+
+def _load_kernels(kinds: list[SweepKind] | None) -> list[SweepKind] | None:
+    """Load the compiled kernels of ``kinds`` of runs (the first point's) as a worker's preload does
+    (lcons.sweep.worker), so that the estimate of what is left does not count their loading (0.6 s).
+    Returns the kinds loaded, for the workers' server, or None where they would not load (members
+    then load theirs, or fail, on their own)."""
+    if not kinds:
+        return kinds
+    try:
+        from ..kernels.warm import load_for_sweep
+
         load_for_sweep(kinds)
     except Exception:  # noqa: BLE001 - see above: nothing is lost but the loading's head start
         return None
@@ -342,6 +357,8 @@ def _run_on_cluster(tasks: _Tasks, workers: int | None, scheduler: str | None,
         # a stop while a local cluster starts (~3 s) is raised once it has: then it closes cleanly (stopped
         # half-way, its processes' exit handlers print tracebacks)
         with deferred():
+            if not (scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")):  # a local cluster's server (at once
+                start_worker_server(_first_kinds(plan, todo[0] // plan.count))  # if it runs) told the sweep's kind
             client, cluster = connect(workers, scheduler)
         counts.dashboard = client.dashboard_link
         counts.workers = len(client.scheduler_info().get("workers", {})) or 1
