@@ -92,9 +92,9 @@ def start_worker_server(kinds: list[SweepKind] | None = None) -> float | None:
     kind in this process has its workers load theirs on first use. The server has Dask's worker
     environment (one BLAS thread, a fixed hash seed; not MALLOC_TRIM_THRESHOLD_, see :func:`connect`)
     and lives until this process ends (a notebook's next sweep forks from it at once; it holds the
-    lcons of its start). Returns the seconds until it is
-    expected ready (:data:`SERVER_START_SECONDS` from its start), or None where the platform has no
-    fork server (Windows): workers are then spawned."""
+    lcons of its start). Returns the seconds until it is expected ready (:data:`SERVER_START_SECONDS`
+    from its start), or None where the platform has no fork server (Windows): workers are then
+    spawned."""
     global _server_started
     import multiprocessing
     import signal
@@ -281,8 +281,8 @@ def run_here(tasks: _Tasks) -> None:
     errs towards a cluster). The first task is one member alone or one first batch, so that a sweep of
     long members does not run two of them on one core before its cluster starts. Once the rest is
     estimated longer, the local workers' fork server starts (:func:`start_worker_server`, told the
-    first point's kind of run) and this process goes on with the tasks that fit in the time it takes to be ready,
-    by what a member of that kind (in batches, alone) cost here in its last task."""
+    first point's kind of run) and this process goes on with the tasks that fit in the time it takes
+    to be ready, by what a member of that kind (in batches, alone) cost here in its last task."""
     kinds = _load_kernels(_first_kinds(tasks.plan, tasks.todo[0] // tasks.plan.count))
     started, ran = time.perf_counter(), 0
     ready = None  # when the fork server will have loaded lcons, once the rest goes to a cluster
@@ -357,8 +357,9 @@ def _run_on_cluster(tasks: _Tasks, workers: int | None, scheduler: str | None,
         # a stop while a local cluster starts (~3 s) is raised once it has: then it closes cleanly (stopped
         # half-way, its processes' exit handlers print tracebacks)
         with deferred():
-            if not (scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")):  # a local cluster's server (at once
-                start_worker_server(_first_kinds(plan, todo[0] // plan.count))  # if it runs) told the sweep's kind
+            if not (scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")):
+                # a local cluster: its workers' server is told the sweep's kind (nothing happens if it runs)
+                start_worker_server(_first_kinds(plan, todo[0] // plan.count))
             client, cluster = connect(workers, scheduler)
         counts.dashboard = client.dashboard_link
         counts.workers = len(client.scheduler_info().get("workers", {})) or 1
